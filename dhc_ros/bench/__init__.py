@@ -1,0 +1,1 @@
+"""Benchmarks behind `dhc bench`: each writes a JSON file of measured figures."""

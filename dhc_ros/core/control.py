@@ -151,8 +151,9 @@ def solutions(h, n, d: float, alpha_s: float) -> dict[str, tuple[float, float, f
         Solution name -> (dt1, dt3, dalpha), or None where a denominator is exactly zero.
     """
     n1, n3 = float(n[0]), float(n[2])
-    d11, d13 = h[0, 0] - 1.0, h[0, 2]
-    d31, d33 = h[2, 0], h[2, 2] - 1.0
+    # Plain floats: faster than numpy scalars here, and inf/nan propagate without warnings.
+    d11, d13 = float(h[0, 0]) - 1.0, float(h[0, 2])
+    d31, d33 = float(h[2, 0]), float(h[2, 2]) - 1.0
     ca, sa = math.cos(alpha_s), math.sin(alpha_s)
     den_a = n1 * ca + n3 * sa
     den_b = n3 * ca - n1 * sa

@@ -1,0 +1,91 @@
+"""The decomposition baseline C_H of Section IV-C: decompose H, then a position-based law.
+
+OpenCV's decomposeHomographyMat (Malis & Vargas, the standard analytic decomposition; Ma et
+al. Section 5.3.3 is equivalent) returns up to four (R, t/d, n) with H = R + (t/d) n^T, in the
+same convention as homography.py (verified by the tests). Two solutions put the plane behind
+the goal camera (n3 <= 0, so its optical-axis point would have negative depth) and are dropped;
+of the other two the one whose normal is closest to the known normal is kept, as the paper
+suggests ("by e.g. estimating the real normal vector", [12]).
+
+The law uses the same gains, d and saturation as the direct law, and is its Cartesian twin:
+with alpha = atan2(R13, R11) and t = d (t/d), u = (-c1 t3, c1 t1, c2 alpha). Near the goal the
+direct law with alpha_s = alpha gives exactly this command, so any difference between the two
+comes from how noise in H propagates through the decomposition.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dhc_ros.core.control import ZERO, Command, ControllerConfig, saturate_fast
+
+__all__ = ['Decomposition', 'decompose', 'decomposition_command']
+
+_EYE = np.eye(3)
+
+
+@dataclass(frozen=True)
+class Decomposition:
+    """One physically plausible solution of the decomposition.
+
+    Attributes:
+        R: rotation goal -> current, shape (3, 3).
+        t_over_d: translation scaled by 1/d, shape (3,).
+        n: plane normal in the goal camera frame, shape (3,).
+        alpha: yaw about the camera y axis read from R (alpha = psi_cur - psi_goal).
+    """
+
+    R: np.ndarray
+    t_over_d: np.ndarray
+    n: np.ndarray
+    alpha: float
+
+
+def decompose(h, n_known) -> Decomposition | None:
+    """Decompose a Euclidean homography and pick the solution that matches n_known.
+
+    Args:
+        h: Euclidean homography goal -> current, shape (3, 3).
+        n_known: the known (estimated) plane normal, shape (3,).
+
+    Returns:
+        The chosen solution, or None if OpenCV returns no solution with the plane in front.
+    """
+    a = np.asarray(h, dtype=float)
+    if a.shape != (3, 3):
+        raise ValueError(f'homography must have shape (3, 3), got {a.shape}')
+    nk = np.asarray(n_known, dtype=float)
+    count, rots, ts, normals = cv2.decomposeHomographyMat(a, _EYE)
+    best, best_score = None, -math.inf
+    for i in range(count):
+        n = normals[i].ravel()
+        if n[2] <= 0.0:  # plane behind the goal camera: negative depth
+            continue
+        score = float(n @ nk)
+        if score > best_score:
+            best, best_score = i, score
+    if best is None:
+        return None
+    rot = rots[best]
+    return Decomposition(rot, ts[best].ravel(), normals[best].ravel(),
+                         math.atan2(rot[0, 2], rot[0, 0]))
+
+
+def decomposition_command(h, cfg: ControllerConfig) -> Command:
+    """The saturated C_H command: decomposition, then u = (-c1 t3, c1 t1, c2 alpha).
+
+    Returns ZERO when the decomposition has no plausible solution or gives non-finite values.
+    """
+    sol = decompose(h, cfg.n)
+    if sol is None:
+        return ZERO
+    t1, t3 = cfg.d * sol.t_over_d[0], cfg.d * sol.t_over_d[2]
+    raw = (-cfg.c1 * t3, cfg.c1 * t1, cfg.c2 * sol.alpha)
+    if not all(math.isfinite(v) for v in raw):
+        return ZERO
+    vx, vy, wz = saturate_fast(*raw, cfg.limits, cfg.keep_direction)
+    return Command(vx, vy, wz, 'C_H', (vx, vy, wz) != raw)

@@ -1,0 +1,45 @@
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from dhc_ros.core.control import ControllerConfig, direct_command
+from dhc_ros.core.decomposition import decompose, decomposition_command
+from dhc_ros.core.homography import euclidean_homography, plane_in_camera, relative_pose
+from dhc_ros.core.loop import run_analytic
+from dhc_ros.core.scenario import paper_scenario
+
+SC = paper_scenario()
+N_TRUE, D_TRUE = plane_in_camera(SC.plane, SC.goal)
+
+
+@pytest.mark.parametrize('pose', [(-4.0, -4.0, math.pi / 4), (0.0, 1.0, -0.3), (1.5, 2.5, 0.9)])
+def test_decomposition_recovers_the_motion(pose):
+    sol = decompose(euclidean_homography(SC.goal, pose, SC.plane), N_TRUE)
+    rot, t = relative_pose(SC.goal, pose)
+    assert_allclose(sol.R, rot, atol=1e-9)
+    assert_allclose(sol.t_over_d, t / D_TRUE, atol=1e-9)
+    assert_allclose(sol.n, N_TRUE, atol=1e-9)
+    assert sol.alpha == pytest.approx(pose[2] - SC.goal[2])
+
+
+def test_c_h_equals_direct_law_near_the_goal():
+    # Near H = I both laws are the same linear map of the pose error.
+    cfg = ControllerConfig()
+    pose = (SC.goal[0] + 0.01, SC.goal[1] - 0.02, 0.005)
+    h = euclidean_homography(SC.goal, pose, SC.plane)
+    cd = direct_command(h, cfg, alpha_s=pose[2]).as_array()
+    ch = decomposition_command(h, cfg).as_array()
+    assert_allclose(ch, cd, rtol=0.05, atol=1e-4)
+
+
+def test_c_h_closed_loop_converges():
+    res = run_analytic(SC.goal, SC.start, SC.plane, ControllerConfig(), t_max=90.0,
+                       law=decomposition_command)
+    assert res.reached, res.final_error
+
+
+def test_c_h_refuses_bad_shape():
+    with pytest.raises(ValueError, match='shape'):
+        decompose(np.eye(2), N_TRUE)

@@ -1,0 +1,244 @@
+"""Camera view of a textured plane: the simulator's image of the target wall.
+
+The wall is a rectangle on the scenario's vertical plane, centred at `wall_center` with size
+`wall_size` = (width, height) in metres, carrying a photograph as its texture. A pinhole
+camera with the scenario's intrinsics K sits at the vehicle origin at height z = 0 and looks
+along the vehicle's x axis (frames as in dhc_ros.core.homography).
+
+Each texture pixel (u, v) maps to a wall point by an affine map A, and a wall point to an
+image pixel by K [R^T | -R^T c]; together they form the plane-induced homography
+T = K R^T [a_u, a_v, a_0 - c] (texture pixels -> image pixels), and the frame is one
+cv2.warpPerspective. Pixel centres sit at integer coordinates, as in OpenCV and in K.
+
+The texture is printed on the side of the wall that faces the scenario's goal pose; from the
+other side the wall shows the background (a one-sided target). When part of the wall is
+behind the camera the warp alone would also paint the mirror image of that part, so the
+wall polygon is clipped against a near plane and only pixels inside its projection are kept.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from dhc_ros.core.homography import camera_rotation
+from dhc_ros.core.scenario import Scenario
+
+__all__ = ['DEFAULT_TEXTURE', 'PHOTOS', 'PlaneRenderer', 'load_texture']
+
+# Photographs that scikit-image ships inside its wheel (no download), with the function and
+# the item of its result. Licences are stated in each function's docstring in skimage.data.
+PHOTOS = {
+    'astronaut': ('astronaut', None),
+    'coffee': ('coffee', None),
+    'chelsea': ('chelsea', None),
+    'rocket': ('rocket', None),
+    'hubble_deep_field': ('hubble_deep_field', None),
+    'immunohistochemistry': ('immunohistochemistry', None),
+    'motorcycle_left': ('stereo_motorcycle', 0),
+    'motorcycle_right': ('stereo_motorcycle', 1),
+    'camera': ('camera', None),
+    'brick': ('brick', None),
+    'grass': ('grass', None),
+    'gravel': ('gravel', None),
+}
+# Textured over most of its area and not repetitive, so features are found and matched
+# across the whole wall (NASA photograph, public domain).
+DEFAULT_TEXTURE = 'astronaut'
+
+# Wall points closer than this to the camera plane (metres) are not drawn: their projection
+# is unbounded and they cover at most a few pixels.
+_NEAR = 1e-3
+
+
+def load_texture(name_or_path: str) -> np.ndarray:
+    """Load a texture: a scikit-image photo name (see PHOTOS) or an image file path.
+
+    Returns:
+        The image as BGR uint8, shape (H, W, 3).
+
+    Raises:
+        FileNotFoundError: the name is not a known photo and no such file exists.
+        ValueError: the file exists but cannot be decoded as an image, or is too small.
+    """
+    if not isinstance(name_or_path, str) or not name_or_path:
+        raise ValueError(f'texture must be a photo name or a file path, got {name_or_path!r}')
+    if name_or_path in PHOTOS:
+        import skimage.data
+
+        func, item = PHOTOS[name_or_path]
+        img = getattr(skimage.data, func)()
+        if item is not None:
+            img = img[item]
+        img = np.asarray(img)
+        if img.ndim == 2:
+            bgr = cv2.cvtColor(img.astype(np.uint8), cv2.COLOR_GRAY2BGR)
+        else:
+            bgr = cv2.cvtColor(img[..., :3].astype(np.uint8), cv2.COLOR_RGB2BGR)
+    else:
+        path = Path(name_or_path).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(
+                f'texture {name_or_path!r} is neither a file nor a known photo '
+                f'({", ".join(sorted(PHOTOS))})')
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise ValueError(f'texture file {str(path)!r} cannot be decoded as an image')
+    if bgr.shape[0] < 2 or bgr.shape[1] < 2:
+        raise ValueError(f'texture {name_or_path!r} is too small: {bgr.shape[1]}x{bgr.shape[0]}')
+    return np.ascontiguousarray(bgr)
+
+
+def _clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
+    """Sutherland-Hodgman: the part of a convex polygon (N, D) with normal . p >= offset."""
+    if len(poly) == 0:
+        return poly
+    out = []
+    side = poly @ normal - offset
+    for i in range(len(poly)):
+        j = (i + 1) % len(poly)
+        p, q, sp, sq = poly[i], poly[j], side[i], side[j]
+        if sp >= 0:
+            out.append(p)
+        if (sp >= 0) != (sq >= 0):
+            out.append(p + (q - p) * (sp / (sp - sq)))
+    return np.array(out).reshape(-1, poly.shape[1])
+
+
+class PlaneRenderer:
+    """Renders the scenario's textured wall as the scenario's pinhole camera sees it.
+
+    Args:
+        scenario: plane, wall rectangle, goal (which fixes the textured side) and camera.
+        texture: BGR uint8 image, shape (H, W, 3), stretched over the wall rectangle.
+        background: grey level 0..255 of everything that is not the wall.
+    """
+
+    def __init__(self, scenario: Scenario, texture: np.ndarray, background: int = 0):
+        tex = np.asarray(texture)
+        if tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8:
+            raise ValueError(f'texture must be uint8 (H, W, 3), got {tex.dtype} {tex.shape}')
+        if tex.shape[0] < 2 or tex.shape[1] < 2:
+            raise ValueError(f'texture is too small: {tex.shape}')
+        if not 0 <= int(background) <= 255:
+            raise ValueError(f'background must be a grey level 0..255, got {background}')
+        width, height = (float(v) for v in scenario.wall_size)
+        if not (np.isfinite(width) and np.isfinite(height) and width > 0 and height > 0):
+            raise ValueError(f'wall_size must be positive, got {scenario.wall_size}')
+        self.scenario = scenario
+        self.texture = np.ascontiguousarray(tex)
+        self.background = int(background)
+        self.camera = scenario.camera
+        self.K = scenario.camera.K
+        self.size = (int(scenario.camera.width), int(scenario.camera.height))
+
+        plane = scenario.plane
+        normal = np.asarray(plane.normal_w, dtype=float)
+        if abs(normal[2]) > 1e-9:
+            raise ValueError(f'the wall plane must be vertical, normal {normal}')
+        centre = np.asarray(scenario.wall_center, dtype=float)
+        if centre.shape != (3,) or not np.all(np.isfinite(centre)):
+            raise ValueError(f'wall_center must be a finite (x, y, z), got {scenario.wall_center}')
+        off = plane.signed_distance(centre)
+        if abs(off) > 1e-3:
+            raise ValueError(f'wall_center {tuple(centre)} is {off:.4f} m off the plane')
+        centre = centre - off * normal
+        goal_side = plane.signed_distance([scenario.goal[0], scenario.goal[1], 0.0])
+        if abs(goal_side) < 1e-9:
+            raise ValueError('the goal camera lies on the wall plane')
+        # Unit normal of the textured face, pointing toward the goal side.
+        self._front = np.sign(goal_side) * normal
+        self._plane = plane
+        # A viewer facing the texture looks along -front; its right is (-front) x up, and the
+        # texture's rows run downward, so the photo is seen unmirrored and upright.
+        e_u = np.cross(-self._front, [0.0, 0.0, 1.0])
+        e_v = np.array([0.0, 0.0, -1.0])
+        th, tw = self.texture.shape[:2]
+        su, sv = width / tw, height / th
+        origin = centre + (0.5 * su - width / 2) * e_u + (0.5 * sv - height / 2) * e_v
+        # Texture pixel (u, v, 1) -> world point, shape (3, 3) with columns a_u, a_v, a_0.
+        self._affine = np.column_stack([su * e_u, sv * e_v, origin])
+        half_w, half_h = width / 2, height / 2
+        self.corners_w = np.array([centre + sx * half_w * e_u + sy * half_h * e_v
+                                   for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        self._blank = np.full((self.size[1], self.size[0], 3), self.background, np.uint8)
+        w, h = self.size
+        self._image_rect = [(np.array([1.0, 0.0]), -0.5), (np.array([-1.0, 0.0]), -(w - 0.5)),
+                            (np.array([0.0, 1.0]), -0.5), (np.array([0.0, -1.0]), -(h - 0.5))]
+
+    def _camera(self, pose) -> tuple[np.ndarray, np.ndarray]:
+        p = np.asarray(pose, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f'a pose is a finite (x, y, psi), got {pose!r}')
+        return camera_rotation(p[2]), np.array([p[0], p[1], 0.0])
+
+    def faces_texture(self, pose) -> bool:
+        """Whether the camera centre is on the textured side of the wall plane."""
+        _, c = self._camera(pose)
+        return float(np.dot(self._front, c) - np.dot(self._front, self.corners_w[0])) > 1e-9
+
+    def texture_homography(self, pose) -> np.ndarray:
+        """Plane-induced homography texture pixels -> image pixels at pose, shape (3, 3).
+
+        Valid for wall points in front of the camera; normalised so that T[2, 2] is the depth
+        of the texture's pixel (0, 0) centre (its sign tells front from behind).
+        """
+        rot, c = self._camera(pose)
+        a = self._affine.copy()
+        a[:, 2] -= c
+        return self.K @ rot.T @ a
+
+    def visible_polygon(self, pose) -> np.ndarray:
+        """Image polygon (N, 2) of the wall part in front of the camera, clipped to the image.
+
+        Empty (0, 2) when nothing of the textured face is visible.
+        """
+        if not self.faces_texture(pose):
+            return np.zeros((0, 2))
+        rot, c = self._camera(pose)
+        cam = (self.corners_w - c) @ rot  # rows: corners in the camera frame
+        cam = _clip_polygon(cam, np.array([0.0, 0.0, 1.0]), _NEAR)
+        if len(cam) < 3:
+            return np.zeros((0, 2))
+        pix = cam @ self.K.T
+        poly = pix[:, :2] / pix[:, 2:3]
+        for normal, offset in self._image_rect:
+            poly = _clip_polygon(poly, normal, offset)
+            if len(poly) < 3:
+                return np.zeros((0, 2))
+        return poly
+
+    def coverage(self, pose) -> float:
+        """Fraction of the image area that shows the wall at pose, 0..1."""
+        poly = self.visible_polygon(pose)
+        if len(poly) < 3:
+            return 0.0
+        x, y = poly[:, 0], poly[:, 1]
+        area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
+        return float(area / (self.size[0] * self.size[1]))
+
+    def render(self, pose) -> np.ndarray:
+        """The camera image at vehicle pose (x, y, psi): BGR uint8, shape (height, width, 3)."""
+        if not self.faces_texture(pose):
+            return self._blank.copy()
+        rot, c = self._camera(pose)
+        depth = (self.corners_w - c) @ rot[:, 2]
+        if np.all(depth <= _NEAR):
+            return self._blank.copy()
+        t = self.texture_homography(pose)
+        bg = (self.background,) * 3
+        img = cv2.warpPerspective(self.texture, t, self.size, flags=cv2.INTER_LINEAR,
+                                  borderMode=cv2.BORDER_CONSTANT, borderValue=bg)
+        if np.all(depth > _NEAR):
+            # The whole wall is in front: every pixel whose ray meets the rectangle sees it.
+            return img
+        poly = self.visible_polygon(pose)
+        mask = np.zeros((self.size[1], self.size[0]), np.uint8)
+        if len(poly) >= 3:
+            # 8 fractional bits keep the polygon's edges where the clip put them.
+            cv2.fillConvexPoly(mask, np.round(poly * 256).astype(np.int32), 255,
+                               lineType=cv2.LINE_8, shift=8)
+        img[mask == 0] = self.background
+        return img

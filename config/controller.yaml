@@ -1,0 +1,28 @@
+# controller_node parameters (ros2 run dhc_ros controller_node --ros-args --params-file config/controller.yaml)
+# Defaults are the paper's scenario (Section IV): wall x + y - 10 = 0 seen from the goal [2, 2, 0].
+# Sign convention: t is the goal camera's origin in the current camera frame, and the law uses the
+# corrected Eq. (8) (dt1/dt = +vy, dt3/dt = -vx), so Theorem 1's signs hold as printed: c1 < 0, c2 < 0.
+controller_node:
+  ros__parameters:
+    c1: -0.5                # translation gain (1/s), must be < 0
+    c2: -0.5                # rotation gain (1/s), must be < 0
+    # Plane normal in the GOAL camera optical frame (x right, y down, z forward), pointing from the
+    # camera toward the plane; n3 > 0 (the goal camera sees the plane). Need not be unit length.
+    n: [-0.7071067811865476, 0.0, 0.7071067811865476]
+    d: 4.242640687119285    # goal camera -> plane distance (m); 1.0 when unknown (law works up to scale)
+    alpha_mode: zero        # alpha_s in Eq. (10): zero (the paper's choice) or estimated (from H and n)
+    policy: auto            # auto (III/IV family, Theorem 1), fused (mean of usable), or I, II, III, IV
+    min_denominator: 0.05   # a solution whose Eq. (10) denominators fall below this (in |n|) is not used
+    vx_max: 0.5             # saturation, forward (m/s)
+    vy_max: 0.5             # saturation, lateral (m/s)
+    wz_max: 0.5             # saturation, yaw rate (rad/s)
+    keep_direction: false   # true: scale vx, vy together so the translation keeps its direction
+    goal_tolerance: 0.02    # image-space goal test: ||H - I||_F below this ...
+    goal_consecutive: 5     # ... for this many consecutive valid homographies
+    stop_at_goal: true      # publish zero while the goal counts as reached
+    timeout: 0.5            # s without a valid homography -> zero velocity
+    rate: 20.0              # Hz, watchdog (zero commands repeated at this rate while timed out)
+    max_condition: 10000.0  # drop homographies with a larger condition number
+    max_planar_residual: 0.2  # drop H whose middle row is farther than this from [0, 1, 0]
+    use_stamped_cmd_vel: false  # true: geometry_msgs/TwistStamped (as Nav2 in Jazzy)
+    cmd_frame_id: base_link     # frame_id of TwistStamped commands

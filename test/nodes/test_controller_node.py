@@ -1,0 +1,201 @@
+import math
+import sys
+import time
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.parameter import Parameter
+from std_msgs.msg import Bool, Float64MultiArray
+
+sys.path.insert(0, __file__.rsplit('/', 1)[0])
+from rclpy_harness import Harness  # noqa: E402
+
+from dhc_ros.conversions import homography_to_msg  # noqa: E402
+from dhc_ros.core.control import ControllerConfig, direct_command  # noqa: E402
+from dhc_ros.core.homography import euclidean_homography  # noqa: E402
+from dhc_ros.core.scenario import paper_scenario  # noqa: E402
+from dhc_ros.nodes.controller_node import ControllerNode  # noqa: E402
+
+SC = paper_scenario()
+H_START = euclidean_homography(SC.goal, (0.0, 1.0, 0.2), SC.plane)
+
+
+@pytest.fixture
+def rig(request):
+    overrides = getattr(request, 'param', [])
+    h = Harness()
+    ctrl = h.add(ControllerNode(context=h.context, parameter_overrides=overrides))
+    peer = h.node('peer')
+    stamped = ctrl.get_parameter('use_stamped_cmd_vel').value
+    got = {'cmd': [], 'goal': []}
+    peer.create_subscription(TwistStamped if stamped else Twist, 'cmd_vel',
+                             lambda m: got['cmd'].append((time.monotonic(), m)), 10)
+    peer.create_subscription(Bool, 'goal_reached', lambda m: got['goal'].append(m.data), 10)
+    pub = peer.create_publisher(Float64MultiArray, 'homography', 10)
+    # Wait for discovery both ways before the test starts talking.
+    assert h.spin_until(lambda: pub.get_subscription_count() > 0 and ctrl.count_subscribers('cmd_vel') > 0,
+                        5.0)
+    yield h, ctrl, pub, got
+    h.close()
+
+
+def twist_of(m):
+    t = m.twist if isinstance(m, TwistStamped) else m
+    return np.array([t.linear.x, t.linear.y, t.angular.z])
+
+
+def test_published_h_gives_the_expected_twist(rig):
+    h, ctrl, pub, got = rig
+    pub.publish(homography_to_msg(H_START))
+    expected = direct_command(H_START, ControllerConfig()).as_array()
+    assert h.spin_until(lambda: any(np.linalg.norm(twist_of(m)) > 0 for _, m in got['cmd']), 3.0)
+    moving = [twist_of(m) for _, m in got['cmd'] if np.linalg.norm(twist_of(m)) > 0]
+    np.testing.assert_allclose(moving[0], expected, atol=1e-12)
+    assert h.spin_until(lambda: got['goal'], 2.0)
+    assert got['goal'][-1] is False
+
+
+def test_identity_reports_goal_reached_and_stops(rig):
+    h, ctrl, pub, got = rig
+    for _ in range(6):
+        pub.publish(homography_to_msg(np.eye(3)))
+        h.spin_for(0.02)
+    assert h.spin_until(lambda: got['goal'] and got['goal'][-1], 2.0)
+    assert np.all(twist_of(got['cmd'][-1][1]) == 0.0)
+
+
+def test_watchdog_zero_within_timeout_plus_one_period_and_recovers(rig):
+    h, ctrl, pub, got = rig
+    timeout, period = 0.5, 1.0 / 20.0
+    end = time.monotonic() + 0.6
+    while time.monotonic() < end:  # a stream of valid input at ~30 Hz
+        pub.publish(homography_to_msg(H_START))
+        h.spin_for(0.033)
+    assert np.linalg.norm(twist_of(got['cmd'][-1][1])) > 0
+    stopped_input = time.monotonic()
+    assert h.spin_until(lambda: np.all(twist_of(got['cmd'][-1][1]) == 0), timeout + 1.0)
+    first_zero = next(t for t, m in got['cmd'] if t > stopped_input and np.all(twist_of(m) == 0))
+    # The zero came within timeout + one watchdog period (plus scheduling slack of this test).
+    assert first_zero - stopped_input <= timeout + period + 0.1
+    # It stays at zero while nothing valid arrives ...
+    n_before = len(got['cmd'])
+    h.spin_for(0.3)
+    assert len(got['cmd']) > n_before
+    assert all(np.all(twist_of(m) == 0) for _, m in got['cmd'][n_before:])
+    assert ctrl.counts['timeouts'] == 1
+    # ... and control resumes with valid input.
+    pub.publish(homography_to_msg(H_START))
+    assert h.spin_until(lambda: np.linalg.norm(twist_of(got['cmd'][-1][1])) > 0, 2.0)
+
+
+def bad_messages():
+    nan = np.eye(3)
+    nan[0, 1] = math.nan
+    inf = np.eye(3)
+    inf[2, 2] = math.inf
+    short = Float64MultiArray(data=[1.0] * 8)
+    singular = np.zeros((3, 3))
+    skew = np.eye(3)
+    skew[1] = [0.6, 1.0, 0.4]  # far from planar motion
+    return [homography_to_msg(nan), homography_to_msg(inf), short, homography_to_msg(singular),
+            homography_to_msg(skew), homography_to_msg(np.diag([1.0, 1.0, 1e-9]))]
+
+
+def test_bad_input_never_reaches_the_wheels(rig):
+    h, ctrl, pub, got = rig
+    for msg in bad_messages() * 3:
+        pub.publish(msg)
+        h.spin_for(0.01)  # keep within the depth-10 queue
+    assert h.spin_until(lambda: ctrl.counts['received'] == 18, 3.0)
+    h.spin_for(0.6)  # let the watchdog fire too
+    assert ctrl.counts['dropped'] == 18 and ctrl.counts['accepted'] == 0
+    assert got['cmd'], 'the watchdog publishes zero while input is bad'
+    assert all(np.all(twist_of(m) == 0) and np.all(np.isfinite(twist_of(m))) for _, m in got['cmd'])
+    # Still serving afterwards.
+    pub.publish(homography_to_msg(H_START))
+    assert h.spin_until(lambda: np.linalg.norm(twist_of(got['cmd'][-1][1])) > 0, 2.0)
+
+
+@pytest.mark.parametrize('rig', [[Parameter('use_stamped_cmd_vel', value=True),
+                                  Parameter('cmd_frame_id', value='base_footprint')]], indirect=True)
+def test_twist_stamped_mode(rig):
+    h, ctrl, pub, got = rig
+    pub.publish(homography_to_msg(H_START))
+    assert h.spin_until(lambda: any(np.linalg.norm(twist_of(m)) > 0 for _, m in got['cmd']), 3.0)
+    msg = next(m for _, m in got['cmd'] if np.linalg.norm(twist_of(m)) > 0)
+    assert isinstance(msg, TwistStamped)
+    assert msg.header.frame_id == 'base_footprint'
+    assert msg.header.stamp.sec > 0
+
+
+@pytest.mark.parametrize('name, value, word', [
+    ('c1', 0.3, 'c1'),
+    ('c2', 0.0, 'c2'),
+    ('d', 0.0, 'd must be > 0'),
+    ('n', [0.0, 0.0, 0.0], 'zero vector'),
+    ('n', [0.5, 0.0, -0.5], r'n\[2\]'),
+    ('n', [0.0, 1.0], '3 elements'),
+    ('policy', 'V', 'policy'),
+    ('timeout', 0.0, 'timeout'),
+])
+def test_bad_parameter_update_is_refused_with_its_reason(rig, name, value, word):
+    h, ctrl, pub, got = rig
+    before = ctrl.get_parameter(name).value
+    result = ctrl.set_parameters([Parameter(name, value=value)])[0]
+    assert not result.successful
+    assert word.replace('\\', '') in result.reason or __import__('re').search(word, result.reason)
+    assert list(ctrl.get_parameter(name).value) == list(before) if name == 'n' else \
+        ctrl.get_parameter(name).value == before
+
+
+def test_good_parameter_update_takes_effect(rig):
+    h, ctrl, pub, got = rig
+    assert ctrl.set_parameters([Parameter('c1', value=-0.25)])[0].successful
+    pub.publish(homography_to_msg(H_START))
+    expected = direct_command(H_START, ControllerConfig(c1=-0.25)).as_array()
+    assert h.spin_until(lambda: any(np.linalg.norm(twist_of(m)) > 0 for _, m in got['cmd']), 3.0)
+    moving = [twist_of(m) for _, m in got['cmd'] if np.linalg.norm(twist_of(m)) > 0]
+    np.testing.assert_allclose(moving[-1], expected, atol=1e-12)
+
+
+def test_bad_parameter_at_start_is_refused():
+    h = Harness()
+    try:
+        with pytest.raises(ValueError, match='c2'):
+            ControllerNode(context=h.context, parameter_overrides=[Parameter('c2', value=-0.0)])
+    finally:
+        h.close()
+
+
+def test_any_non_finite_h_makes_the_node_publish_only_zero():
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+
+    h = Harness()
+    try:
+        ctrl = h.add(ControllerNode(context=h.context))
+        peer = h.node('peer')
+        cmds = []
+        peer.create_subscription(Twist, 'cmd_vel', lambda m: cmds.append(twist_of(m)), 10)
+        pub = peer.create_publisher(Float64MultiArray, 'homography', 10)
+        assert h.spin_until(lambda: pub.get_subscription_count() > 0, 5.0)
+        finite = st.floats(-1e6, 1e6)
+        bad = st.sampled_from([math.nan, math.inf, -math.inf])
+
+        @settings(max_examples=40, deadline=None, derandomize=True)
+        @given(vals=st.lists(finite, min_size=9, max_size=9), where=st.sets(st.integers(0, 8), min_size=1),
+               fill=bad)
+        def publish_one(vals, where, fill):
+            for i in where:
+                vals[i] = fill
+            before = ctrl.counts['received']
+            pub.publish(homography_to_msg(np.array(vals).reshape(3, 3)))
+            assert h.spin_until(lambda: ctrl.counts['received'] > before, 2.0)
+
+        publish_one()
+        h.spin_for(0.6)
+        assert ctrl.counts['accepted'] == 0 and ctrl.counts['dropped'] == ctrl.counts['received'] >= 40
+        assert cmds and all(np.all(c == 0.0) for c in cmds)
+    finally:
+        h.close()

@@ -22,7 +22,6 @@ setup(
     maintainer_email='maintainers@dhc-ros.dev',
     description='Direct homography control for holonomic vehicles (ROS 2 Jazzy).',
     license='Apache-2.0',
-    tests_require=['pytest'],
     entry_points={
         'console_scripts': [
             'controller_node = dhc_ros.nodes.controller_node:main',

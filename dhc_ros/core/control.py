@@ -27,8 +27,10 @@ III/IV denominator is near zero.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -85,6 +87,11 @@ class ControllerConfig:
     min_denominator: float = 0.05
 
     def __post_init__(self):
+        # A hashable tuple of floats: the cached solution selection keys on it.
+        try:
+            object.__setattr__(self, 'n', tuple(float(v) for v in self.n))
+        except (TypeError, ValueError):
+            raise ValueError(f'n must be three finite numbers, got {self.n!r}') from None
         problem = self.problem()
         if problem:
             raise ValueError(problem)
@@ -134,6 +141,33 @@ def _denominators(n, alpha_s: float) -> dict[str, tuple[float, float]]:
     return {'I': (den_a, n3), 'II': (den_a, n1), 'III': (den_b, n1), 'IV': (den_b, n3)}
 
 
+def _solve(name: str, d11: float, d13: float, d31: float, d33: float, n1: float, n3: float,
+           d: float, ca: float, sa: float) -> tuple[float, float, float] | None:
+    """One solution of Eq. (10) as (dt1/dt, dt3/dt, dalpha/dt); None on a zero denominator."""
+    if name in ('I', 'II'):
+        den_a = n1 * ca + n3 * sa
+        if den_a == 0.0:
+            return None
+        w = (n1 * d13 - n3 * d11) / den_a  # dalpha from h11, h13
+        t1 = d * (d11 * ca + d13 * sa) / den_a  # dt1 from h11, h13
+        if name == 'I':
+            return None if n3 == 0.0 else (t1, d * (d33 + sa * w) / n3, w)  # dt3 from h33
+        return None if n1 == 0.0 else (t1, d * (d31 + ca * w) / n1, w)  # dt3 from h31
+    den_b = n3 * ca - n1 * sa
+    if den_b == 0.0:
+        return None
+    w = (n1 * d33 - n3 * d31) / den_b  # dalpha from h31, h33
+    t3 = d * (d33 * ca - d31 * sa) / den_b  # dt3 from h31, h33
+    if name == 'III':
+        return None if n1 == 0.0 else (d * (d11 + sa * w) / n1, t3, w)  # dt1 from h11
+    return None if n3 == 0.0 else (d * (d13 - ca * w) / n3, t3, w)  # dt1 from h13
+
+
+def _delta(h) -> tuple[float, float, float, float]:
+    # Plain floats: faster than numpy scalars here, and inf/nan propagate without warnings.
+    return float(h[0, 0]) - 1.0, float(h[0, 2]), float(h[2, 0]), float(h[2, 2]) - 1.0
+
+
 def solutions(h, n, d: float, alpha_s: float) -> dict[str, tuple[float, float, float] | None]:
     """The four analytic inverses of the reduced Jacobian, Eq. (10) I-IV.
 
@@ -150,29 +184,9 @@ def solutions(h, n, d: float, alpha_s: float) -> dict[str, tuple[float, float, f
     Returns:
         Solution name -> (dt1, dt3, dalpha), or None where a denominator is exactly zero.
     """
-    n1, n3 = float(n[0]), float(n[2])
-    # Plain floats: faster than numpy scalars here, and inf/nan propagate without warnings.
-    d11, d13 = float(h[0, 0]) - 1.0, float(h[0, 2])
-    d31, d33 = float(h[2, 0]), float(h[2, 2]) - 1.0
+    dh = _delta(h)
     ca, sa = math.cos(alpha_s), math.sin(alpha_s)
-    den_a = n1 * ca + n3 * sa
-    den_b = n3 * ca - n1 * sa
-    out: dict[str, tuple[float, float, float] | None] = dict.fromkeys(SOLUTIONS)
-    if den_a != 0.0:
-        w_a = (n1 * d13 - n3 * d11) / den_a  # I, II: dalpha from h11, h13
-        t1_a = d * (d11 * ca + d13 * sa) / den_a  # I, II: dt1 from h11, h13
-        if n3 != 0.0:
-            out['I'] = (t1_a, d * (d33 + sa * w_a) / n3, w_a)  # dt3 from h33
-        if n1 != 0.0:
-            out['II'] = (t1_a, d * (d31 + ca * w_a) / n1, w_a)  # dt3 from h31
-    if den_b != 0.0:
-        w_b = (n1 * d33 - n3 * d31) / den_b  # III, IV: dalpha from h31, h33
-        t3_b = d * (d33 * ca - d31 * sa) / den_b  # III, IV: dt3 from h31, h33
-        if n1 != 0.0:
-            out['III'] = (d * (d11 + sa * w_b) / n1, t3_b, w_b)  # dt1 from h11
-        if n3 != 0.0:
-            out['IV'] = (d * (d13 - ca * w_b) / n3, t3_b, w_b)  # dt1 from h13
-    return out
+    return {s: _solve(s, *dh, float(n[0]), float(n[2]), d, ca, sa) for s in SOLUTIONS}
 
 
 def select_solution(n, alpha_s: float, policy: str, min_denominator: float) -> tuple[str, ...]:
@@ -180,8 +194,15 @@ def select_solution(n, alpha_s: float, policy: str, min_denominator: float) -> t
 
     'auto' prefers the III/IV family (covered by Theorem 1, see the module docstring), then
     I/II; within a family the one dividing by the larger of |n1|, |n3|. 'fused' returns every
-    usable solution. A named solution is returned only while it is usable.
+    usable solution. A named solution is returned only while it is usable. Cached: with
+    alpha_s = 0 the choice is the same at every update.
     """
+    return _select(tuple(float(v) for v in n), float(alpha_s), policy, float(min_denominator))
+
+
+@functools.lru_cache(maxsize=512)
+def _select(n: tuple[float, float, float], alpha_s: float, policy: str,
+            min_denominator: float) -> tuple[str, ...]:
     dens = _denominators(n, alpha_s)
     floor = min_denominator * math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
     usable = [s for s in SOLUTIONS if min(abs(dens[s][0]), abs(dens[s][1])) >= floor]
@@ -215,9 +236,8 @@ def saturate_fast(vx: float, vy: float, wz: float, limits: Limits,
     return vx, vy, wz
 
 
-@dataclass(frozen=True)
-class Command:
-    """A saturated body twist and how it was made."""
+class Command(NamedTuple):
+    """A saturated body twist and how it was made (a tuple: cheap on the hot path)."""
 
     vx: float
     vy: float
@@ -246,25 +266,32 @@ def direct_command(h, cfg: ControllerConfig, alpha_s: float | None = None) -> Co
         finite, so nothing unsafe leaves this function.
     """
     if alpha_s is None:
-        alpha_s = alpha_for_law(h, cfg)
-    names = select_solution(cfg.n, alpha_s, cfg.policy, cfg.min_denominator)
+        alpha_s = 0.0 if cfg.alpha_mode == 'zero' else alpha_estimate(h, cfg.n)
+    n = cfg.n
+    names = _select(n, float(alpha_s), cfg.policy, cfg.min_denominator)
     if not names:
         return ZERO
-    sols = solutions(h, cfg.n, cfg.d, alpha_s)
-    picked = [sols[s] for s in names if sols[s] is not None]
-    if not picked:
-        return ZERO
-    k = len(picked)
-    t1 = sum(p[0] for p in picked) / k
-    t3 = sum(p[1] for p in picked) / k
-    w = sum(p[2] for p in picked) / k
+    dh = _delta(h)
+    ca, sa = math.cos(alpha_s), math.sin(alpha_s)
+    if len(names) == 1:
+        sol = _solve(names[0], *dh, n[0], n[2], cfg.d, ca, sa)
+        if sol is None:
+            return ZERO
+        t1, t3, w = sol
+    else:
+        picked = [p for p in (_solve(s, *dh, n[0], n[2], cfg.d, ca, sa) for s in names) if p is not None]
+        if not picked:
+            return ZERO
+        k = len(picked)
+        t1 = sum(p[0] for p in picked) / k
+        t3 = sum(p[1] for p in picked) / k
+        w = sum(p[2] for p in picked) / k
     # Corrected Eq. (8): vx = -dt3/dt, vy = dt1/dt, wz = dalpha/dt; C = diag(c1, c1, c2).
     raw = (-cfg.c1 * t3, cfg.c1 * t1, cfg.c2 * w)
-    if not all(math.isfinite(v) for v in raw):
+    if not (math.isfinite(raw[0]) and math.isfinite(raw[1]) and math.isfinite(raw[2])):
         return ZERO
-    vx, vy, wz = saturate_fast(*raw, cfg.limits, cfg.keep_direction)
-    saturated = (vx, vy, wz) != raw
-    return Command(vx, vy, wz, '+'.join(names), saturated)
+    vx, vy, wz = saturate_fast(raw[0], raw[1], raw[2], cfg.limits, cfg.keep_direction)
+    return Command(vx, vy, wz, '+'.join(names), (vx, vy, wz) != raw)
 
 
 def homography_error(h) -> float:

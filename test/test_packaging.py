@@ -1,0 +1,105 @@
+"""The package builds with colcon and installs what `ros2 run dhc_ros ...` looks up."""
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+VENV_BIN = Path(sys.executable).parent
+EXECUTABLES = ['controller_node', 'sim_node', 'tracker_node']
+
+
+@pytest.fixture(scope='module')
+def install_space(tmp_path_factory):
+    ws = tmp_path_factory.mktemp('ws')
+    # Exactly the files git tracks, as a user's clone would have them.
+    files = subprocess.run(['git', 'ls-files'], cwd=ROOT, check=True, capture_output=True, text=True)
+    for rel in files.stdout.split():
+        if not (ROOT / rel).exists():
+            continue  # deleted in the work tree, not yet committed
+        dst = ws / 'src' / 'dhc_ros' / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / rel, dst)
+    colcon = VENV_BIN / 'colcon'
+    proc = subprocess.run([str(colcon), 'build', '--base-paths', 'src', '--build-base', 'build',
+                           '--install-base', 'install'], cwd=ws, capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return ws / 'install'
+
+
+def ros_env(install: Path) -> dict:
+    env = dict(os.environ)
+    env['AMENT_PREFIX_PATH'] = str(install / 'dhc_ros')
+    site = next((install / 'dhc_ros' / 'lib').glob('python3*/site-packages'))
+    env['PYTHONPATH'] = os.pathsep.join([str(site), env.get('PYTHONPATH', '')])
+    return env
+
+
+def test_ament_index_finds_the_executables(install_space):
+    code = ('from ament_index_python.packages import get_package_prefix, get_package_share_directory;'
+            'print(get_package_prefix("dhc_ros")); print(get_package_share_directory("dhc_ros"))')
+    out = subprocess.run([sys.executable, '-c', code], env=ros_env(install_space), check=True,
+                         capture_output=True, text=True).stdout.split()
+    prefix, share = Path(out[0]), Path(out[1])
+    assert prefix == install_space / 'dhc_ros'
+    assert (share / 'package.xml').is_file()
+    assert (share / 'config' / 'controller.yaml').is_file()
+    for exe in EXECUTABLES:
+        path = prefix / 'lib' / 'dhc_ros' / exe  # what `ros2 run dhc_ros EXE` executes
+        if exe != 'controller_node' and not path.exists():
+            continue  # arrives with its issue
+        assert path.is_file() and os.access(path, os.X_OK), path
+
+
+def test_installed_controller_node_starts_with_its_params_file(install_space):
+    prefix = install_space / 'dhc_ros'
+    exe = prefix / 'lib' / 'dhc_ros' / 'controller_node'
+    params = prefix / 'share' / 'dhc_ros' / 'config' / 'controller.yaml'
+    proc = subprocess.Popen([str(exe), '--ros-args', '--params-file', str(params)],
+                            env=ros_env(install_space), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 20.0
+        lines = []
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if 'ready:' in line:
+                break
+        assert any('ready:' in ln for ln in lines), ''.join(lines)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_bad_parameter_at_start_exits_non_zero_naming_it(install_space):
+    exe = install_space / 'dhc_ros' / 'lib' / 'dhc_ros' / 'controller_node'
+    proc = subprocess.run([str(exe), '--ros-args', '-p', 'd:=-1.0'], env=ros_env(install_space),
+                          capture_output=True, text=True, timeout=20)
+    assert proc.returncode != 0
+    assert 'd' in proc.stderr and 'invalid parameter' in proc.stderr
+
+
+def test_venv_has_the_executables_on_path():
+    for exe in ['controller_node', 'dhc']:
+        assert (VENV_BIN / exe).exists(), exe
+
+
+def test_dhc_help_describes_every_subcommand():
+    from dhc_ros.cli import COMMANDS
+    out = subprocess.run([str(VENV_BIN / 'dhc'), '--help'], capture_output=True, text=True, check=True).stdout
+    for name in COMMANDS:
+        assert name in out
+        sub = subprocess.run([str(VENV_BIN / 'dhc'), name, '--help'], capture_output=True, text=True)
+        assert sub.returncode == 0 and 'usage: dhc ' + name in sub.stdout

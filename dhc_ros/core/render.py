@@ -45,8 +45,9 @@ PHOTOS = {
     'gravel': ('gravel', None),
 }
 # Textured over most of its area and not repetitive, so features are found and matched
-# across the whole wall (NASA photograph, public domain).
-DEFAULT_TEXTURE = 'astronaut'
+# across the whole wall: it gave the most and best-spread ORB inliers between the goal and
+# start views of the paper's scenario among the shipped photos (Middlebury 2014 stereo set).
+DEFAULT_TEXTURE = 'motorcycle_left'
 
 # Wall points closer than this to the camera plane (metres) are not drawn: their projection
 # is unbounded and they cover at most a few pixels.
@@ -163,6 +164,7 @@ class PlaneRenderer:
         half_w, half_h = width / 2, height / 2
         self.corners_w = np.array([centre + sx * half_w * e_u + sy * half_h * e_v
                                    for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
+        self._work = np.empty_like(self.texture)
         self._blank = np.full((self.size[1], self.size[0], 3), self.background, np.uint8)
         w, h = self.size
         self._image_rect = [(np.array([1.0, 0.0]), -0.5), (np.array([-1.0, 0.0]), -(w - 0.5)),
@@ -219,6 +221,10 @@ class PlaneRenderer:
         area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
         return float(area / (self.size[0] * self.size[1]))
 
+    def blank(self) -> np.ndarray:
+        """An image of background only, BGR uint8, shape (height, width, 3)."""
+        return self._blank.copy()
+
     def render(self, pose) -> np.ndarray:
         """The camera image at vehicle pose (x, y, psi): BGR uint8, shape (height, width, 3)."""
         if not self.faces_texture(pose):
@@ -228,17 +234,20 @@ class PlaneRenderer:
         if np.all(depth <= _NEAR):
             return self._blank.copy()
         t = self.texture_homography(pose)
+        tex = self.texture
+        if not np.all(depth > _NEAR):
+            # The warp maps every pixel to where its line (not ray) meets the plane, so texture
+            # behind the camera would show up mirrored. Depth is affine in texture pixels
+            # (row 3 of T), so blank the texture's behind part, a convex polygon, instead.
+            th, tw = tex.shape[:2]
+            rect = np.array([[-1.0, -1.0], [tw, -1.0], [tw, th], [-1.0, th]])
+            behind = _clip_polygon(rect, -t[2, :2], t[2, 2] - _NEAR)
+            np.copyto(self._work, tex)
+            tex = self._work
+            if len(behind) >= 3:
+                # 8 fractional bits keep the polygon's edges where the clip put them.
+                cv2.fillConvexPoly(tex, np.round(behind * 256).astype(np.int32), (self.background,) * 3,
+                                   lineType=cv2.LINE_8, shift=8)
         bg = (self.background,) * 3
-        img = cv2.warpPerspective(self.texture, t, self.size, flags=cv2.INTER_LINEAR,
-                                  borderMode=cv2.BORDER_CONSTANT, borderValue=bg)
-        if np.all(depth > _NEAR):
-            # The whole wall is in front: every pixel whose ray meets the rectangle sees it.
-            return img
-        poly = self.visible_polygon(pose)
-        mask = np.zeros((self.size[1], self.size[0]), np.uint8)
-        if len(poly) >= 3:
-            # 8 fractional bits keep the polygon's edges where the clip put them.
-            cv2.fillConvexPoly(mask, np.round(poly * 256).astype(np.int32), 255,
-                               lineType=cv2.LINE_8, shift=8)
-        img[mask == 0] = self.background
-        return img
+        return cv2.warpPerspective(tex, t, self.size, flags=cv2.INTER_LINEAR,
+                                   borderMode=cv2.BORDER_CONSTANT, borderValue=bg)

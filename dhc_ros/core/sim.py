@@ -1,0 +1,234 @@
+"""The simulator without ROS: holonomic vehicle, command handling and the rendered camera.
+
+Time is always passed in (seconds, any epoch, e.g. ROS time), never read from a clock, so a
+test drives the simulator deterministically. Physics runs in fixed steps of 1/physics_rate:
+`advance(now)` integrates every whole step up to `now`, each with the command that was in
+force at the start of that step. A command is in force from the step after its arrival until
+it is `cmd_timeout` old; after that the vehicle stands still. A command with NaN or Inf is
+dropped and counted, so the previous command keeps running into its own timeout, exactly as
+if the bad message had never come.
+
+The camera (`capture`) renders the pose at the capture time, optionally adds Gaussian pixel
+noise and drops frames with a probability, both drawn from one seeded generator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+
+from dhc_ros.core.render import PlaneRenderer
+from dhc_ros.core.scenario import Scenario
+from dhc_ros.core.vehicle import Limits, integrate_twist, saturate
+
+__all__ = ['Frame', 'SimConfig', 'Simulator']
+
+# Noise is drawn once into a pool this many frames long and each frame reads a window at a
+# random offset: per frame it costs one saturating add instead of ~10 ms of normal draws.
+_NOISE_POOL_FRAMES = 4
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Run-time settings of the simulator.
+
+    Attributes:
+        physics_rate: physics steps per second (Hz), independent of the camera rate.
+        cmd_timeout: a command older than this (s) stops the vehicle.
+        limits: actuator saturation of vx, vy and the yaw rate.
+        noise_std: standard deviation of additive Gaussian pixel noise, grey levels (0: off).
+        drop_probability: probability that a captured frame is lost (0: off).
+        occlude_target: render the background only, as if the target were covered.
+        max_catch_up: longest gap (s) that advance() integrates; a longer gap (a stalled
+            process, a clock jump) restarts the physics clock instead of replaying it.
+        seed: seed of the noise and frame-drop generator.
+    """
+
+    physics_rate: float = 100.0
+    cmd_timeout: float = 0.5
+    limits: Limits = field(default_factory=Limits)
+    noise_std: float = 0.0
+    drop_probability: float = 0.0
+    occlude_target: bool = False
+    max_catch_up: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self):
+        checks = {
+            'physics_rate': math.isfinite(self.physics_rate) and self.physics_rate > 0,
+            'cmd_timeout': math.isfinite(self.cmd_timeout) and self.cmd_timeout > 0,
+            'noise_std': math.isfinite(self.noise_std) and 0 <= self.noise_std <= 255,
+            'drop_probability': 0 <= self.drop_probability <= 1,
+            'max_catch_up': math.isfinite(self.max_catch_up) and self.max_catch_up > 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f'{name} out of range: {getattr(self, name)}')
+        if not isinstance(self.limits, Limits):
+            raise ValueError(f'limits must be a Limits, got {type(self.limits).__name__}')
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One captured camera frame.
+
+    Attributes:
+        image: uint8, (H, W, 3) BGR or (H, W) grey.
+        pose: the vehicle pose (x, y, psi) it shows, shape (3,).
+        stamp: capture time (s).
+    """
+
+    image: np.ndarray
+    pose: np.ndarray
+    stamp: float
+
+
+class Simulator:
+    """Holonomic vehicle with a camera looking at the scenario's textured wall.
+
+    Args:
+        scenario: start, goal, wall and camera.
+        texture: BGR uint8 texture of the wall, shape (H, W, 3).
+        config: run-time settings (changeable later with configure()).
+        background: grey level of everything that is not the wall.
+    """
+
+    def __init__(self, scenario: Scenario, texture: np.ndarray, config: SimConfig | None = None,
+                 background: int = 0):
+        self.scenario = scenario
+        self.renderer = PlaneRenderer(scenario, texture, background)
+        self.config = config or SimConfig()
+        self._rng = np.random.default_rng(self.config.seed)
+        self._noise_pool: np.ndarray | None = None
+        self._noise_pool_std = 0.0
+        self.rejected_commands = 0
+        self.dropped_frames = 0
+        self.skipped_gaps = 0
+        self.reset(scenario.start)
+
+    # --- configuration and state ----------------------------------------------------------
+    def configure(self, config: SimConfig) -> None:
+        """Replace the run-time settings, keeping the vehicle state and the command.
+
+        A new physics rate takes effect from the current physics time; a new seed restarts
+        the random generator.
+        """
+        if config.seed != self.config.seed:
+            self._rng = np.random.default_rng(config.seed)
+            self._noise_pool = None
+        if self._t0 is not None and config.physics_rate != self.config.physics_rate:
+            self._t0, self._steps = self.time, 0
+        self.config = config
+
+    @property
+    def dt(self) -> float:
+        """Physics step (s)."""
+        return 1.0 / self.config.physics_rate
+
+    @property
+    def time(self) -> float | None:
+        """Physics time (s): the end of the last integrated step, None before the first call."""
+        return None if self._t0 is None else self._t0 + self._steps * self.dt
+
+    def reset(self, start=None, now: float | None = None) -> None:
+        """Put the vehicle at `start` (default: the scenario's start) at rest, no command."""
+        pose = np.asarray(self.scenario.start if start is None else start, dtype=float)
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f'a start pose is a finite (x, y, psi), got {start!r}')
+        self.pose = pose.copy()
+        self._cmd: np.ndarray | None = None
+        self._cmd_time = -math.inf
+        self._t0 = None if now is None else float(now)
+        self._steps = 0
+
+    # --- commands and physics -------------------------------------------------------------
+    def command(self, twist, now: float) -> bool:
+        """Receive a body-frame command (vx, vy, wz) at time `now`; False if rejected.
+
+        Non-finite commands are rejected and counted (`rejected_commands`). The physics is
+        first advanced to `now`, so the command acts from the step in progress at `now` on.
+        """
+        u = np.asarray(twist, dtype=float)
+        if u.shape != (3,):
+            raise ValueError(f'a command is (vx, vy, wz), got shape {u.shape}')
+        self.advance(now)
+        if not np.all(np.isfinite(u)):
+            self.rejected_commands += 1
+            return False
+        self._cmd, self._cmd_time = u.copy(), float(now)
+        return True
+
+    def twist_at(self, t: float) -> np.ndarray:
+        """The saturated twist (vx, vy, wz) in force at time t (zeros after the timeout)."""
+        if self._cmd is None or t - self._cmd_time > self.config.cmd_timeout:
+            return np.zeros(3)
+        return saturate(self._cmd, self.config.limits)
+
+    @property
+    def twist(self) -> np.ndarray:
+        """The twist applied in the current physics step, shape (3,)."""
+        t = self.time
+        return np.zeros(3) if t is None else self.twist_at(t)
+
+    def advance(self, now: float) -> int:
+        """Integrate all whole physics steps up to `now`; returns how many were taken."""
+        now = float(now)
+        if not math.isfinite(now):
+            raise ValueError(f'time must be finite, got {now}')
+        if self._t0 is None:
+            self._t0, self._steps = now, 0
+            return 0
+        dt = self.dt
+        gap = now - self.time
+        if gap < -dt or gap > self.config.max_catch_up:
+            # The clock jumped (or the process stalled): do not replay or rewind it.
+            self.skipped_gaps += 1
+            self._t0, self._steps = now, 0
+            return 0
+        # The 1e-9 absorbs rounding when the caller's timer fires exactly on a step.
+        n = max(0, int(math.floor(gap / dt + 1e-9)))
+        for _ in range(n):
+            t = self.time
+            self.pose = integrate_twist(self.pose, self.twist_at(t), dt)
+            self._steps += 1
+        return n
+
+    # --- camera ---------------------------------------------------------------------------
+    def render(self, pose=None, mono: bool = False) -> np.ndarray:
+        """Noise-free image at pose (default: the current pose), BGR or grey if mono."""
+        img = self.renderer.render(self.pose if pose is None else pose)
+        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if mono else img
+
+    def goal_image(self, mono: bool = False) -> np.ndarray:
+        """The noise-free view from the goal pose: the controller's reference image."""
+        return self.render(self.scenario.goal, mono)
+
+    def capture(self, now: float, mono: bool = False) -> Frame | None:
+        """Advance to `now` and take a frame; None if the frame is dropped."""
+        self.advance(now)
+        cfg = self.config
+        if cfg.drop_probability > 0 and self._rng.random() < cfg.drop_probability:
+            self.dropped_frames += 1
+            return None
+        if cfg.occlude_target:
+            img = self.renderer.blank()
+            img = np.ascontiguousarray(img[..., 0]) if mono else img
+        else:
+            img = self.render(mono=mono)
+        if cfg.noise_std > 0:
+            img = self._add_noise(img, cfg.noise_std)
+        return Frame(img, self.pose.copy(), float(now))
+
+    def _add_noise(self, img: np.ndarray, std: float) -> np.ndarray:
+        if self._noise_pool is None or self._noise_pool_std != std:
+            w, h = self.renderer.size
+            z = self._rng.standard_normal(_NOISE_POOL_FRAMES * w * h * 3, dtype=np.float32)
+            # Rounded once: round(img + n) = img + round(n) for integer pixels.
+            self._noise_pool = np.rint(std * z).astype(np.int16)
+            self._noise_pool_std = std
+        off = int(self._rng.integers(0, self._noise_pool.size - img.size + 1))
+        noise = self._noise_pool[off:off + img.size].reshape(img.shape)
+        return cv2.add(img, noise, dtype=cv2.CV_8U)

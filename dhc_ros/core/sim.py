@@ -196,6 +196,16 @@ class Simulator:
             self._steps += 1
         return n
 
+    def pose_at(self, now: float) -> np.ndarray:
+        """Pose at time `now` within the current step (exact: the step's twist is constant).
+
+        Call advance(now) first; the physics state itself is not changed.
+        """
+        t = self.time
+        if t is None or now <= t:
+            return self.pose.copy()
+        return integrate_twist(self.pose, self.twist_at(t), min(float(now) - t, self.dt))
+
     # --- camera ---------------------------------------------------------------------------
     def render(self, pose=None, mono: bool = False) -> np.ndarray:
         """Noise-free image at pose (default: the current pose), BGR or grey if mono."""
@@ -207,8 +217,9 @@ class Simulator:
         return self.render(self.scenario.goal, mono)
 
     def capture(self, now: float, mono: bool = False) -> Frame | None:
-        """Advance to `now` and take a frame; None if the frame is dropped."""
+        """Advance to `now` and take a frame of the pose at `now`; None if the frame is dropped."""
         self.advance(now)
+        pose = self.pose_at(now)
         cfg = self.config
         if cfg.drop_probability > 0 and self._rng.random() < cfg.drop_probability:
             self.dropped_frames += 1
@@ -217,10 +228,10 @@ class Simulator:
             img = self.renderer.blank()
             img = np.ascontiguousarray(img[..., 0]) if mono else img
         else:
-            img = self.render(mono=mono)
+            img = self.render(pose, mono=mono)
         if cfg.noise_std > 0:
             img = self._add_noise(img, cfg.noise_std)
-        return Frame(img, self.pose.copy(), float(now))
+        return Frame(img, pose, float(now))
 
     def _add_noise(self, img: np.ndarray, std: float) -> np.ndarray:
         if self._noise_pool is None or self._noise_pool_std != std:

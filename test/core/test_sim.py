@@ -126,11 +126,11 @@ def test_capture_renders_the_pose_at_capture_time():
     sim = make()
     sim.advance(0.0)
     sim.command((0.5, 0.0, 0.2), 0.0)
-    frame = sim.capture(0.25)
-    np.testing.assert_allclose(frame.pose, integrate_twist(SC.start, (0.5, 0.0, 0.2), 0.25), atol=1e-9)
-    assert frame.stamp == 0.25
+    frame = sim.capture(0.255)  # between two physics steps
+    np.testing.assert_allclose(frame.pose, integrate_twist(SC.start, (0.5, 0.0, 0.2), 0.255), atol=1e-9)
+    assert frame.stamp == 0.255 and sim.time == pytest.approx(0.25)
     np.testing.assert_array_equal(frame.image, sim.renderer.render(frame.pose))
-    mono = sim.capture(0.25, mono=True)
+    mono = sim.capture(0.255, mono=True)
     assert mono.image.shape == (480, 640) and mono.image.dtype == np.uint8
     np.testing.assert_array_equal(sim.goal_image(), sim.renderer.render(SC.goal))
 

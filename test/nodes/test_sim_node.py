@@ -1,0 +1,192 @@
+import math
+import sys
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from nav_msgs.msg import Odometry
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+from std_srvs.srv import Trigger
+
+sys.path.insert(0, __file__.rsplit('/', 1)[0])
+from rclpy_harness import Harness  # noqa: E402
+
+from dhc_ros.conversions import msg_to_gray  # noqa: E402
+from dhc_ros.core.scenario import CAMERAS, paper_scenario  # noqa: E402
+from dhc_ros.nodes.sim_node import LATCHED, SimNode  # noqa: E402
+
+SC = paper_scenario()
+
+
+@pytest.fixture
+def rig(request):
+    overrides = getattr(request, 'param', [])
+    h = Harness()
+    sim = h.add(SimNode(context=h.context, parameter_overrides=overrides))
+    peer = h.node('peer')
+    stamped = sim.get_parameter('use_stamped_cmd_vel').value
+    got = {'odom': [], 'image': [], 'info': [], 'goal': [], 'goal_pose': []}
+    peer.create_subscription(Odometry, 'odom', got['odom'].append, 10)
+    peer.create_subscription(Image, 'camera/image_raw', got['image'].append, qos_profile_sensor_data)
+    peer.create_subscription(CameraInfo, 'camera/camera_info', got['info'].append, qos_profile_sensor_data)
+    peer.create_subscription(Image, 'camera/goal_image', got['goal'].append, LATCHED)
+    peer.create_subscription(PoseStamped, 'goal_pose', got['goal_pose'].append, LATCHED)
+    pub = peer.create_publisher(TwistStamped if stamped else Twist, 'cmd_vel', 10)
+    assert h.spin_until(lambda: pub.get_subscription_count() > 0 and got['odom'] and got['image'], 5.0)
+    yield h, sim, peer, pub, got
+    h.close()
+
+
+def pose_of(m: Odometry):
+    q = m.pose.pose.orientation
+    return np.array([m.pose.pose.position.x, m.pose.pose.position.y, 2 * math.atan2(q.z, q.w)])
+
+
+def stamp_s(header):
+    return header.stamp.sec + header.stamp.nanosec * 1e-9
+
+
+def drive(h, pub, twist, seconds, stamped=False):
+    """Publish the command at 20 Hz for `seconds` while spinning."""
+    msg = Twist()
+    msg.linear.x, msg.linear.y, msg.angular.z = twist
+    if stamped:
+        msg = TwistStamped(twist=msg)
+    n = int(round(seconds * 20))
+    for _ in range(n):
+        pub.publish(msg)
+        h.spin_for(0.05)
+
+
+def test_twist_moves_odometry_then_timeout_stops_it(rig):
+    h, sim, _, pub, got = rig
+    start = pose_of(got['odom'][-1])
+    np.testing.assert_allclose(start, SC.start, atol=1e-9)
+    got['odom'].clear()
+    drive(h, pub, (0.4, 0.0, 0.0), 1.0)
+    moving = [m for m in got['odom'] if m.twist.twist.linear.x > 0]
+    assert len(moving) > 20
+    a, b = moving[2], moving[-2]
+    dp = pose_of(b) - pose_of(a)
+    dt = stamp_s(b.header) - stamp_s(a.header)
+    # Straight along the heading pi/4 at exactly the commanded speed (ground truth).
+    assert math.hypot(dp[0], dp[1]) / dt == pytest.approx(0.4, rel=1e-6)
+    assert math.atan2(dp[1], dp[0]) == pytest.approx(SC.start[2], abs=1e-9)
+    assert b.child_frame_id == 'base_link' and b.header.frame_id == 'odom'
+    # No more commands: still after cmd_timeout (0.5 s) plus scheduling slack.
+    h.spin_for(0.7)
+    got['odom'].clear()
+    h.spin_for(0.3)
+    poses = np.array([pose_of(m) for m in got['odom']])
+    assert len(poses) > 10
+    np.testing.assert_array_equal(poses, np.repeat(poses[:1], len(poses), axis=0))
+    assert all(m.twist.twist.linear.x == 0.0 for m in got['odom'])
+
+
+def test_nan_commands_are_ignored(rig):
+    h, sim, _, pub, got = rig
+    drive(h, pub, (float('nan'), 0.0, 0.3), 0.5)
+    drive(h, pub, (0.2, float('inf'), 0.0), 0.3)
+    assert sim.sim.rejected_commands >= 10
+    np.testing.assert_allclose(pose_of(got['odom'][-1]), SC.start, atol=1e-9)
+
+
+def test_yaw_rate_turns_in_place(rig):
+    h, sim, _, pub, got = rig
+    drive(h, pub, (0.0, 0.0, 0.3), 0.6)
+    p = pose_of(got['odom'][-1])
+    np.testing.assert_allclose(p[:2], SC.start[:2], atol=1e-9)
+    assert p[2] > SC.start[2] + 0.1
+
+
+@pytest.mark.parametrize('rig', [[Parameter('use_stamped_cmd_vel', value=True)]], indirect=True)
+def test_twist_stamped_commands(rig):
+    h, sim, _, pub, got = rig
+    drive(h, pub, (0.0, 0.3, 0.0), 0.5, stamped=True)
+    p = pose_of(got['odom'][-1])
+    # Left of the heading pi/4 is the direction 3 pi/4.
+    d = p[:2] - np.array(SC.start[:2])
+    assert np.linalg.norm(d) > 0.05
+    assert math.atan2(d[1], d[0]) == pytest.approx(3 * math.pi / 4, abs=1e-9)
+
+
+def test_reset_restores_the_start_pose_and_republishes_the_goal(rig):
+    h, sim, peer, pub, got = rig
+    assert h.spin_until(lambda: got['goal'] and got['goal_pose'], 2.0)
+    drive(h, pub, (0.5, 0.0, 0.2), 0.4)
+    assert np.linalg.norm(pose_of(got['odom'][-1]) - SC.start) > 0.05
+    new_start = [-1.0, 0.5, 0.3]
+    assert sim.set_parameters([Parameter('start_pose', value=new_start)])[0].successful
+    client = peer.create_client(Trigger, 'reset')
+    assert h.spin_until(client.service_is_ready, 3.0)
+    goals_before = len(got['goal'])
+    future = client.call_async(Trigger.Request())
+    assert h.spin_until(future.done, 3.0) and future.result().success
+    got['odom'].clear()
+    assert h.spin_until(lambda: len(got['odom']) > 5, 2.0)
+    np.testing.assert_allclose(pose_of(got['odom'][-1]), new_start, atol=1e-9)
+    assert h.spin_until(lambda: len(got['goal']) > goals_before, 2.0)
+
+
+def test_goal_image_reaches_a_late_subscriber_and_camera_info_matches(rig):
+    h, sim, peer, pub, got = rig
+    h.spin_for(0.3)
+    late = []
+    peer.create_subscription(Image, 'camera/goal_image', late.append, LATCHED)
+    assert h.spin_until(lambda: late, 3.0)
+    goal = late[0]
+    assert goal.encoding == 'bgr8' and goal.header.frame_id == 'camera_optical_frame'
+    expected = sim.sim.renderer.render(SC.goal)
+    np.testing.assert_array_equal(np.frombuffer(bytes(goal.data), np.uint8).reshape(expected.shape), expected)
+    gp = got['goal_pose'][-1]
+    assert (gp.pose.position.x, gp.pose.position.y) == SC.goal[:2] and gp.header.frame_id == 'odom'
+    assert h.spin_until(lambda: got['info'], 2.0)
+    info = got['info'][-1]
+    k = np.array(info.k).reshape(3, 3)
+    np.testing.assert_array_equal(k, sim.sim.renderer.K)
+    np.testing.assert_array_equal(k, CAMERAS['tum_freiburg1'].K)
+    assert (info.width, info.height) == (640, 480) and info.header.frame_id == 'camera_optical_frame'
+    np.testing.assert_array_equal(np.array(info.p).reshape(3, 4)[:, :3], k)
+    # The live image at rest is the render of the start pose, stamped like its CameraInfo.
+    img = got['image'][-1]
+    assert img.header.frame_id == 'camera_optical_frame'
+    assert any(i.header.stamp == img.header.stamp for i in got['info'])
+    np.testing.assert_array_equal(np.frombuffer(bytes(img.data), np.uint8).reshape(480, 640, 3),
+                                  sim.sim.renderer.render(SC.start))
+
+
+def test_run_time_parameters_encoding_occlusion_and_refusals(rig):
+    h, sim, _, pub, got = rig
+    ok = sim.set_parameters([Parameter('encoding', value='mono8'), Parameter('occlude_target', value=True)])
+    assert all(r.successful for r in ok)
+    got['image'].clear()
+    assert h.spin_until(lambda: len(got['image']) >= 2, 2.0)
+    img = got['image'][-1]
+    assert img.encoding == 'mono8' and np.all(msg_to_gray(img) == 0)
+    assert h.spin_until(lambda: got['goal'] and got['goal'][-1].encoding == 'mono8', 2.0)
+    bad = sim.set_parameters([Parameter('encoding', value='rgb16')])[0]
+    assert not bad.successful and 'encoding' in bad.reason
+    bad = sim.set_parameters([Parameter('start_pose', value=[1.0, 2.0])])[0]
+    assert not bad.successful and 'start_pose' in bad.reason
+    bad = sim.set_parameters([Parameter('drop_probability', value=1.5)])[0]
+    assert not bad.successful
+    bad = sim.set_parameters([Parameter('physics_rate', value=50.0)])[0]
+    assert not bad.successful  # read-only
+    assert sim.set_parameters([Parameter('drop_probability', value=1.0)])[0].successful
+    h.spin_for(0.1)
+    got['image'].clear()
+    h.spin_for(0.3)
+    assert not got['image']
+
+
+def test_bad_start_parameters_refuse_to_start():
+    h = Harness()
+    try:
+        with pytest.raises(ValueError, match='wall_center'):
+            SimNode(context=h.context, parameter_overrides=[Parameter('wall_center', value=[0.0, 0.0, 0.0])])
+        with pytest.raises(FileNotFoundError, match='no_such_photo'):
+            SimNode(context=h.context, parameter_overrides=[Parameter('texture', value='no_such_photo.png')])
+    finally:
+        h.close()

@@ -190,3 +190,16 @@ def test_bad_start_parameters_refuse_to_start():
             SimNode(context=h.context, parameter_overrides=[Parameter('texture', value='no_such_photo.png')])
     finally:
         h.close()
+
+
+def test_config_file_loads_with_the_declared_types():
+    # rclpy's YAML parser is strict about 1 vs 1.0; the shipped file must load as is.
+    path = __file__.rsplit('/test/', 1)[0] + '/config/sim.yaml'
+    h = Harness()
+    try:
+        node = h.add(SimNode(context=h.context, cli_args=['--ros-args', '--params-file', path]))
+        assert node.get_parameter('camera').value == 'tum_freiburg1'
+        assert list(node.get_parameter('start_pose').value) == list(SC.start)
+        assert node.get_parameter('physics_rate').value == 100.0
+    finally:
+        h.close()

@@ -1,0 +1,37 @@
+# sim_node parameters (ros2 run dhc_ros sim_node --ros-args --params-file config/sim.yaml)
+# Defaults are the paper's scenario (Section IV): goal [2, 2, 0], start [-4, -4, pi/4], wall x + y - 10 = 0.
+# World = odom frame: x_W, y_W on the ground, z up; a pose is (x, y, psi), psi counter-clockwise from x_W.
+# Parameters marked (run time) can be changed with `ros2 param set`; the others are read at start.
+sim_node:
+  ros__parameters:
+    physics_rate: 100.0     # Hz, fixed physics step (exact integration of the held twist per step)
+    camera_rate: 30.0       # Hz, camera frames (camera/image_raw + camera/camera_info)
+    cmd_timeout: 0.5        # s (run time): a command older than this stops the vehicle
+    use_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped (as Nav2 in Jazzy)
+    vx_max: 0.5             # m/s (run time), saturation of forward speed
+    vy_max: 0.5             # m/s (run time), saturation of lateral speed (left positive)
+    wz_max: 0.5             # rad/s (run time), saturation of yaw rate
+    start_pose: [-4.0, -4.0, 0.7853981633974483]  # (x, y, psi) (run time): used at start and by `reset`
+    goal_pose: [2.0, 2.0, 0.0]       # (x, y, psi): where camera/goal_image is taken
+    plane: [1.0, 1.0, -10.0]         # target wall a x + b y + c = 0 (vertical), [a, b, c]
+    wall_center: [6.0, 4.0, 0.0]     # centre of the textured rectangle, on the wall (m); z = 0 is camera height
+    wall_size: [16.0, 12.0]          # width, height of the textured rectangle (m)
+    # A photo that scikit-image ships (motorcycle_left: Middlebury 2014 stereo set; astronaut: NASA,
+    # public domain; coffee: CC0; chelsea, rocket, immunohistochemistry, hubble_deep_field, ...) or the
+    # path of any image file. The texture is printed on the side of the wall that faces the goal.
+    texture: motorcycle_left
+    background: 0           # grey level of everything that is not the wall (0..255)
+    # Camera calibration: the colour camera of the TUM RGB-D benchmark, freiburg1 sequences (Sturm et
+    # al., IROS 2012): fx 517.3, fy 516.5, cx 318.6, cy 255.3, 640x480. Also tum_freiburg2,
+    # tum_freiburg3, or custom (then intrinsics and image_size below are used). No distortion.
+    camera: tum_freiburg1
+    intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px), only for camera: custom
+    image_size: [640, 480]                    # width, height (px), only for camera: custom
+    encoding: bgr8          # (run time) bgr8 or mono8, for camera/image_raw and camera/goal_image
+    noise_std: 0.0          # (run time) Gaussian pixel noise, standard deviation in grey levels; 0 = off
+    drop_probability: 0.0   # (run time) probability that a frame is not published; 0 = off
+    occlude_target: false   # (run time) true: render the background only (the target is hidden)
+    seed: 0                 # seed of the noise and frame-drop generator
+    odom_frame: odom                      # frame of odom and goal_pose
+    base_frame: base_link                 # child frame of odom (the vehicle, REP-103: x forward, y left)
+    camera_frame: camera_optical_frame    # frame_id of images and camera_info (x right, y down, z forward)

@@ -10,7 +10,8 @@ from __future__ import annotations
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-__all__ = ['homography_to_msg', 'msg_to_homography']
+__all__ = ['IMAGE_ENCODINGS', 'ImageError', 'homography_to_msg', 'image_to_msg', 'msg_to_gray',
+           'msg_to_homography']
 
 
 def homography_to_msg(h) -> Float64MultiArray:
@@ -59,6 +60,20 @@ _ENCODINGS = {
 IMAGE_ENCODINGS = tuple(_ENCODINGS)
 
 
+class ImageError(ValueError):
+    """A sensor_msgs/Image that cannot be decoded; `kind` says which check failed.
+
+    Kinds: 'encoding' (unsupported), 'zero_size', 'step' (shorter than a row), 'data_length'
+    (len(data) != height * step). A node can count dropped images per kind.
+    """
+
+    KINDS = ('encoding', 'zero_size', 'step', 'data_length')
+
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
 def image_to_msg(img, encoding: str = 'bgr8', stamp=None, frame_id: str = ''):
     """sensor_msgs/Image from an 8-bit array (H, W) for mono8 or (H, W, 3) for bgr8/rgb8.
 
@@ -91,27 +106,34 @@ def msg_to_gray(msg) -> np.ndarray:
     """8-bit grayscale array (H, W) from a sensor_msgs/Image, respecting `step`.
 
     Raises:
-        ValueError: naming the problem, for an unsupported encoding, a zero size, a step
-            shorter than a row, or a data length that does not match height * step.
+        ImageError: (a ValueError) naming the problem, for an unsupported encoding, a zero
+            size, a step shorter than a row, or a data length that does not match
+            height * step.
     """
     import cv2
 
     enc = msg.encoding
     if enc not in _ENCODINGS:
-        raise ValueError(f'unsupported encoding {enc!r} (supported: {", ".join(IMAGE_ENCODINGS)})')
+        raise ImageError('encoding',
+                         f'unsupported encoding {enc!r} (supported: {", ".join(IMAGE_ENCODINGS)})')
     channels, order = _ENCODINGS[enc]
     h, w, step = int(msg.height), int(msg.width), int(msg.step)
     if h <= 0 or w <= 0:
-        raise ValueError(f'image has zero size ({w}x{h})')
+        raise ImageError('zero_size', f'image has zero size ({w}x{h})')
     row = w * channels
     if step < row:
-        raise ValueError(f'step {step} is shorter than a row of {w} {enc} pixels ({row} bytes)')
+        raise ImageError('step', f'step {step} is shorter than a row of {w} {enc} pixels ({row} bytes)')
     buf = msg.data
     n = len(buf)
     if n != h * step:
-        raise ValueError(f'data length {n} does not match height {h} x step {step} = {h * step}')
-    a = np.frombuffer(bytes(buf) if not isinstance(buf, (bytes, bytearray, memoryview)) else buf,
-                      dtype=np.uint8).reshape(h, step)[:, :row]
+        raise ImageError('data_length',
+                         f'data length {n} does not match height {h} x step {step} = {h * step}')
+    try:
+        # rclpy hands uint8[] over as array.array: read it in place, without a copy.
+        flat = np.frombuffer(memoryview(buf).cast('B'), dtype=np.uint8)
+    except TypeError:
+        flat = np.frombuffer(bytes(buf), dtype=np.uint8)
+    a = flat.reshape(h, step)[:, :row]
     if channels == 1:
         return np.ascontiguousarray(a)
     a = a.reshape(h, w, channels)

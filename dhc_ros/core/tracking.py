@@ -31,6 +31,7 @@ __all__ = [
     'Tracker',
     'TrackerParams',
     'available_detectors',
+    'draw_debug',
     'fit_homography',
     'gate_failure',
     'spread_indices',
@@ -197,10 +198,10 @@ MATCHERS = ('ratio', 'cross')
 STATES = ('tracking', 'lost', 'no_goal')
 PATHS = ('track', 'detect', 'none')
 # The quality gates, in the order they are checked; each is named after its parameter.
-# min_match_inliers applies to the coarse keypoint fit of the detection path, the others to
-# the fit whose H is published.
-GATES = ('min_match_inliers', 'min_inliers', 'min_inlier_ratio', 'max_rms_px', 'max_condition',
-         'max_planar_residual')
+# min_contrast applies to the image, min_match_inliers to the coarse keypoint fit of the
+# detection path, the others to the fit whose H is published.
+GATES = ('min_contrast', 'min_match_inliers', 'min_inliers', 'min_inlier_ratio', 'max_rms_px',
+         'max_condition', 'max_planar_residual')
 
 
 def available_detectors() -> tuple[str, ...]:
@@ -227,8 +228,12 @@ class TrackerParams:
         lk_levels: pyramid levels above the full image for Lucas-Kanade.
         lk_max_iters: Lucas-Kanade iterations per level.
         lk_epsilon: Lucas-Kanade stop criterion (pixels of update).
-        fb_max_error: forward-backward check: a point whose backward flow misses its start by
-            more than this many pixels is dropped; 0 disables the check (faster).
+        fb_max_error: forward-backward check of the flow against the goal image (anchoring):
+            a corner whose backward flow misses its start by more than this many pixels is
+            dropped; 0 disables the check.
+        track_fb_check: apply the same check to the frame-to-frame flow too. Off by default:
+            it costs a second flow (about as much again as the whole tracking step) and the
+            robust fit rejects the tracks it would drop.
         min_tracks: fewest tracks that make a tracking step (or an anchoring) worth fitting.
         max_tracks: most tracks kept (spread over the image); bounds the tracking cost.
         anchor_interval: re-anchor the tracks on the goal image every this many tracked
@@ -237,6 +242,10 @@ class TrackerParams:
         anchor_rms_px: re-anchor when a tracked fit's RMS exceeds this many pixels: the
             flow has drifted (the fit degrades long before the max_rms_px gate fails).
         fit: the robust fit's parameters.
+        min_contrast: gate: smallest standard deviation of the image's grey levels. A frame
+            below it (dark, washed out, lens covered) is refused before any work, and the
+            tracks survive it for the next frame: with a real sensor's noise of a grey level
+            or two, such a frame's texture is mostly noise.
         min_match_inliers: gate: fewest inliers of the coarse fit to matched keypoints.
         min_inliers: gate: fewest inliers of an accepted fit.
         min_inlier_ratio: gate: smallest inliers / correspondences of an accepted fit.
@@ -257,11 +266,13 @@ class TrackerParams:
     lk_max_iters: int = 20
     lk_epsilon: float = 0.03
     fb_max_error: float = 1.0
+    track_fb_check: bool = False
     min_tracks: int = 40
     max_tracks: int = 200
     anchor_interval: int = 10
     anchor_rms_px: float = 0.5
     fit: FitParams = FitParams()  # frozen, so sharing the default instance is safe
+    min_contrast: float = 8.0
     min_match_inliers: int = 12
     min_inliers: int = 25
     min_inlier_ratio: float = 0.5
@@ -298,6 +309,7 @@ class TrackerParams:
             ('max_tracks', self.max_tracks >= self.min_tracks, '>= min_tracks'),
             ('anchor_interval', self.anchor_interval >= 0, '>= 0'),
             ('anchor_rms_px', np.isfinite(self.anchor_rms_px) and self.anchor_rms_px > 0, 'finite and > 0'),
+            ('min_contrast', np.isfinite(self.min_contrast) and self.min_contrast >= 0, 'finite and >= 0'),
             ('min_match_inliers', self.min_match_inliers >= 4, '>= 4'),
             ('min_inliers', self.min_inliers >= 4, '>= 4 (a homography has 8 degrees of freedom)'),
             ('min_inlier_ratio', 0.0 <= self.min_inlier_ratio <= 1.0, 'in [0, 1]'),
@@ -325,7 +337,7 @@ class TrackResult:
             detection path and 'min_inliers' otherwise, with n_inliers 0.
         reason: human-readable explanation ('' when tracking).
         path: 'track' (optical flow from the previous frame), 'detect' (keypoints matched to
-            the goal's) or 'none' (no goal).
+            the goal's) or 'none' (no goal, or the image failed min_contrast).
         anchored: whether the tracks were (re-)placed on the goal image's corners this frame
             (always after a successful detection, every anchor_interval tracked frames).
         n_inliers: inliers of the last fit.
@@ -414,6 +426,27 @@ def spread_indices(pts, k: int, width: int, height: int, grid: tuple[int, int] =
     rank[order] = np.arange(n) - starts
     pick = np.lexsort((np.arange(n), rank))[:k]
     return np.sort(pick)
+
+
+def _match_brightness(img: np.ndarray, ref: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Give img the mean and spread of ref around pts (N, 2) by a gain and an offset.
+
+    Lucas-Kanade assumes constant brightness; against the goal image, taken at another time
+    or exposure, that holds only after this correction. The statistics come from the box
+    around the points, where both images show the goal.
+    """
+    h, w = img.shape
+    x0, y0 = np.clip(np.floor(pts.min(axis=0)).astype(int), 0, [w - 1, h - 1])
+    x1, y1 = np.clip(np.ceil(pts.max(axis=0)).astype(int) + 1, 1, [w, h])
+    m_i, s_i = cv2.meanStdDev(img[y0:y1, x0:x1])
+    m_r, s_r = cv2.meanStdDev(ref[y0:y1, x0:x1])
+    m_i, s_i, m_r, s_r = float(m_i[0, 0]), float(s_i[0, 0]), float(m_r[0, 0]), float(s_r[0, 0])
+    if s_i < 1.0 or s_r < 1.0:
+        return img  # (nearly) flat: nothing to match, and the flow will fail on its own
+    gain = s_r / s_i
+    if abs(gain - 1.0) < 0.02 and abs(m_r - m_i) < 2.0:
+        return img
+    return cv2.convertScaleAbs(img, alpha=gain, beta=m_r - gain * m_i)
 
 
 def _goal_px_per_image_px(g: np.ndarray, x: np.ndarray) -> float:
@@ -545,13 +578,17 @@ class Tracker:
 
     def _keypoints(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoint positions (N, 2) and descriptors (N, D) of one image."""
-        kps = self._detector.detect(gray, None)
-        if len(kps) > self.params.n_features:
-            # AKAZE has no cap; keep the strongest (ties broken by position: deterministic).
-            kps = sorted(kps, key=lambda kp: (-kp.response, kp.pt))[:self.params.n_features]
-        if not kps:
-            return _NO_PTS, None
-        kps, des = self._detector.compute(gray, kps)
+        if self.params.detector == 'akaze':
+            kps = self._detector.detect(gray, None)
+            if len(kps) > self.params.n_features:
+                # AKAZE has no cap; keep the strongest (ties broken by position: deterministic).
+                kps = sorted(kps, key=lambda kp: (-kp.response, kp.pt))[:self.params.n_features]
+            if not kps:
+                return _NO_PTS, None
+            kps, des = self._detector.compute(gray, kps)
+        else:
+            # One call: detect() then compute() would build the scale pyramid twice.
+            kps, des = self._detector.detectAndCompute(gray, None)
         if des is None or not kps:
             return _NO_PTS, None
         return np.array([kp.pt for kp in kps], dtype=np.float64), des
@@ -631,6 +668,11 @@ class Tracker:
             raise ValueError(f'image size {img.shape[1]}x{img.shape[0]} differs from the goal '
                              f'image size {self._goal.shape[1]}x{self._goal.shape[0]}')
         p = self.params
+        contrast = float(cv2.meanStdDev(img[::4, ::4])[1][0, 0])
+        if contrast < p.min_contrast:
+            timings['total'] = (time.perf_counter() - t_start) * 1e3
+            return _empty_result('lost', 'min_contrast', f'grey-level spread {contrast:.2f} < '
+                                 f'min_contrast = {p.min_contrast:g}', 'none', timings)
         attempt = None
         if self._prev is not None and self._last_g is not None:
             t = time.perf_counter()
@@ -667,11 +709,12 @@ class Tracker:
         self._last_g = attempt.fit.G
         self._since_anchor = 0 if attempt.anchored else self._since_anchor + 1
 
-    def _flow(self, prev: np.ndarray, nxt: np.ndarray, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _flow(self, prev: np.ndarray, nxt: np.ndarray, pts: np.ndarray,
+              fb_check: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Pyramidal Lucas-Kanade of pts (N, 2) from prev to nxt: new points and a valid mask.
 
         A point is valid if the flow converged, the backward flow returns within fb_max_error
-        pixels (when that check is on), and it stays inside the image.
+        pixels (when fb_check and fb_max_error > 0), and it stays inside the image.
         """
         p = self.params
         win = (p.lk_window, p.lk_window)
@@ -680,7 +723,7 @@ class Tracker:
         cur, st, _ = cv2.calcOpticalFlowPyrLK(prev, nxt, start, None, winSize=win,
                                               maxLevel=p.lk_levels, criteria=crit)
         ok = st.reshape(-1) == 1
-        if p.fb_max_error > 0:
+        if fb_check and p.fb_max_error > 0:
             back, st_b, _ = cv2.calcOpticalFlowPyrLK(nxt, prev, cur, None, winSize=win,
                                                      maxLevel=p.lk_levels, criteria=crit)
             fb = np.linalg.norm((back - start).reshape(-1, 2), axis=1)
@@ -701,7 +744,7 @@ class Tracker:
 
     def _track(self, img: np.ndarray) -> _Attempt:
         """Optical flow of the tracks from the previous image, then a fit."""
-        cur, ok = self._flow(self._prev, img, self._tracks_cur)
+        cur, ok = self._flow(self._prev, img, self._tracks_cur, self.params.track_fb_check)
         n = int(np.count_nonzero(ok))
         if n < self.params.min_tracks:
             return _Attempt.failed('track', 'min_inliers', f'{n} tracks survived the optical flow '
@@ -746,6 +789,7 @@ class Tracker:
         h, w = img.shape
         warped = cv2.warpPerspective(img, g0, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
         template = self._goal_at_scale(_goal_px_per_image_px(g0, goal_pts.mean(axis=0)))
+        warped = _match_brightness(warped, template, goal_pts)
         moved, ok = self._flow(template, warped, goal_pts)
         n = int(np.count_nonzero(ok))
         if n < self.params.min_tracks:
@@ -796,3 +840,51 @@ class Tracker:
         # The keypoint fit itself is never published: its points are quantized by the scale
         # they were found at (errors of several pixels at a distance), which no gate can see.
         return self._anchor(img, coarse.G, 'detect')
+
+
+def draw_debug(goal_gray, cur_gray, result: TrackResult, max_lines: int = 80) -> np.ndarray:
+    """The goal image and the current image side by side with the matches drawn.
+
+    Inlier correspondences are joined by lines (at most max_lines, spread evenly), the goal
+    image's border is drawn into the current image through G, and the state, failed gate,
+    inliers and RMS are printed on top.
+
+    Args:
+        goal_gray: goal image (H, W) uint8, or None (a black panel is drawn).
+        cur_gray: current image (H, W) uint8.
+        result: the tracker's result for cur_gray.
+        max_lines: most correspondence lines drawn.
+
+    Returns:
+        BGR image of shape (H, 2 W, 3), uint8.
+    """
+    cur = _check_gray(cur_gray, 'image')
+    h, w = cur.shape
+    goal = np.zeros_like(cur) if goal_gray is None else _check_gray(goal_gray, 'goal image')
+    if goal.shape != cur.shape:
+        goal = cv2.resize(goal, (w, h), interpolation=cv2.INTER_AREA)
+    canvas = cv2.cvtColor(np.hstack([goal, cur]), cv2.COLOR_GRAY2BGR)
+    ok = result.state == 'tracking'
+    colour = (0, 200, 0) if ok else (0, 0, 255)
+    n = result.pts_goal.shape[0]
+    if n:
+        pick = np.linspace(0, n - 1, min(n, max_lines)).round().astype(int)
+        for (xg, yg), (xc, yc) in zip(result.pts_goal[pick], result.pts_cur[pick], strict=True):
+            a = (int(round(xg)), int(round(yg)))
+            b = (int(round(xc)) + w, int(round(yc)))
+            cv2.line(canvas, a, b, colour, 1, cv2.LINE_AA)
+            cv2.circle(canvas, b, 2, colour, -1, cv2.LINE_AA)
+    if result.G is not None:
+        border = np.array([[0.0, 0.0], [w - 1.0, 0.0], [w - 1.0, h - 1.0], [0.0, h - 1.0]])
+        depth = border @ result.G[2, :2] + result.G[2, 2]
+        q = _project(result.G, border)
+        # Only a border wholly in front of the camera projects to a closed quadrilateral.
+        if np.all(depth > 0) and np.all(np.isfinite(q)) and np.all(np.abs(q) < 1e5):
+            poly = np.round(q + (w, 0)).astype(np.int32).reshape(-1, 1, 2)
+            cv2.polylines(canvas, [poly], True, colour, 2, cv2.LINE_AA)
+    text = result.state if ok else f'{result.state}: {result.gate or ""}'
+    if result.n_inliers:
+        text += f'  {result.n_inliers} inliers  rms {result.rms:.2f} px  ({result.path})'
+    cv2.putText(canvas, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(canvas, text, (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, colour, 1, cv2.LINE_AA)
+    return canvas

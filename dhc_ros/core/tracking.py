@@ -756,34 +756,44 @@ class Tracker:
 
         The image warped into the goal's frame by g0 differs from the goal image only by g0's
         error, so Lucas-Kanade from the goal image finds where each goal corner really is.
+        When most corners are lost, g0 was off by more than the flow reaches outside some
+        region; the fit is right at least there, so the corners are chosen and found again
+        with it (at most three passes). The best accepted pass is returned.
         """
+        best = None
+        attempt = None
+        for _ in range(3):
+            goal_pts = self._corners_in_view(g0, img.shape)
+            if goal_pts.shape[0] < self.params.min_tracks:
+                attempt = _Attempt.failed(path, 'min_inliers', f'{goal_pts.shape[0]} goal corners in view '
+                                          f'(min_tracks = {self.params.min_tracks})', goal_pts.shape[0])
+                break
+            attempt = self._anchor_once(img, g0, goal_pts, path)
+            if not attempt.ok:
+                break
+            if best is None or attempt.fit.n_inliers > best.fit.n_inliers:
+                best = attempt
+            if attempt.fit.n_inliers >= 0.5 * goal_pts.shape[0]:
+                break
+            g0 = attempt.fit.G
+        return best if best is not None else attempt
+
+    def _corners_in_view(self, g0: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        """Goal corners (N, 2) whose flow window maps into the image under g0, spread out."""
         p = self.params
-        h, w = img.shape
+        h, w = shape
         corners = self._goal_corners
-        half = p.lk_window // 2 + 1
-        # Every pixel of a corner's window must come from inside the image, or the warp's
-        # border would pull the flow.
+        # The whole window (with a window's margin for the coarse pyramid levels) must come
+        # from inside the image, or the warp's black border would pull the flow.
+        half = p.lk_window
         inside = np.ones(corners.shape[0], dtype=bool)
         for dx, dy in ((-half, -half), (half, -half), (half, half), (-half, half)):
             q = _project(g0, corners + (dx, dy))
             with np.errstate(invalid='ignore'):
                 inside &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
-        n = int(np.count_nonzero(inside))
-        if n < p.min_tracks:
-            return _Attempt.failed(path, 'min_inliers', f'{n} goal corners in view '
-                                   f'(min_tracks = {p.min_tracks})', n)
         goal_pts = corners[inside]
         keep = spread_indices(_project(g0, goal_pts), p.max_tracks, w, h)
-        goal_pts = goal_pts[keep]
-        attempt = None
-        for _ in range(2):
-            attempt = self._anchor_once(img, g0, goal_pts, path)
-            # Most corners lost: g0 was off by more than the flow reaches outside a small
-            # region, so once more from the refined G, which is right at least there.
-            if not attempt.ok or attempt.fit.n_inliers >= 0.5 * goal_pts.shape[0]:
-                break
-            g0 = attempt.fit.G
-        return attempt
+        return goal_pts[keep]
 
     def _anchor_once(self, img: np.ndarray, g0: np.ndarray, goal_pts: np.ndarray, path: str) -> _Attempt:
         h, w = img.shape

@@ -11,6 +11,7 @@ import sys
 COMMANDS = {
     'demo': ('dhc_ros.demo', 'run the main job: drive the vehicle to the goal image'),
     'bench': ('dhc_ros.bench.cli', 'measure speed and memory, write JSON'),
+    'experiments': ('dhc_ros.experiments.cli', "reproduce the paper's Section IV: tables, JSON, figures"),
 }
 
 

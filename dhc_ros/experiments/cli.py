@@ -1,0 +1,194 @@
+"""Reproduce Section IV of the paper: `dhc experiments NAME` writes tables, results.json and figures.
+
+NAME is normal-error (IV-A), boundary (IV-A near the limits of condition 17), alpha (IV-B,
+Table I), compete (IV-C, Table II, Fig. 5 and the yaw jitter) or all. See docs/experiments.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+
+# The experiment names, without importing the simulation (kept equal to definitions.NAMES;
+# a test checks it).
+NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
+FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f'must be >= 1, got {v}')
+    return v
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f'must be >= 0, got {v}')
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'expected a number, got {text!r}') from None
+    if not (v > 0 and v < float('inf')):
+        raise argparse.ArgumentTypeError(f'must be finite and > 0, got {text}')
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of `dhc experiments`."""
+    parser.add_argument('name', choices=NAMES + ('all',), metavar='NAME',
+                        help=f'experiment: {", ".join(NAMES)} or all')
+    parser.add_argument('--runs', type=_positive_int, default=1000,
+                        help='runs per condition (default 1000, as in the paper)')
+    parser.add_argument('--seed', type=_seed, default=0, help='base seed (default 0)')
+    parser.add_argument('--jobs', type=_positive_int, default=None,
+                        help='worker processes (default: the CPUs available)')
+    parser.add_argument('--out', default=os.path.join('runs', 'experiments'),
+                        help='output directory, replaced as a whole (default runs/experiments)')
+    parser.add_argument('--dt', type=_positive_float, default=None,
+                        help='control period in seconds (default 0.2, see docs/experiments.md)')
+    parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+
+
+def _settings_doc() -> dict:
+    """The choices that are code, not numbers, written next to the numbers."""
+    return {
+        'pixel_noise': 'nu_f uniform in [low, high], drawn independently for each feature point and '
+                       'image coordinate in every step, added to the current image measurements '
+                       '(the goal image is the exact projection); C_D and C_H of one run get the '
+                       'same noise for the same point in the same step',
+        'normal_error': 'n_hat = (f1 n1, 0, f3 n3), f1 and f3 independent uniform in the '
+                        "condition's range, drawn once per run; a draw the controller refuses "
+                        '(n_hat3 <= 0 or all Eq. 10 denominators near zero) is drawn again',
+        'distance_d': 'exact (d of the goal camera to the wall); the paper adds no error to d',
+        'feature_set': 'regular grid over the whole textured wall at the condition\'s spacing; a '
+                       'point is measured when it is in front of the camera (depth > min_depth_m) '
+                       'and inside the image, in the goal image and in the current one',
+        'camera': 'pinhole, no distortion: TUM RGB-D freiburg1 (fx 517.3, fy 516.5, cx 318.6, '
+                  'cy 255.3, 640x480); the boundary experiment uses the same focal lengths on an '
+                  'image covering +-85 deg (see docs)',
+        'homography': 'tracking.fit_homography (the tracker\'s code) on the measured points, '
+                      'Euclidean H = normalize(K^-1 G K)',
+        'fit_failure': 'no homography: zero command for that step',
+        'lost': 'fewer than min_points measured features: the run ends (a zero command cannot '
+                'bring them back)',
+        'laws': {
+            'direct': 'C_D: control.direct_command, policy auto, alpha_s = 0',
+            'direct_alpha0': 'C_D with alpha_s = alpha_0 = psi - psi_goal (ground truth)',
+            'decomposition': 'C_H: decomposition.decomposition_command: OpenCV '
+                             'decomposeHomographyMat, solution with the plane in front and the '
+                             'normal nearest n_hat, u = (-c1 t3, c1 t1, c2 alpha), same gains, d '
+                             'and saturation',
+        },
+        'vehicle': 'vehicle.integrate_twist (exact SE(2)) of the saturated body twist, held over dt',
+        'goal_test': '|(x, y, psi) - goal| < l_e on the ground truth, checked before every step',
+        'mean_deviations': 'mean over all runs of |dx|, |dy|, |dpsi| (rad) where each run ended',
+        'winner': 'first to converge; same step: nearer to the goal; neither within the time '
+                  'limit: the nearer one at the end is "closest"',
+        'yaw_rate_jitter': 'RMS over a run of w_k - w_(k-1), the successive differences of the '
+                           'yaw-rate command (rad/s); equals RMS of the second difference of psi / dt',
+        'yaw_rate_noise': 'RMS over a run of w_k - w_k(exact H): the yaw-rate command minus the '
+                          'command of the same law at the same pose from the exact homography',
+        'seeding': 'run i of experiment E: numpy SeedSequence(seed, spawn_key=(index of E, i)); the '
+                   "conditions of one experiment share run i's numbers (common random numbers)",
+        'noise_free_run': 'per condition one extra run with exact n and no pixel noise',
+    }
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the experiments, write the outputs into --out, print the tables."""
+    import cv2
+    from tqdm import tqdm
+
+    from dhc_ros.experiments import definitions, report, runner
+    from dhc_ros.experiments.sim import SimSettings
+
+    if NAMES != definitions.NAMES:  # pragma: no cover (guarded by a test)
+        raise RuntimeError(f'cli.NAMES {NAMES} differs from definitions.NAMES {definitions.NAMES}')
+    names = list(NAMES) if args.name == 'all' else [args.name]
+    jobs = args.jobs or runner.cpu_count()
+    settings = SimSettings() if args.dt is None else SimSettings(dt=args.dt)
+    total = sum(args.runs * len(definitions.experiment(n).conditions) for n in names)
+    t0 = time.perf_counter()
+    results, timing = {}, {}
+    pool = runner.make_pool(jobs)
+    try:
+        with tqdm(total=total, unit='run', disable=args.no_progress, file=sys.stderr,
+                  dynamic_ncols=True) as bar:
+            for name in names:
+                bar.set_description(name)
+                res = runner.run_experiment(name, args.runs, args.seed, jobs, settings,
+                                            progress=bar.update, pool=pool)
+                results[name] = res
+                timing[name] = res.wall_s
+    finally:
+        if pool is not None:
+            pool.shutdown()
+    sim_wall = time.perf_counter() - t0
+
+    summaries = {name: runner.summarize(res) for name, res in results.items()}
+    markdown = {}
+    for name, rows in summaries.items():
+        exp = results[name].experiment
+        fmt = report.compete_markdown if exp.table == 'compete' else report.reach_markdown
+        markdown[name] = fmt(exp, rows, args.runs)
+
+    with report.output_dir(args.out) as tmp:
+        for name, text in markdown.items():
+            with open(os.path.join(tmp, f'{name}.md'), 'w') as f:
+                f.write(text)
+            report.write_csv(os.path.join(tmp, f'{name}_runs.csv'), results[name].experiment,
+                             results[name].rows)
+        with open(os.path.join(tmp, 'summary.md'), 'w') as f:
+            f.write('\n'.join(markdown[n] for n in names))
+        figures = []
+        if 'compete' in results:
+            exp = results['compete'].experiment
+            ci = [c.key for c in exp.conditions].index(FIG5_LEVEL)
+            threads = cv2.getNumThreads()
+            cv2.setNumThreads(1)
+            try:
+                _, outs = runner.run_one('compete', ci, 0, args.seed, settings, record=True)
+            finally:
+                cv2.setNumThreads(threads)
+            traces = {law: o.trace.arrays() for law, o in zip(exp.conditions[ci].laws, outs, strict=True)}
+            report.write_fig5(os.path.join(tmp, 'fig5_paths.png'), traces, exp.conditions[ci].scenario,
+                              exp.conditions[ci].label)
+            report.write_jitter_figure(os.path.join(tmp, 'yaw_jitter.png'), summaries['compete'])
+            figures = ['fig5_paths.png', 'yaw_jitter.png']
+        payload = {
+            'command': ['dhc', 'experiments', args.name, '--runs', str(args.runs), '--seed',
+                        str(args.seed), '--jobs', str(jobs)] + ([] if args.dt is None else
+                                                                 ['--dt', str(args.dt)]),
+            'name': args.name, 'runs': args.runs, 'seed': args.seed, 'jobs': jobs,
+            'settings': {**settings.as_dict(), **_settings_doc()},
+            'timing': {'simulation_wall_s': sim_wall, 'experiments_wall_s': timing,
+                       'total_wall_s': time.perf_counter() - t0, 'cpus': runner.cpu_count(),
+                       'python': sys.version.split()[0], 'platform': platform.platform()},
+            'figures': figures,
+            'experiments': {
+                name: {'section': results[name].experiment.section,
+                       'title': results[name].experiment.title,
+                       'paper': results[name].experiment.paper_summary,
+                       'conditions': summaries[name]}
+                for name in names},
+        }
+        report.write_json(os.path.join(tmp, report.MARKER), payload)
+    print('\n'.join(markdown[n] for n in names))
+    print(f'wrote {os.path.abspath(args.out)} in {time.perf_counter() - t0:.1f} s '
+          f'({jobs} jobs)', file=sys.stderr)
+    return 0

@@ -1,0 +1,260 @@
+"""Outputs of `dhc experiments`: markdown tables, results.json, per-run CSV and PNG figures.
+
+Everything is written into a temporary directory next to the output directory and moved
+into place at the end (output_dir), so an interrupted command leaves either the previous
+output or the new one, never half of one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator
+
+import numpy as np
+
+from dhc_ros.experiments.definitions import Experiment
+
+__all__ = [
+    'MARKER',
+    'compete_markdown',
+    'output_dir',
+    'reach_markdown',
+    'write_csv',
+    'write_fig5',
+    'write_jitter_figure',
+    'write_json',
+]
+
+# The file that marks a directory as an output of `dhc experiments` (it may be replaced).
+MARKER = 'results.json'
+
+
+@contextlib.contextmanager
+def output_dir(path: str) -> Iterator[str]:
+    """A temporary directory that becomes `path` when the block ends without an exception.
+
+    An existing `path` is replaced only if it is empty or a previous output (it holds
+    results.json); anything else is refused, so a mistyped --out never deletes a user's data.
+
+    Raises:
+        ValueError: if path exists and is not a directory, or is a non-empty directory that
+            is not an output of this command.
+    """
+    final = os.path.abspath(path)
+    if os.path.exists(final):
+        if not os.path.isdir(final):
+            raise ValueError(f'--out {path} exists and is not a directory')
+        if os.listdir(final) and not os.path.isfile(os.path.join(final, MARKER)):
+            raise ValueError(f'--out {path} is a non-empty directory without {MARKER}; '
+                             f'refusing to replace it (choose a new or empty directory)')
+    parent = os.path.dirname(final)
+    os.makedirs(parent, exist_ok=True)
+    tmp = tempfile.mkdtemp(prefix=f'.{os.path.basename(final)}.tmp-', dir=parent)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = None
+    if os.path.exists(final):
+        old = tempfile.mkdtemp(prefix=f'.{os.path.basename(final)}.old-', dir=parent)
+        os.rmdir(old)
+        os.rename(final, old)
+    os.rename(tmp, final)
+    if old:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _json_safe(x):
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, (np.floating, float)):
+        v = float(x)
+        return v if math.isfinite(v) else None
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def write_json(path: str, payload: dict) -> None:
+    """Write payload as JSON (non-finite floats become null)."""
+    with open(path, 'w') as f:
+        json.dump(_json_safe(payload), f, indent=2)
+        f.write('\n')
+
+
+def _f(v, digits: int = 3) -> str:
+    return '-' if v is None else f'{v:.{digits}f}'
+
+
+def _table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ['| ' + ' | '.join(header) + ' |', '|' + '|'.join('---' for _ in header) + '|']
+    lines += ['| ' + ' | '.join(r) + ' |' for r in rows]
+    return '\n'.join(lines)
+
+
+def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
+    """Table I format (reached, not reached, mean |dx|, |dy|, |dpsi|) and the paper's numbers."""
+    head = ['', 'Target reached', 'Target not reached', 'mean dx', 'mean dy', 'mean dpsi']
+    ours = [[r['label'], str(r['reached']), str(r['not_reached']), _f(r['mean_dx']), _f(r['mean_dy']),
+             _f(r['mean_dpsi'])] for r in rows]
+    more = [[r['label'], f"{100 * r['convergence_rate']:.1f} %", str(r['ends']['timeout']),
+             str(r['ends']['lost']), _f(r['median_time_to_goal_s'], 1), _f(r['max_time_to_goal_s'], 1),
+             ', '.join(f"{v['end']} ({v['time_s']:.1f} s)" for v in r['noise_free_run'])]
+            for r in rows]
+    paper = []
+    for r in rows:
+        p = r['condition']['paper']
+        if 'reached' in p:
+            paper.append([r['label'], str(p['reached']), str(p['not_reached']), _f(p.get('mean_dx')),
+                          _f(p.get('mean_dy')), _f(p.get('mean_dpsi'))])
+        else:
+            paper.append([r['label'], p.get('claim', '-'), '', '', '', ''])
+    return '\n\n'.join([
+        f'# {exp.title} (Section {exp.section})',
+        f'{runs} runs per condition. Mean deviations: mean over all runs of |x - x_goal|, '
+        f'|y - y_goal| and |psi - psi_goal| (rad) where the run ended (at arrival, at the time '
+        f'limit, or where the features were lost).',
+        _table(head, ours),
+        '## More figures of the same runs',
+        _table(['', 'rate', 'timed out', 'lost features', 'median time to goal (s)',
+                'max time to goal (s)', 'noise-free run (exact n, no pixel noise)'], more),
+        '## The paper',
+        exp.paper_summary + '.',
+        _table(head, paper),
+    ]) + '\n'
+
+
+def compete_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
+    """Table II format (C_D wins, C_D closest, C_H wins, C_H closest) and the paper's numbers."""
+    head = ['', 'C_D wins', 'C_D closest', 'C_H wins', 'C_H closest']
+    ours = [[r['label'], str(r['cd_wins']), str(r['cd_closest']), str(r['ch_wins']),
+             str(r['ch_closest'])] for r in rows]
+    paper = [[r['label']] + [str(r['condition']['paper'][k])
+                             for k in ('cd_wins', 'cd_closest', 'ch_wins', 'ch_closest')] for r in rows]
+    more = [[r['label'], str(r['ties']), str(r['wins_decided_by_distance_same_step']),
+             f"{r['cd']['reached']} / {r['ch']['reached']}",
+             f"{_f(r['cd']['mean_time_to_goal_s'], 2)} / {_f(r['ch']['mean_time_to_goal_s'], 2)}",
+             f"{_f(r['cd']['mean_yaw_rate_jitter'], 4)} / {_f(r['ch']['mean_yaw_rate_jitter'], 4)}",
+             f"{_f(r['cd']['mean_yaw_rate_noise'], 4)} / {_f(r['ch']['mean_yaw_rate_noise'], 4)}",
+             f"{_f(r['cd']['mean_dpsi'], 4)} / {_f(r['ch']['mean_dpsi'], 4)}"] for r in rows]
+    return '\n\n'.join([
+        f'# {exp.title} (Section {exp.section})',
+        f'{runs} runs per noise level; C_D and C_H are simulated concurrently with the same '
+        f'noise. Winner: the first to converge (the nearer to the goal if both arrive in the '
+        f'same step); "closest": neither converged within the time limit, the nearer one at '
+        f'the end.',
+        _table(head, ours),
+        '## More figures of the same runs (C_D / C_H)',
+        _table(['', 'exact ties', 'same-step arrivals decided by distance', 'reached',
+                'mean time to goal (s)', 'yaw-rate jitter (rad/s)', 'yaw-rate noise (rad/s)',
+                'mean dpsi at the end (rad)'], more),
+        'Yaw-rate jitter: RMS over a run of the successive differences of the yaw-rate command, '
+        'w_k - w_(k-1). Yaw-rate noise: RMS over a run of w_k minus the command the same law '
+        'gives at the same pose from the exact homography (the part of the command that the '
+        'measurement noise makes). Both averaged over the runs.',
+        '## The paper (Table II)',
+        exp.paper_summary + '.',
+        _table(head, paper),
+    ]) + '\n'
+
+
+def write_csv(path: str, exp: Experiment, result_rows: list[list[dict]]) -> None:
+    """Every run of every condition, one line per vehicle."""
+    with open(path, 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(['condition', 'run', 'n1_hat', 'n3_hat', 'law', 'end', 'time_s', 'dx', 'dy', 'dpsi',
+                    'steps', 'fit_failures', 'yaw_rate_jitter', 'yaw_rate_noise'])
+        for cond, rows in zip(exp.conditions, result_rows, strict=True):
+            for r in rows:
+                for law, v in zip(cond.laws, r['vehicles'], strict=True):
+                    w.writerow([cond.key, r['run'], f"{r['n_hat'][0]:.6g}", f"{r['n_hat'][1]:.6g}", law,
+                                v['end'], f"{v['time']:.3f}", *(f'{e:.6g}' for e in v['error']),
+                                v['steps'], v['fit_failures'], f"{v['jitter']:.6g}",
+                                f"{v['yaw_noise']:.6g}"])
+
+
+def _figure(size):
+    from matplotlib.figure import Figure  # Agg through savefig; no pyplot, no global state
+    return Figure(figsize=size, dpi=110, layout='constrained')
+
+
+def write_fig5(path: str, traces: dict, scenario, label: str) -> None:
+    """The analogue of Fig. 5: C_D and C_H paths of one shared-noise run, and psi over time.
+
+    Args:
+        path: PNG file.
+        traces: law name -> Trace.arrays() of the recorded run.
+        scenario: the run's scenario (start, goal, wall).
+        label: the noise level, for the title.
+    """
+    fig = _figure((7.0, 7.5))
+    ax_xy, ax_psi = fig.subplots(2, 1, height_ratios=[1.4, 1.0])
+    names = {'direct': 'C_D (direct, alpha_s = 0)', 'decomposition': 'C_H (decomposition)'}
+    styles = {'direct': dict(color='tab:blue', lw=1.6), 'decomposition': dict(color='tab:red', lw=1.0)}
+    a, b, c = scenario.plane_coefficients
+    along = np.array([-b, a]) / math.hypot(a, b)
+    centre = np.asarray(scenario.wall_center[:2])
+    half = scenario.wall_size[0] / 2
+    ends = np.array([centre - half * along, centre + half * along])
+    ax_xy.plot(ends[:, 0], ends[:, 1], color='0.3', lw=3, label='wall (feature plane)')
+    for law, tr in traces.items():
+        p = tr['poses']
+        ax_xy.plot(p[:, 0], p[:, 1], label=names.get(law, law), **styles.get(law, {}))
+        ax_psi.plot(tr['t'], np.degrees(p[:, 2]), label=names.get(law, law), **styles.get(law, {}))
+    ax_xy.plot(*scenario.start[:2], 'ko', label='start')
+    ax_xy.plot(*scenario.goal[:2], 'k*', ms=12, label='goal')
+    ax_xy.set_xlabel('x_W (m)')
+    ax_xy.set_ylabel('y_W (m)')
+    ax_xy.set_aspect('equal', adjustable='datalim')
+    ax_xy.grid(True, alpha=0.3)
+    ax_xy.legend(loc='upper left', fontsize=8)
+    ax_xy.set_title(f'One run with {label}: paths in the world frame')
+    ax_psi.axhline(math.degrees(scenario.goal[2]), color='k', lw=0.8, ls='--')
+    ax_psi.set_xlabel('t (s)')
+    ax_psi.set_ylabel('psi (deg)')
+    ax_psi.grid(True, alpha=0.3)
+    ax_psi.set_title('Orientation over time (colours as above)')
+    # Inset: the second half of psi, where the jitter would show.
+    ins = ax_psi.inset_axes([0.42, 0.3, 0.55, 0.6])
+    for law, tr in traces.items():
+        t, psi = tr['t'], np.degrees(tr['poses'][:, 2])
+        keep = t >= 0.5 * t[-1]
+        ins.plot(t[keep], psi[keep], **styles.get(law, {}))
+    ins.set_title('second half (zoom)', fontsize=7)
+    ins.tick_params(labelsize=7)
+    ins.grid(True, alpha=0.3)
+    fig.savefig(path)
+
+
+def write_jitter_figure(path: str, rows: list[dict]) -> None:
+    """Yaw-rate jitter and yaw-rate noise of C_D and C_H per noise level (means over runs)."""
+    fig = _figure((8.0, 6.0))
+    axes = fig.subplots(2, 1, sharex=True)
+    labels = [r['label'].replace('nu_f in ', '') for r in rows]
+    x = np.arange(len(rows))
+    for ax, key, title in ((axes[0], 'mean_yaw_rate_jitter', 'yaw-rate jitter: RMS of w_k - w_(k-1)'),
+                           (axes[1], 'mean_yaw_rate_noise',
+                            'yaw-rate noise: RMS of w_k - w_k(exact H), same pose')):
+        cd = [r['cd'][key] or np.nan for r in rows]
+        ch = [r['ch'][key] or np.nan for r in rows]
+        ax.bar(x - 0.2, cd, 0.4, label='C_D (direct)', color='tab:blue')
+        ax.bar(x + 0.2, ch, 0.4, label='C_H (decomposition)', color='tab:red')
+        ax.set_yscale('log')
+        ax.set_ylabel('rad/s (mean over runs)')
+        ax.set_title(title, fontsize=10)
+        ax.grid(True, axis='y', alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[1].set_xticks(x, labels)
+    axes[1].set_xlabel('pixel noise nu_f (px)')
+    fig.savefig(path)

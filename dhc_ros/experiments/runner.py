@@ -1,0 +1,270 @@
+"""Run the conditions of an experiment over many seeds, in parallel, and summarize them.
+
+Reproducibility: run i of experiment E with --seed S uses the generator
+SeedSequence(S, spawn_key=(index of E in NAMES, i)). The result of a run depends on nothing
+else: not on the number of jobs, the chunking, the order in which workers finish, or the
+other experiments of the same command. OpenCV runs single-threaded in every process, and
+the robust fit is seeded before each call (tracking.FitParams.seed).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from dhc_ros.experiments.definitions import NAMES, Condition, Experiment, draw_normal, experiment
+from dhc_ros.experiments.sim import FeatureCamera, Outcome, SimSettings, Vehicle, simulate
+
+__all__ = [
+    'ENDS',
+    'ExperimentRun',
+    'run_experiment',
+    'run_one',
+    'run_rng',
+    'summarize',
+    'winner',
+]
+
+ENDS = ('reached', 'timeout', 'lost')
+_CHUNK = 10
+_cameras: dict[tuple[str, str], FeatureCamera] = {}
+
+
+def run_rng(seed: int, experiment_name: str, run: int) -> np.random.Generator:
+    """The generator of one run (see the module docstring)."""
+    ss = np.random.SeedSequence(seed, spawn_key=(NAMES.index(experiment_name), run))
+    return np.random.default_rng(ss)
+
+
+def _camera(exp_name: str, cond: Condition) -> FeatureCamera:
+    key = (exp_name, cond.key)
+    if key not in _cameras:
+        _cameras[key] = FeatureCamera(cond.scenario, cond.grid)
+    return _cameras[key]
+
+
+def run_one(exp_name: str, cond_index: int, run: int, seed: int, settings: SimSettings, *,
+            record: bool = False, noise_free: bool = False) -> tuple[np.ndarray, list[Outcome]]:
+    """One closed-loop run of a condition.
+
+    Args:
+        exp_name: experiment name (definitions.NAMES).
+        cond_index: index of the condition in the experiment.
+        run: run index (selects the random numbers).
+        seed: the command's --seed.
+        settings: simulation settings.
+        record: keep the traces of the vehicles.
+        noise_free: exact n and no pixel noise (the reference run of a condition).
+
+    Returns:
+        The normal n_hat the laws used, shape (3,), and one Outcome per law of the condition.
+    """
+    cond = experiment(exp_name).conditions[cond_index]
+    cam = _camera(exp_name, cond)
+    rng = run_rng(seed, exp_name, run)
+    n_true, _ = cond.scenario.goal_normal()
+    if noise_free:
+        n_hat, noise = np.asarray(n_true, dtype=float), (0.0, 0.0)
+    else:
+        n_hat, noise = draw_normal(rng, n_true, cond.n_factors), cond.pixel_noise
+    vehicles = [Vehicle(law, record=record) for law in cond.laws]
+    outs = simulate(cam, vehicles, n_hat, noise, rng, settings, yaw_noise=len(cond.laws) > 1)
+    return n_hat, outs
+
+
+def _row(run: int, n_hat: np.ndarray, outs: list[Outcome]) -> dict:
+    return {
+        'run': run, 'n_hat': [float(n_hat[0]), float(n_hat[2])],
+        'vehicles': [{'end': o.end, 'time': o.time, 'error': [float(v) for v in o.error],
+                      'steps': o.steps, 'fit_failures': o.fit_failures, 'jitter': o.jitter(),
+                      'yaw_noise': o.yaw_noise()} for o in outs],
+    }
+
+
+def _init_worker() -> None:
+    import cv2
+    cv2.setNumThreads(1)
+
+
+def _work(task: tuple) -> tuple[int, int, list[dict]]:
+    exp_name, cond_index, start, stop, seed, settings = task
+    rows = []
+    for run in range(start, stop):
+        n_hat, outs = run_one(exp_name, cond_index, run, seed, settings)
+        rows.append(_row(run, n_hat, outs))
+    return cond_index, start, rows
+
+
+@dataclass
+class ExperimentRun:
+    """The per-run rows of every condition of one experiment, and how long they took."""
+
+    experiment: Experiment
+    rows: list[list[dict]]  # per condition, per run (in run order)
+    noise_free: list[dict]  # per condition, the reference run's row
+    wall_s: float
+
+
+def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: SimSettings,
+                   progress: Callable[[int], None] | None = None,
+                   pool: ProcessPoolExecutor | None = None) -> ExperimentRun:
+    """Run every condition of an experiment `runs` times.
+
+    Args:
+        name: experiment name.
+        runs: runs per condition, >= 1.
+        seed: base seed.
+        jobs: worker processes (1: in this process); ignored when pool is given.
+        settings: simulation settings.
+        progress: called with the number of runs just finished.
+        pool: an executor to reuse across experiments (its workers must run _init_worker).
+    """
+    if runs < 1:
+        raise ValueError(f'runs must be >= 1, got {runs}')
+    if jobs < 1:
+        raise ValueError(f'jobs must be >= 1, got {jobs}')
+    exp = experiment(name)
+    t0 = time.perf_counter()
+    tasks = [(name, ci, start, min(start + _CHUNK, runs), seed, settings)
+             for ci in range(len(exp.conditions)) for start in range(0, runs, _CHUNK)]
+    rows: list[list[dict | None]] = [[None] * runs for _ in exp.conditions]
+
+    def take(result):
+        ci, start, chunk = result
+        rows[ci][start:start + len(chunk)] = chunk
+        if progress:
+            progress(len(chunk))
+
+    if pool is None and jobs == 1:
+        import cv2
+        threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            for task in tasks:
+                take(_work(task))
+        finally:
+            cv2.setNumThreads(threads)
+    else:
+        own = pool is None
+        ex = pool or _make_pool(jobs)
+        try:
+            for result in ex.map(_work, tasks):
+                take(result)
+        finally:
+            if own:
+                ex.shutdown()
+    noise_free = []
+    for ci in range(len(exp.conditions)):
+        n_hat, outs = run_one(name, ci, 0, seed, settings, noise_free=True)
+        noise_free.append(_row(0, n_hat, outs))
+    return ExperimentRun(exp, rows, noise_free, time.perf_counter() - t0)
+
+
+def _make_pool(jobs: int) -> ProcessPoolExecutor:
+    import multiprocessing
+    # 'spawn': a fresh interpreter per worker, never a fork of a process whose OpenCV or
+    # BLAS threads may hold locks.
+    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context('spawn'),
+                               initializer=_init_worker)
+
+
+def make_pool(jobs: int) -> ProcessPoolExecutor | None:
+    """A worker pool for `jobs` > 1 (None for 1: run in this process)."""
+    return _make_pool(jobs) if jobs > 1 else None
+
+
+def cpu_count() -> int:
+    """CPUs this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover (not Linux)
+        return os.cpu_count() or 1
+
+
+# --- summaries ------------------------------------------------------------------------------
+
+def _mean(values) -> float | None:
+    v = [x for x in values if x is not None and math.isfinite(x)]
+    return float(np.mean(v)) if v else None
+
+
+def _vehicle_summary(vs: list[dict]) -> dict:
+    ends = {e: sum(v['end'] == e for v in vs) for e in ENDS}
+    err = np.abs(np.array([v['error'] for v in vs]))
+    failed = [v for v in vs if v['end'] != 'reached']
+    err_f = np.abs(np.array([v['error'] for v in failed])) if failed else None
+    times = [v['time'] for v in vs if v['end'] == 'reached']
+    return {
+        'reached': ends['reached'], 'not_reached': len(vs) - ends['reached'],
+        'convergence_rate': ends['reached'] / len(vs), 'ends': ends,
+        'mean_dx': float(err[:, 0].mean()), 'mean_dy': float(err[:, 1].mean()),
+        'mean_dpsi': float(err[:, 2].mean()),
+        'not_reached_mean_dx': float(err_f[:, 0].mean()) if failed else None,
+        'not_reached_mean_dy': float(err_f[:, 1].mean()) if failed else None,
+        'not_reached_mean_dpsi': float(err_f[:, 2].mean()) if failed else None,
+        'mean_time_to_goal_s': _mean(times),
+        'median_time_to_goal_s': float(np.median(times)) if times else None,
+        'max_time_to_goal_s': float(max(times)) if times else None,
+        'fit_failures': int(sum(v['fit_failures'] for v in vs)),
+        'mean_yaw_rate_jitter': _mean(v['jitter'] for v in vs),
+        'mean_yaw_rate_noise': _mean(v['yaw_noise'] for v in vs),
+    }
+
+
+def winner(cd: dict, ch: dict) -> tuple[str, bool]:
+    """Table II's verdict for one run of C_D (cd) against C_H (ch).
+
+    Returns ('cd_wins' | 'cd_closest' | 'ch_wins' | 'ch_closest' | 'tie', decided_by_distance).
+    The winner converges first; arrivals in the same step go to the one nearer the goal;
+    if neither converged, the one nearer the goal at the end is 'closest'.
+    """
+    cd_in, ch_in = cd['end'] == 'reached', ch['end'] == 'reached'
+    d_cd, d_ch = float(np.linalg.norm(cd['error'])), float(np.linalg.norm(ch['error']))
+    if cd_in and ch_in and cd['time'] != ch['time']:
+        return ('cd_wins' if cd['time'] < ch['time'] else 'ch_wins'), False
+    if cd_in != ch_in:
+        return ('cd_wins' if cd_in else 'ch_wins'), False
+    if d_cd == d_ch:
+        return 'tie', True
+    if cd_in:
+        return ('cd_wins' if d_cd < d_ch else 'ch_wins'), True
+    return ('cd_closest' if d_cd < d_ch else 'ch_closest'), True
+
+
+def summarize(result: ExperimentRun) -> list[dict]:
+    """The table rows of an experiment: one dict per condition (see docs/experiments.md)."""
+    out = []
+    for cond, rows, ref in zip(result.experiment.conditions, result.rows, result.noise_free,
+                               strict=True):
+        entry = {'key': cond.key, 'label': cond.label, 'runs': len(rows), 'condition': cond.describe(),
+                 'noise_free_run': [{'law': law, 'end': v['end'], 'time_s': v['time']}
+                                    for law, v in zip(cond.laws, ref['vehicles'], strict=True)]}
+        per_law = {law: _vehicle_summary([r['vehicles'][i] for r in rows])
+                   for i, law in enumerate(cond.laws)}
+        if len(cond.laws) == 1:
+            entry.update(per_law[cond.laws[0]])
+        else:
+            counts = dict.fromkeys(('cd_wins', 'cd_closest', 'ch_wins', 'ch_closest', 'tie'), 0)
+            by_distance = 0
+            for r in rows:
+                verdict, dist = winner(r['vehicles'][0], r['vehicles'][1])
+                counts[verdict] += 1
+                if dist and verdict in ('cd_wins', 'ch_wins'):
+                    by_distance += 1
+            entry.update({k: counts[k] for k in ('cd_wins', 'cd_closest', 'ch_wins', 'ch_closest')})
+            entry['ties'] = counts['tie']
+            entry['wins_decided_by_distance_same_step'] = by_distance
+            entry['cd_win_share'] = (counts['cd_wins'] + counts['cd_closest']) / len(rows)
+            entry['cd'] = per_law['direct']
+            entry['ch'] = per_law['decomposition']
+            # Mean deviations of the row: both controllers' (the table has one run per row).
+            for k in ('mean_dx', 'mean_dy', 'mean_dpsi'):
+                entry[k] = {'cd': per_law['direct'][k], 'ch': per_law['decomposition'][k]}
+        out.append(entry)
+    return out

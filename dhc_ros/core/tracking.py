@@ -131,6 +131,12 @@ def _transfer_error(g: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarr
     return err
 
 
+def _collinear(pts: np.ndarray) -> bool:
+    """Whether points (N, 2) lie on a line (or a point): they determine no homography."""
+    sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+    return bool(sv[1] <= 1e-6 * max(sv[0], 1e-12) or sv[1] < 1e-9)
+
+
 def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit | None:  # noqa: N803
     """Robust pixel homography goal -> current and its Euclidean normalization.
 
@@ -142,7 +148,8 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit
 
     Returns:
         The Fit, or None when no homography is found: OpenCV finds none, fewer than 4
-        inliers remain, or G is degenerate (rank deficient, so H cannot be normalized).
+        inliers remain, the inliers are collinear in either image, or G is degenerate
+        (rank deficient, so H cannot be normalized).
 
     Raises:
         ValueError: on bad shapes, non-finite values or N < 4.
@@ -176,7 +183,7 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit
             if np.count_nonzero(refined) >= np.count_nonzero(inliers):
                 g, inliers = g_ref, refined
     n_in = int(np.count_nonzero(inliers))
-    if n_in < 4 or abs(g[2, 2]) < 1e-12:
+    if n_in < 4 or abs(g[2, 2]) < 1e-12 or _collinear(src[inliers]) or _collinear(dst[inliers]):
         return None
     g = g / g[2, 2]
     try:

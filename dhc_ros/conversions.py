@@ -135,7 +135,8 @@ def msg_to_gray(msg) -> np.ndarray:
         flat = np.frombuffer(bytes(buf), dtype=np.uint8)
     a = flat.reshape(h, step)[:, :row]
     if channels == 1:
-        return np.ascontiguousarray(a)
+        # A copy: a view would alias the message's (mutable) buffer.
+        return a.copy()
     a = a.reshape(h, w, channels)
     code = {None: cv2.COLOR_BGR2GRAY, 'rgb': cv2.COLOR_RGB2GRAY,
             'bgra': cv2.COLOR_BGRA2GRAY, 'rgba': cv2.COLOR_RGBA2GRAY}[order]

@@ -1,0 +1,300 @@
+"""tracker_node with real rclpy in one process: images in, homography and status out."""
+
+import functools
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import CameraInfo, Image
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
+sys.path.insert(0, __file__.rsplit('/', 1)[0])
+from rclpy_harness import Harness  # noqa: E402
+
+from dhc_ros.conversions import image_to_msg, msg_to_homography  # noqa: E402
+from dhc_ros.core.homography import euclidean_homography  # noqa: E402
+from dhc_ros.core.render import PlaneRenderer, load_texture  # noqa: E402
+from dhc_ros.core.scenario import paper_scenario  # noqa: E402
+from dhc_ros.nodes import tracker_node as tn  # noqa: E402
+from dhc_ros.nodes.tracker_node import DROP_KINDS, LATCHED, TrackerNode  # noqa: E402
+
+SC = paper_scenario()
+POSES = [np.array(SC.goal) + d for d in ([-0.6, -0.5, 0.08], [-0.4, -0.3, 0.05], [-0.2, -0.2, 0.03])]
+
+
+@functools.cache
+def renderer() -> PlaneRenderer:
+    return PlaneRenderer(SC, load_texture('motorcycle_left'))
+
+
+@functools.cache
+def frame(i: int) -> np.ndarray:
+    """BGR view at POSES[i] (-1: the goal)."""
+    return renderer().render(SC.goal if i < 0 else POSES[i])
+
+
+def camera_info(width=640, height=480) -> CameraInfo:
+    info = CameraInfo(width=width, height=height, distortion_model='plumb_bob')
+    info.k = SC.camera.K.reshape(-1).tolist()
+    return info
+
+
+class Rig:
+    """tracker_node plus a peer that feeds it and listens to it."""
+
+    def __init__(self, overrides=()):
+        self.h = Harness()
+        self.node = self.h.add(TrackerNode(context=self.h.context, parameter_overrides=list(overrides)))
+        self.peer = self.h.node('peer')
+        self.homographies, self.status, self.debug = [], [], []
+        self.peer.create_subscription(Float64MultiArray, 'homography', self.homographies.append, 10)
+        self.peer.create_subscription(DiagnosticArray, 'tracker/status', self.status.append, 10)
+        self.image_pub = self.peer.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
+        self.info_pub = self.peer.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+        self.goal_pub = self.peer.create_publisher(Image, 'camera/goal_image', LATCHED)
+        self.capture = self.peer.create_client(Trigger, 'capture_goal')
+        self.seq = 0
+        assert self.h.spin_until(lambda: self.image_pub.get_subscription_count() > 0
+                                 and self.info_pub.get_subscription_count() > 0, 5.0)
+
+    def send(self, msg: Image, wait=True) -> dict | None:
+        """Publish an image with a fresh stamp; return the status values stamped with it."""
+        self.seq += 1
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + self.seq, 0
+        msg.header.frame_id = 'camera_optical_frame'
+        seen = len(self.status)
+        self.image_pub.publish(msg)
+        if not wait:
+            return None
+
+        def mine():
+            return [s for s in self.status[seen:] if s.header.stamp.sec == 1000 + self.seq]
+
+        # Best-effort QoS may lose a large sample: publish again (same stamp) if need be.
+        for _ in range(3):
+            if self.h.spin_until(lambda: mine(), 3.0):
+                return status_values(mine()[0])
+            self.image_pub.publish(msg)
+        raise AssertionError('no status for the image')
+
+    def send_info(self, info=None):
+        self.info_pub.publish(info or camera_info())
+        self.h.spin_for(0.1)
+
+    def dropped(self, kind=None) -> int:
+        return self.node.dropped[kind] if kind else sum(self.node.dropped.values())
+
+    def close(self):
+        self.h.close()
+
+
+def status_values(arr: DiagnosticArray) -> dict:
+    (st,) = arr.status
+    values = {kv.key: kv.value for kv in st.values}
+    values['_level'] = st.level
+    values['_message'] = st.message
+    return values
+
+
+@pytest.fixture
+def rig(request):
+    r = Rig(getattr(request, 'param', []))
+    yield r
+    r.close()
+
+
+def bgr_msg(img, enc='bgr8'):
+    return image_to_msg(img, enc)
+
+
+def test_images_in_homographies_and_stamped_status_out(rig):
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    rig.send_info()
+    for i, pose in enumerate(POSES):
+        n_before = len(rig.homographies)
+        enc = ('bgr8', 'rgb8', 'mono8')[i]
+        img = {'bgr8': frame(i), 'rgb8': frame(i)[..., ::-1],
+               'mono8': cv2.cvtColor(frame(i), cv2.COLOR_BGR2GRAY)}
+        st = rig.send(bgr_msg(img[enc], enc))
+        assert st['state'] == 'tracking' and st['_level'] == DiagnosticStatus.OK, st
+        assert int(st['inliers']) >= 25 and float(st['rms_px']) < 1.5
+        assert float(st['processing_ms']) > 0 and st['intrinsics'] == 'camera_info'
+        assert st['goal'] == 'camera/goal_image'
+        assert rig.h.spin_until(lambda n=n_before: len(rig.homographies) > n, 2.0)
+        h = msg_to_homography(rig.homographies[-1])
+        assert np.linalg.norm(h - euclidean_homography(SC.goal, pose, SC.plane)) < 0.01
+    assert st['path'] == 'track'  # after the first frame, optical flow
+    assert rig.status[-1].header.frame_id == 'camera_optical_frame'
+    assert int(st['frames']) == 3 and int(st['frames_tracking']) == 3 and int(st['dropped']) == 0
+
+
+def test_no_goal_then_lost_publish_status_but_no_homography(rig):
+    st = rig.send(bgr_msg(frame(0)))
+    assert st['state'] == 'no_goal' and st['_level'] == DiagnosticStatus.WARN
+    assert st['intrinsics'] == 'parameters'
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    st = rig.send(bgr_msg(np.zeros((480, 640, 3), np.uint8)))
+    assert st['state'] == 'lost' and st['gate'] == 'min_contrast' and st['_message'].startswith('lost')
+    rig.h.spin_for(0.2)
+    assert not rig.homographies
+
+
+@pytest.mark.parametrize('rig', [[Parameter('goal_source', value='capture'),
+                                  Parameter('capture_timeout', value=0.5)]], indirect=True)
+def test_capture_goal_takes_the_next_frame_and_refuses_a_featureless_one(rig):
+    # The simulator's goal topic is ignored with goal_source capture.
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    rig.h.spin_for(0.3)
+    assert not rig.node.tracker.has_goal
+    assert rig.capture.wait_for_service(timeout_sec=5.0)
+
+    # No camera image: the request fails after capture_timeout.
+    fut = rig.capture.call_async(Trigger.Request())
+    assert rig.h.spin_until(fut.done, 5.0)
+    assert not fut.result().success and 'no camera image' in fut.result().message
+
+    # A featureless frame is refused, with the reason.
+    fut = rig.capture.call_async(Trigger.Request())
+    rig.h.spin_for(0.1)
+    rig.send(bgr_msg(np.full((480, 640, 3), 90, np.uint8)))
+    assert rig.h.spin_until(fut.done, 5.0)
+    assert not fut.result().success and 'fewer than min_goal_features' in fut.result().message
+    assert not rig.node.tracker.has_goal
+
+    fut = rig.capture.call_async(Trigger.Request())
+    rig.h.spin_for(0.1)
+    st = rig.send(bgr_msg(frame(1)))
+    assert rig.h.spin_until(fut.done, 5.0)
+    assert fut.result().success and 'goal captured' in fut.result().message, fut.result().message
+    # The captured frame is the goal: it and its successor give H = I.
+    assert st['state'] == 'tracking' and st['goal'] == 'capture_goal'
+    rig.send(bgr_msg(frame(1)))
+    assert rig.h.spin_until(lambda: len(rig.homographies) >= 2, 2.0)
+    assert np.linalg.norm(msg_to_homography(rig.homographies[-1]) - np.eye(3)) < 1e-3
+
+
+def malformed(kind: str) -> Image:
+    good = bgr_msg(frame(0))
+    if kind == 'encoding':
+        good.encoding = '16UC1'
+    elif kind == 'zero_size':
+        good.height, good.width, good.step, good.data = 0, 0, 0, b''
+    elif kind == 'step':
+        good.step = 100
+    elif kind == 'data_length':
+        good.data = bytes(good.data)[:-640 * 3]
+    elif kind == 'size':
+        good = bgr_msg(cv2.resize(frame(0), (320, 240)))
+    return good
+
+
+def test_each_malformed_image_is_dropped_counted_and_the_node_keeps_serving(rig):
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    rig.send_info()
+    for kind in ('encoding', 'zero_size', 'step', 'data_length', 'size'):
+        before = rig.dropped(kind)
+        rig.send(malformed(kind), wait=False)
+        assert rig.h.spin_until(lambda k=kind, b=before: rig.dropped(k) > b, 3.0), kind
+    st = rig.send(bgr_msg(frame(0)))
+    assert st['state'] == 'tracking'
+    for kind in ('encoding', 'zero_size', 'step', 'data_length', 'size'):
+        assert int(st[f'dropped_{kind}']) >= 1, kind
+    assert int(st['dropped']) == rig.dropped() >= 5
+    assert set(DROP_KINDS) <= {k[len('dropped_'):] for k in st if k.startswith('dropped_')}
+    assert rig.homographies
+
+
+def test_a_failure_inside_the_tracker_is_dropped_not_fatal(rig, monkeypatch):
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+
+    def boom(gray):
+        raise cv2.error('simulated OpenCV failure')
+
+    monkeypatch.setattr(rig.node.tracker, 'process', boom)
+    rig.send(bgr_msg(frame(0)), wait=False)
+    assert rig.h.spin_until(lambda: rig.dropped('processing') == 1, 3.0)
+    monkeypatch.undo()
+    assert rig.send(bgr_msg(frame(0)))['state'] == 'tracking'
+
+
+def test_camera_info_sets_intrinsics_and_bad_ones_are_ignored(rig):
+    bad = camera_info()
+    bad.k = [0.0] * 9
+    rig.send_info(bad)
+    assert rig.node._info is None
+    info = camera_info()
+    info.k = [600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0]
+    rig.send_info(info)
+    assert rig.h.spin_until(lambda: rig.node._info is not None, 2.0)
+    np.testing.assert_allclose(rig.node.tracker.K, np.reshape(info.k, (3, 3)))
+
+
+def test_debug_image_is_computed_only_while_subscribed(rig, monkeypatch):
+    calls = []
+    real = tn.draw_debug
+    monkeypatch.setattr(tn, 'draw_debug', lambda *a: calls.append(1) or real(*a))
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    rig.send(bgr_msg(frame(0)))
+    assert not calls
+    got = []
+    rig.peer.create_subscription(Image, 'tracker/debug_image', got.append, qos_profile_sensor_data)
+    assert rig.h.spin_until(lambda: rig.node._debug_pub.get_subscription_count() > 0, 3.0)
+    for _ in range(3):
+        rig.send(bgr_msg(frame(1)))
+        if rig.h.spin_until(lambda: got, 1.0):
+            break
+    assert calls and got
+    assert (got[-1].width, got[-1].height, got[-1].encoding) == (1280, 480, 'bgr8')
+
+
+def test_parameters_are_validated_and_applied(rig):
+    res = rig.node.set_parameters([Parameter('lk_window', value=16)])
+    assert not res[0].successful and 'lk_window' in res[0].reason
+    res = rig.node.set_parameters([Parameter('max_tracks', value=10)])
+    assert not res[0].successful and 'max_tracks' in res[0].reason
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    # A change that would refuse the current goal is itself refused.
+    res = rig.node.set_parameters([Parameter('min_goal_features', value=50000),
+                                   Parameter('goal_corners', value=50000)])
+    assert not res[0].successful and 'min_goal_features' in res[0].reason
+    assert rig.node.set_parameters([Parameter('min_inliers', value=10000)])[0].successful
+    st = rig.send(bgr_msg(frame(0)))
+    assert st['state'] == 'lost' and st['gate'] == 'min_inliers'
+    assert rig.node.tracker.has_goal
+
+
+def test_goal_file_problems_stop_the_node_naming_the_file(tmp_path, capsys):
+    h = Harness()
+    try:
+        missing = tmp_path / 'nope.png'
+        garbage = tmp_path / 'garbage.png'
+        garbage.write_text('not an image')
+        flat = tmp_path / 'flat.png'
+        cv2.imwrite(str(flat), np.full((480, 640), 100, np.uint8))
+        for path, words in [(missing, 'does not exist'), (garbage, 'cannot be read'),
+                            (flat, 'fewer than min_goal_features')]:
+            with pytest.raises(ValueError, match=words) as info:
+                TrackerNode(context=h.context, parameter_overrides=[
+                    Parameter('goal_source', value='file'), Parameter('goal_image_file', value=str(path))])
+            assert str(path) in str(info.value)
+        good = tmp_path / 'goal.png'
+        cv2.imwrite(str(good), frame(-1))
+        node = h.add(TrackerNode(context=h.context, parameter_overrides=[
+            Parameter('goal_source', value='file'), Parameter('goal_image_file', value=str(good))]))
+        assert node.tracker.has_goal
+    finally:
+        h.close()
+    # The executable: exit status 1 and the file named on stderr.
+    assert tn.main(['--ros-args', '-p', 'goal_source:=file', '-p', f'goal_image_file:={missing}']) == 1
+    assert str(missing) in capsys.readouterr().err

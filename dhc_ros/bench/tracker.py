@@ -1,0 +1,211 @@
+"""Per-frame time of the tracker's tracking and detection paths, and tracker_node's peak memory.
+
+Times are medians at 640x480 on one core (cv2.setNumThreads(1)) over rendered views of the
+paper's start-to-goal path: `tracking_ms` over the frames of a sequence that took the
+tracking path (optical flow; the anchoring on the goal image every anchor_interval frames
+included), `detection_ms` over frames processed after reset() (keypoints, matching, coarse
+fit, anchoring). Wall-clock figures, with the thread's CPU time alongside (robust to other
+load on the machine). `peak_rss_mb` is the peak resident memory (VmHWM) of a tracker_node
+child process fed the same images over DDS at the camera rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `dhc bench tracker`."""
+    parser.add_argument('--photo', default=None, help='texture (default: the simulator default)')
+    parser.add_argument('--camera', default='tum_freiburg1', help='camera calibration (scenario.CAMERAS)')
+    parser.add_argument('--frames', type=int, default=300,
+                        help='frames from start to goal in the tracking sequence (default 300)')
+    parser.add_argument('--detections', type=int, default=40,
+                        help='frames timed on the detection path (default 40)')
+    parser.add_argument('--repeats', type=int, default=3, help='passes over the sequence (default 3)')
+    parser.add_argument('--node-frames', type=int, default=150,
+                        help='frames fed to the tracker_node child for its memory (0: skip; default 150)')
+    parser.add_argument('--camera-rate', type=float, default=30.0, help='rate of those frames (Hz)')
+
+
+def _frames(photo: str | None, camera: str, n: int):
+    import cv2
+    import numpy as np
+
+    from dhc_ros.core.render import DEFAULT_TEXTURE, PlaneRenderer, load_texture
+    from dhc_ros.core.scenario import CAMERAS, Scenario
+
+    if camera not in CAMERAS:
+        raise ValueError(f'--camera must be one of {sorted(CAMERAS)}, got {camera!r}')
+    sc = Scenario(camera=CAMERAS[camera])
+    renderer = PlaneRenderer(sc, load_texture(photo or DEFAULT_TEXTURE))
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    poses = (1 - s) * np.array(sc.start) + s * np.array(sc.goal)
+    bgr = [renderer.render(p) for p in poses]
+    gray = [cv2.cvtColor(f, cv2.COLOR_BGR2GRAY) for f in bgr]
+    return sc, renderer.render(np.array(sc.goal)), bgr, gray
+
+
+def _stats(values: list[float], name: str) -> dict:
+    v = sorted(values)
+    return {f'{name}_ms': round(statistics.median(v), 3),
+            f'{name}_ms_p90': round(v[int(0.9 * (len(v) - 1))], 3),
+            f'{name}_frames': len(v)}
+
+
+def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int) -> dict:
+    import cv2
+
+    from dhc_ros.core.tracking import Tracker
+
+    cv2.setNumThreads(1)
+    goal = cv2.cvtColor(goal_bgr, cv2.COLOR_BGR2GRAY)
+    tracker = Tracker(goal, sc.camera.K)
+    wall = {'track': [], 'detect': []}
+    cpu = {'track': [], 'detect': []}
+    paths, anchored, lost = [], 0, 0
+    for f in frames[:20]:
+        tracker.process(f)  # warm-up: caches, first-call costs
+    for _ in range(repeats):
+        tracker.reset()
+        for f in frames:
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+            res = tracker.process(f)
+            t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+            paths.append(res.path)
+            lost += res.state != 'tracking'
+            if res.path == 'track':
+                anchored += res.anchored
+                wall['track'].append((t1 - t0) / 1e6)
+                cpu['track'].append((c1 - c0) / 1e6)
+    step = max(1, len(frames) // detections)
+    for _ in range(repeats):
+        for f in frames[::step][:detections]:
+            tracker.reset()
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+            res = tracker.process(f)
+            t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+            if res.path == 'detect':
+                wall['detect'].append((t1 - t0) / 1e6)
+                cpu['detect'].append((c1 - c0) / 1e6)
+    if not wall['track'] or not wall['detect']:
+        raise RuntimeError('the tracker took no tracking or no detection path: nothing to time')
+    out = _stats(wall['track'], 'tracking')
+    out.update(_stats(wall['detect'], 'detection'))
+    out['tracking_cpu_ms'] = round(statistics.median(cpu['track']), 3)
+    out['detection_cpu_ms'] = round(statistics.median(cpu['detect']), 3)
+    out['ratio'] = round(out['detection_ms'] / out['tracking_ms'], 2)
+    out['track_path_fraction'] = round(paths.count('track') / len(paths), 3)
+    out['anchored_fraction_of_track'] = round(anchored / max(1, paths.count('track')), 3)
+    out['lost_frames'] = lost
+    return out
+
+
+def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
+    from dhc_ros.domain import isolate_dds
+
+    # The node and this process share a fresh domain on localhost only.
+    env = dict(os.environ)
+    isolate_dds(env)
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
+    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.qos import qos_profile_sensor_data
+    from sensor_msgs.msg import CameraInfo, Image
+
+    from dhc_ros.conversions import image_to_msg
+    from dhc_ros.nodes.tracker_node import LATCHED
+
+    cmd = [sys.executable, '-m', 'dhc_ros.nodes.tracker_node', '--ros-args', '--log-level', 'warn']
+    child = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('bench_tracker_peer', context=ctx)
+    executor = SingleThreadedExecutor(context=ctx)
+    executor.add_node(node)
+    status = []
+    node.create_subscription(DiagnosticArray, 'tracker/status', status.append, 10)
+    img_pub = node.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
+    info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+    goal_pub = node.create_publisher(Image, 'camera/goal_image', LATCHED)
+    info = CameraInfo(width=sc.camera.width, height=sc.camera.height, distortion_model='plumb_bob')
+    info.k = sc.camera.K.reshape(-1).tolist()
+    msgs = [image_to_msg(f, 'bgr8', frame_id='camera_optical_frame') for f in frames]
+    peak_kb = 0
+
+    def hwm() -> int:
+        with open(f'/proc/{child.pid}/status') as f:
+            for line in f:
+                if line.startswith('VmHWM:'):
+                    return int(line.split()[1])
+        return 0
+
+    try:
+        goal_pub.publish(image_to_msg(goal_bgr, 'bgr8', frame_id='camera_optical_frame'))
+        deadline = time.monotonic() + 30.0
+        while img_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+            if child.poll() is not None:
+                raise RuntimeError(f'tracker_node exited: {child.stderr.read().decode().strip()}')
+            executor.spin_once(timeout_sec=0.05)
+        if img_pub.get_subscription_count() == 0:
+            raise RuntimeError('tracker_node did not subscribe within 30 s')
+        executor.spin_once(timeout_sec=0.5)
+        period = 1.0 / rate
+        next_t = time.monotonic()
+        for k, msg in enumerate(msgs):
+            msg.header.stamp.sec, msg.header.stamp.nanosec = k // 1000, (k % 1000) * 1000
+            info.header = msg.header
+            info_pub.publish(info)
+            img_pub.publish(msg)
+            next_t += period
+            while time.monotonic() < next_t:
+                executor.spin_once(timeout_sec=max(0.0, next_t - time.monotonic()))
+            peak_kb = max(peak_kb, hwm())
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        peak_kb = max(peak_kb, hwm())
+    finally:
+        child.send_signal(signal.SIGINT)
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+    values = [{kv.key: kv.value for kv in s.status[0].values} for s in status if s.status]
+    processed = [v for v in values if v.get('state') in ('tracking', 'lost')]
+    out = {'peak_rss_mb': round(peak_kb / 1024.0, 1), 'node_frames_sent': len(msgs),
+           'node_frames_processed': len(processed),
+           'node_frames_tracking': sum(v['state'] == 'tracking' for v in processed)}
+    if processed:
+        out['node_processing_ms'] = round(statistics.median(float(v['processing_ms']) for v in processed), 3)
+    return out
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Time both paths in this process, then measure tracker_node as a child process."""
+    if args.frames < 2 or args.detections < 1 or args.repeats < 1 or args.node_frames < 0 \
+            or args.camera_rate <= 0:
+        raise ValueError('--frames >= 2, --detections, --repeats >= 1, --node-frames >= 0 and '
+                         '--camera-rate > 0 are required')
+    sc, goal_bgr, bgr, gray = _frames(args.photo, args.camera, args.frames)
+    figures = _tracker_times(sc, goal_bgr, gray, args.detections, args.repeats)
+    if args.node_frames:
+        step = max(1, len(bgr) // args.node_frames)
+        figures.update(_node_memory(sc, goal_bgr, bgr[::step][:args.node_frames], args.camera_rate))
+    figures['image_size'] = f'{sc.camera.width}x{sc.camera.height}'
+    figures['what'] = __doc__.split('\n\n', 1)[1].replace('\n', ' ').strip()
+    figures['targets'] = {'tracking_ms': 5.0, 'detection_ms': 15.0, 'peak_rss_mb': 300.0}
+    return figures

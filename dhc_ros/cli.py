@@ -12,6 +12,7 @@ COMMANDS = {
     'demo': ('dhc_ros.demo', 'run the main job: drive the vehicle to the goal image'),
     'bench': ('dhc_ros.bench.cli', 'measure speed and memory, write JSON'),
     'experiments': ('dhc_ros.experiments.cli', "reproduce the paper's Section IV: tables, JSON, figures"),
+    'bag': ('dhc_ros.bag.cli', 'rosbag2 tools: record, play, process offline, info'),
 }
 
 

@@ -1,0 +1,94 @@
+"""Helpers of the bag tests: an rclpy harness, small bags, and reading messages back."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+
+from dhc_ros.bag.storage import BagReader, BagWriter, typestore
+
+DHC = [sys.executable, '-m', 'dhc_ros.cli']
+
+
+class Harness:
+    """One rclpy context and one executor; capped spins only."""
+
+    def __init__(self):
+        self.context = Context()
+        rclpy.init(context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.nodes = []
+
+    def add(self, node, spin: bool = True):
+        self.nodes.append(node)
+        if spin:
+            self.executor.add_node(node)
+        return node
+
+    def spin_until(self, predicate, timeout: float) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return bool(predicate())
+
+    def spin_for(self, seconds: float) -> None:
+        self.spin_until(lambda: False, seconds)
+
+    def close(self):
+        self.executor.shutdown()
+        for n in self.nodes:
+            n.destroy_node()
+        rclpy.try_shutdown(context=self.context)
+
+
+def payloads(bag, topic: str) -> list[bytes]:
+    with BagReader(bag) as b:
+        return [d for _t, _ty, _ts, d in b.messages([topic])]
+
+
+def decoded(bag, topic: str) -> list:
+    ts = typestore()
+    with BagReader(bag) as b:
+        return [ts.deserialize_cdr(d, ty) for _t, ty, _ts, d in b.messages([topic])]
+
+
+def string_bag(path: Path, storage: str = 'mcap', n: int = 20, period_ns: int = 50_000_000) -> Path:
+    """A small bag: /chatter (String, reliable volatile) and /latched (String, transient-local)."""
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+
+    from dhc_ros.bag.process import _qos
+
+    t0 = 1_700_000_000 * 10**9
+    with BagWriter(path, storage) as w:
+        w.add_topic('/chatter', 'std_msgs/msg/String', [_qos()])
+        w.add_topic('/latched', 'std_msgs/msg/String', [_qos(latched=True, depth=1)])
+        w.write('/latched', t0, serialize_message(String(data='goal')))
+        for i in range(n):
+            w.write('/chatter', t0 + (i + 1) * period_ns, serialize_message(String(data=f'msg {i}')))
+    return path
+
+
+def run_dhc(*args, timeout: float = 60.0, **kw) -> subprocess.CompletedProcess:
+    env = dict(os.environ)
+    return subprocess.run([*DHC, *map(str, args)], capture_output=True, text=True, timeout=timeout,
+                          env=env, **kw)
+
+
+def dhc(capsys, *args) -> tuple[int, str, str]:
+    """`dhc ARGS` in this process (exit status, stdout, stderr): fast, for the error paths."""
+    from dhc_ros.cli import main
+
+    capsys.readouterr()
+    rc = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return rc, out.out, out.err

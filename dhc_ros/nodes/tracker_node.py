@@ -73,7 +73,7 @@ _LEVEL = {'tracking': DiagnosticStatus.OK, 'lost': DiagnosticStatus.WARN, 'no_go
 _TRACKER_FIELDS = [
     'detector', 'n_features', 'matcher', 'ratio', 'min_goal_features', 'goal_corners', 'lk_window',
     'lk_levels', 'lk_max_iters', 'lk_epsilon', 'fb_max_error', 'track_fb_check', 'min_tracks',
-    'max_tracks', 'anchor_interval', 'anchor_rms_px', 'min_match_inliers', 'min_inliers',
+    'max_tracks', 'anchor_interval', 'anchor_rms_px', 'min_contrast', 'min_match_inliers', 'min_inliers',
     'min_inlier_ratio', 'max_rms_px', 'max_condition', 'max_planar_residual',
 ]
 _FIT_FIELDS = ['method', 'reproj_threshold', 'max_iters', 'confidence', 'refine', 'seed']
@@ -225,6 +225,8 @@ class TrackerNode(Node):
             ('fit_refine', f.refine, 'refine the fit on its inliers (Levenberg-Marquardt)',
              None, None, False, None),
             ('fit_seed', f.seed, 'RNG seed set before every fit (determinism)', 0, 2**31 - 1, False, None),
+            ('min_contrast', t.min_contrast, 'gate: smallest grey-level spread (std) of the image',
+             0.0, 255.0, False, None),
             ('min_match_inliers', t.min_match_inliers,
              'gate: fewest inliers of the coarse keypoint fit (detection)', 4, 100000, False, None),
             ('min_inliers', t.min_inliers, 'gate: fewest inliers', 4, 100000, False, None),

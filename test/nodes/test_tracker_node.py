@@ -1,11 +1,13 @@
 """tracker_node with real rclpy in one process: images in, homography and status out."""
 
 import functools
+import os
 import sys
 
 import cv2
 import numpy as np
 import pytest
+import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -298,3 +300,18 @@ def test_goal_file_problems_stop_the_node_naming_the_file(tmp_path, capsys):
     # The executable: exit status 1 and the file named on stderr.
     assert tn.main(['--ros-args', '-p', 'goal_source:=file', '-p', f'goal_image_file:={missing}']) == 1
     assert str(missing) in capsys.readouterr().err
+
+
+def test_config_file_lists_every_parameter_and_loads(tmp_path):
+    path = os.path.join(os.path.dirname(__file__), '..', '..', 'config', 'tracker.yaml')
+    with open(path) as f:
+        params = yaml.safe_load(f)['tracker_node']['ros__parameters']
+    h = Harness()
+    try:
+        node = h.add(TrackerNode(context=h.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in params.items()]))
+        assert set(params) == set(node._param_names)
+        for name, value in params.items():
+            assert node.get_parameter(name).value == value, name
+    finally:
+        h.close()

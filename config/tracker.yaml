@@ -1,0 +1,54 @@
+# tracker_node parameters (ros2 run dhc_ros tracker_node --ros-args --params-file config/tracker.yaml)
+# Camera images in, the Euclidean homography H (goal -> current, normalized as in README
+# "Conventions") out on `homography`; status on `tracker/status`. See docs/tracker.md.
+# Every parameter except goal_source and goal_image_file can be changed at run time
+# (`ros2 param set`); a change that would refuse the current goal image is itself refused.
+tracker_node:
+  ros__parameters:
+    # --- the goal image ---------------------------------------------------------------
+    goal_source: topic        # topic: camera/goal_image (latched; the simulator publishes it)
+                              # file: goal_image_file, read at start (the node exits naming the file
+                              #       if it is missing, unreadable or has too few features)
+                              # capture: only the capture_goal service (which works with every source)
+    goal_image_file: ''       # any image file OpenCV reads, for goal_source: file
+    capture_timeout: 2.0      # s: capture_goal fails if no camera image arrives within this
+    # --- camera -------------------------------------------------------------------------
+    # Used until a camera/camera_info arrives (then its K wins; images are taken as undistorted).
+    # Default: the TUM RGB-D freiburg1 colour camera, as the simulator's default.
+    intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px)
+    warn_period: 5.0          # s: throttle of the warnings about dropped images
+    debug_max_lines: 80       # most correspondence lines in tracker/debug_image
+    # --- keypoints: find the goal in any view -------------------------------------------
+    detector: orb             # orb, sift or akaze (where the OpenCV build has it; slower)
+    n_features: 1000          # most keypoints per image (goal and camera)
+    matcher: ratio            # ratio: Lowe's ratio test; cross: mutual nearest neighbours
+    ratio: 0.8                # ratio test threshold
+    min_goal_features: 50     # a goal image with fewer keypoints or corners is refused
+    goal_corners: 500         # sub-pixel Shi-Tomasi corners of the goal: the goal points of the tracks
+    # --- optical flow ---------------------------------------------------------------------
+    lk_window: 15             # px, odd: Lucas-Kanade window
+    lk_levels: 3              # pyramid levels above the image
+    lk_max_iters: 20          # iterations per level
+    lk_epsilon: 0.03          # px: stop criterion
+    fb_max_error: 1.0         # px: forward-backward check when anchoring on the goal image (0: off)
+    track_fb_check: false     # the same check on the frame-to-frame flow (costs a second flow)
+    min_tracks: 40            # fewest tracks worth a tracking step (or an anchoring)
+    max_tracks: 200           # most tracks kept, spread over the image: bounds the tracking cost
+    anchor_interval: 10       # re-anchor the tracks on the goal image every this many tracked frames
+                              # (0: only after detection and when tracking fails)
+    anchor_rms_px: 0.5        # px: re-anchor as soon as a tracked fit's RMS exceeds this (drift)
+    # --- robust fit of the pixel homography ---------------------------------------------------
+    fit_method: magsac        # magsac (cv2.USAC_MAGSAC, MAGSAC++) or ransac (cv2.RANSAC)
+    fit_reproj_threshold: 2.0 # px: inlier threshold
+    fit_max_iters: 2000       # bound on the robust iterations (bounded time per frame)
+    fit_confidence: 0.999
+    fit_refine: true          # least-squares (Levenberg-Marquardt) refit on the inliers
+    fit_seed: 0               # cv2.setRNGSeed before every fit: same images, same H
+    # --- quality gates: a frame failing one publishes no homography; the status names it ---------
+    min_contrast: 8.0         # grey levels: smallest spread (std) of the image (dark or washed-out frames)
+    min_match_inliers: 12     # inliers of the coarse keypoint fit (detection path)
+    min_inliers: 25           # inliers of the published fit
+    min_inlier_ratio: 0.5     # inliers / correspondences of the published fit
+    max_rms_px: 1.5           # px: inlier reprojection RMS
+    max_condition: 100.0      # condition number sigma1/sigma3 of H
+    max_planar_residual: 0.1  # distance of H's middle row from [0, 1, 0] (planar motion, Eq. 7)

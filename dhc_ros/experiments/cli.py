@@ -109,8 +109,25 @@ def _settings_doc() -> dict:
     }
 
 
+def _terminate(signum, frame):
+    raise KeyboardInterrupt(f'signal {signum}')
+
+
 def run(args: argparse.Namespace) -> int:
-    """Run the experiments, write the outputs into --out, print the tables."""
+    """Run the experiments, write the outputs into --out, print the tables.
+
+    SIGTERM is handled like Ctrl-C: the workers are stopped and no output is left behind.
+    """
+    import signal
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        return _run(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args: argparse.Namespace) -> int:
     import cv2
     from tqdm import tqdm
 
@@ -125,19 +142,15 @@ def run(args: argparse.Namespace) -> int:
     total = sum(args.runs * len(definitions.experiment(n).conditions) for n in names)
     t0 = time.perf_counter()
     results, timing = {}, {}
-    pool = runner.make_pool(jobs)
-    try:
-        with tqdm(total=total, unit='run', disable=args.no_progress, file=sys.stderr,
-                  dynamic_ncols=True) as bar:
-            for name in names:
-                bar.set_description(name)
-                res = runner.run_experiment(name, args.runs, args.seed, jobs, settings,
-                                            progress=bar.update, pool=pool)
-                results[name] = res
-                timing[name] = res.wall_s
-    finally:
-        if pool is not None:
-            pool.shutdown()
+    with runner.worker_pool(jobs) as pool, \
+            tqdm(total=total, unit='run', disable=args.no_progress, file=sys.stderr,
+                 dynamic_ncols=True) as bar:
+        for name in names:
+            bar.set_description(name)
+            res = runner.run_experiment(name, args.runs, args.seed, jobs, settings,
+                                        progress=bar.update, pool=pool)
+            results[name] = res
+            timing[name] = res.wall_s
     sim_wall = time.perf_counter() - t0
 
     summaries = {name: runner.summarize(res) for name, res in results.items()}

@@ -9,11 +9,11 @@ the robust fit is seeded before each call (tracking.FitParams.seed).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
-from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -88,8 +88,13 @@ def _row(run: int, n_hat: np.ndarray, outs: list[Outcome]) -> dict:
 
 
 def _init_worker() -> None:
+    import signal
+
     import cv2
     cv2.setNumThreads(1)
+    # Ctrl-C goes to the whole process group; the parent alone decides to stop (it cancels
+    # the queued chunks), so the workers do not die with a traceback each.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _work(task: tuple) -> tuple[int, int, list[dict]]:
@@ -113,7 +118,7 @@ class ExperimentRun:
 
 def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: SimSettings,
                    progress: Callable[[int], None] | None = None,
-                   pool: ProcessPoolExecutor | None = None) -> ExperimentRun:
+                   pool=None) -> ExperimentRun:
     """Run every condition of an experiment `runs` times.
 
     Args:
@@ -123,7 +128,7 @@ def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: SimSett
         jobs: worker processes (1: in this process); ignored when pool is given.
         settings: simulation settings.
         progress: called with the number of runs just finished.
-        pool: an executor to reuse across experiments (its workers must run _init_worker).
+        pool: a multiprocessing pool from worker_pool, to reuse across experiments.
     """
     if runs < 1:
         raise ValueError(f'runs must be >= 1, got {runs}')
@@ -150,15 +155,13 @@ def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: SimSett
                 take(_work(task))
         finally:
             cv2.setNumThreads(threads)
-    else:
-        own = pool is None
-        ex = pool or _make_pool(jobs)
-        try:
-            for result in ex.map(_work, tasks):
+    elif pool is None:
+        with worker_pool(jobs) as own:
+            for result in own.imap(_work, tasks):
                 take(result)
-        finally:
-            if own:
-                ex.shutdown()
+    else:
+        for result in pool.imap(_work, tasks):
+            take(result)
     noise_free = []
     for ci in range(len(exp.conditions)):
         n_hat, outs = run_one(name, ci, 0, seed, settings, noise_free=True)
@@ -166,17 +169,28 @@ def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: SimSett
     return ExperimentRun(exp, rows, noise_free, time.perf_counter() - t0)
 
 
-def _make_pool(jobs: int) -> ProcessPoolExecutor:
+@contextlib.contextmanager
+def worker_pool(jobs: int) -> Iterator:
+    """A pool of `jobs` worker processes (None for 1: run in this process).
+
+    The workers are fresh interpreters ('spawn'), never forks of a process whose OpenCV or
+    BLAS threads may hold locks. On an exception (Ctrl-C) the pool is terminated at once, so
+    no queued chunk keeps running.
+    """
+    if jobs <= 1:
+        yield None
+        return
     import multiprocessing
-    # 'spawn': a fresh interpreter per worker, never a fork of a process whose OpenCV or
-    # BLAS threads may hold locks.
-    return ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context('spawn'),
-                               initializer=_init_worker)
-
-
-def make_pool(jobs: int) -> ProcessPoolExecutor | None:
-    """A worker pool for `jobs` > 1 (None for 1: run in this process)."""
-    return _make_pool(jobs) if jobs > 1 else None
+    pool = multiprocessing.get_context('spawn').Pool(jobs, initializer=_init_worker)
+    try:
+        yield pool
+    except BaseException:
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
 
 
 def cpu_count() -> int:

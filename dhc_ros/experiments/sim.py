@@ -291,7 +291,7 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_ra
     active = list(range(len(vehicles)))
     n_steps = settings.steps
     for k in range(n_steps + 1):
-        t = k * dt
+        t = round(k * dt, 9)  # no 17.400000000000002 in the tables
         still = []
         for i in active:
             err = _pose_error(poses[i].copy(), goal)

@@ -17,7 +17,9 @@ controller_node:
     vy_max: 0.5             # saturation, lateral (m/s)
     wz_max: 0.5             # saturation, yaw rate (rad/s)
     keep_direction: false   # true: scale vx, vy together so the translation keeps its direction
-    goal_tolerance: 0.02    # image-space goal test: ||H - I||_F below this ...
+    # Image-space goal test. Near the goal ||H - I||_F ~ |position error| / d + sqrt(2) |yaw error|:
+    # 0.005 at d = 4.24 m is about 2 cm, inside the paper's l_e = 0.05 on (x, y, psi).
+    goal_tolerance: 0.005   # ||H - I||_F below this ...
     goal_consecutive: 5     # ... for this many consecutive valid homographies
     stop_at_goal: true      # publish zero while the goal counts as reached
     timeout: 0.5            # s without a valid homography -> zero velocity

@@ -1,14 +1,23 @@
-"""Drive the vehicle of the paper's scenario to the goal and print what the controller commands.
+"""Drive the simulated vehicle to the goal image through sim_node, tracker_node and controller_node.
 
-This version closes the loop on the kinematic model with analytic homographies (the law alone,
-no images, no DDS): every 1/30 s the true H of the current pose goes through the direct law
-with saturation, and the vehicle integrates the command.
+The three nodes run as three processes from their installed executables with config/*.yaml
+(what `ros2 run dhc_ros ...` starts on a Jazzy system), DDS kept on localhost on a private
+domain. The run stops when the vehicle is within the paper's tolerance of the goal (0.05 on
+(x, y, psi), ground truth) and the controller reports goal_reached, or at the time limit. A run
+folder gets summary.json, fig5.png (path and psi over time, like the paper's Fig. 5) and an
+MCAP rosbag of the run. Exit status 0 only when the goal was reached.
+
+With --law-only, the loop is closed on the kinematic model with analytic homographies instead
+(the law alone: no images, no DDS).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import os
+import sys
 
 
 def _pose(text: str) -> tuple[float, float, float]:
@@ -21,19 +30,122 @@ def _pose(text: str) -> tuple[float, float, float]:
     return vals
 
 
+def _fraction(text: str) -> float:
+    v = float(text)
+    if not 0.0 <= v < 1.0:
+        raise argparse.ArgumentTypeError(f'must be in [0, 1), got {text}')
+    return v
+
+
+def _non_negative(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and v >= 0.0):
+        raise argparse.ArgumentTypeError(f'must be a finite number >= 0, got {text}')
+    return v
+
+
+def _negative(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and v < 0.0):
+        raise argparse.ArgumentTypeError(f'gains must be < 0 (Theorem 1), got {text}')
+    return v
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of `dhc demo`."""
     parser.add_argument('--start', type=_pose, default=None, metavar='X,Y,PSI',
-                        help='start pose (default: the paper\'s -4,-4,0.785)')
-    parser.add_argument('--c1', type=float, default=-0.5, help='translation gain (< 0)')
-    parser.add_argument('--c2', type=float, default=-0.5, help='rotation gain (< 0)')
-    parser.add_argument('--policy', default='auto', help='solution of Eq. (10): auto, fused, I..IV')
-    parser.add_argument('--t-max', type=float, default=90.0, help='time limit (s)')
-    parser.add_argument('--every', type=float, default=1.0, help='print a line every this many seconds')
+                        help="start pose in the world frame (default: the paper's -4,-4,0.785)")
+    parser.add_argument('--texture', default=None,
+                        help='texture of the wall: a scikit-image photo name or an image file')
+    parser.add_argument('--noise', type=_non_negative, default=0.0, metavar='STD',
+                        help='Gaussian pixel noise of the camera (grey levels, default 0)')
+    parser.add_argument('--drop', type=_fraction, default=0.0, metavar='P',
+                        help='probability that a camera frame is dropped (default 0)')
+    parser.add_argument('--c1', type=_negative, default=None, help='translation gain (< 0)')
+    parser.add_argument('--c2', type=_negative, default=None, help='rotation gain (< 0)')
+    parser.add_argument('--t-max', type=_non_negative, default=120.0, help='time limit in seconds')
+    parser.add_argument('--out', default='runs', help='parent folder of the run folder (default runs/)')
+    parser.add_argument('--no-bag', action='store_true', help='do not record an MCAP bag')
+    parser.add_argument('--law-only', action='store_true',
+                        help='close the loop on analytic homographies (no images, no DDS)')
 
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo; exit status 0 only if the goal was reached."""
+    if args.law_only:
+        return _run_law_only(args)
+    return _run_closed_loop(args)
+
+
+def _run_closed_loop(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from dhc_ros.closed_loop import ClosedLoop, LoopOptions, RunRecorder, progress_line, run_dir
+    from dhc_ros.core.scenario import paper_scenario
+    from dhc_ros.plots import plot_run
+
+    sc = paper_scenario()
+    opts = LoopOptions(t_max=args.t_max)
+    start = args.start or sc.start
+    opts.sim.update({'start_pose': list(start), 'noise_std': args.noise, 'drop_probability': args.drop})
+    if args.texture:
+        opts.sim['texture'] = args.texture
+    for name in ('c1', 'c2'):
+        if getattr(args, name) is not None:
+            opts.controller[name] = getattr(args, name)
+    out = run_dir(args.out)
+    print(f'dhc demo: run folder {out}')
+    reached = False
+    interrupted = False
+    loop = ClosedLoop(opts, log_dir=out / 'logs')
+    recorder = None
+    with loop:
+        print(f'started sim_node, tracker_node, controller_node (ROS_DOMAIN_ID={loop.domain_id}, '
+              f'localhost only); start {tuple(round(v, 3) for v in start)}, goal {sc.goal}')
+        if not args.no_bag:
+            recorder = RunRecorder(loop, out / 'bag')
+        try:
+            reached = loop.run_to_goal(on_tick=lambda lp: print(progress_line(lp), flush=True))
+        except KeyboardInterrupt:
+            interrupted = True
+            print('interrupted: stopping the nodes', file=sys.stderr)
+        summary = loop.summary(reached)
+        if recorder is not None:
+            recorder.close()
+            summary['bag'] = {'path': str(recorder.path), 'messages': recorder.counts}
+    summary['exit_codes'] = loop.exit_codes
+    summary['interrupted'] = interrupted
+    summary['options'] = {'start': list(start), 'texture': args.texture, 'noise_std': args.noise,
+                          'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2,
+                          't_max': args.t_max}
+    with open(out / 'summary.json', 'w') as f:
+        json.dump(summary, f, indent=2)
+    poses = np.array(loop.monitor.rec.poses)
+    if len(poses):
+        poses[:, 0] -= poses[0, 0]
+        plot_run(out / 'fig5.png', {'C_D (direct homography control)': poses}, summary['goal'] or sc.goal,
+                 start, sc.wall_endpoints(),
+                 title='dhc demo: ' + ('goal reached' if reached else 'goal NOT reached'))
+    _print_summary(summary, out)
+    if interrupted:
+        return 130
+    return 0 if reached else 1
+
+
+def _print_summary(s: dict, out) -> None:
+    e = s['final_error'] or {'x': math.nan, 'y': math.nan, 'psi': math.nan}
+    tr, ct = s['tracker_status'], s['controller_status']
+    verdict = 'GOAL REACHED' if s['reached'] else 'goal NOT reached'
+    print(f'\n{verdict} after {s["time_s"]:.1f} s; final error x {e["x"]:+.4f} m, y {e["y"]:+.4f} m, '
+          f'psi {e["psi"]:+.4f} rad (tolerance {s["tolerance"]} on the norm)')
+    print('tracker:    ' + ', '.join(f'{k}={v}' for k, v in tr.items()))
+    print('controller: ' + ', '.join(f'{k}={v}' for k, v in ct.items()))
+    if s['dead_processes']:
+        print(f'processes that died: {s["dead_processes"]}', file=sys.stderr)
+    print(f'run folder: {os.fspath(out)} (summary.json, fig5.png' + (', bag/)' if 'bag' in s else ')'))
+
+
+def _run_law_only(args: argparse.Namespace) -> int:
     import numpy as np
 
     from dhc_ros.core.control import ControllerConfig
@@ -42,19 +154,17 @@ def run(args: argparse.Namespace) -> int:
 
     sc = paper_scenario()
     n, d = sc.goal_normal()
-    cfg = ControllerConfig(c1=args.c1, c2=args.c2, n=tuple(n), d=d, policy=args.policy)
+    cfg = ControllerConfig(c1=args.c1 or -0.5, c2=args.c2 or -0.5, n=tuple(n), d=d)
     start = args.start or sc.start
     dt = 1.0 / 30.0
     res = run_analytic(sc.goal, start, sc.plane, cfg, dt=dt, t_max=args.t_max)
-    print(f'paper scenario: goal {sc.goal}, start {tuple(round(v, 3) for v in start)}, '
-          f'wall {sc.plane_coefficients}; n = {np.round(n, 4)}, d = {d:.4f}')
+    print(f'law only (analytic H): goal {sc.goal}, start {tuple(round(v, 3) for v in start)}, '
+          f'n = {np.round(n, 4)}, d = {d:.4f}')
     print(f'{"t [s]":>6} {"x":>7} {"y":>7} {"psi":>7} {"vx":>7} {"vy":>7} {"wz":>7}')
-    stride = max(1, int(round(args.every / dt)))
-    for k in range(0, len(res.commands), stride):
+    for k in range(0, len(res.commands), 30):
         (x, y, psi), (vx, vy, wz) = res.poses[k], res.commands[k]
         print(f'{k * dt:6.2f} {x:7.3f} {y:7.3f} {psi:7.3f} {vx:7.3f} {vy:7.3f} {wz:7.3f}')
     e = res.final_error
-    verdict = 'reached' if res.reached else 'NOT reached'
-    print(f'goal {verdict} after {res.time:.2f} s: error x {e[0]:+.4f}, y {e[1]:+.4f}, '
-          f'psi {e[2]:+.4f} (tolerance {L_E})')
+    print(f'goal {"reached" if res.reached else "NOT reached"} after {res.time:.2f} s: error x {e[0]:+.4f}, '
+          f'y {e[1]:+.4f}, psi {e[2]:+.4f} (tolerance {L_E})')
     return 0 if res.reached else 1

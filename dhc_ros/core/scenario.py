@@ -64,6 +64,13 @@ class Scenario:
         a, b, c = self.plane_coefficients
         return Plane.from_coefficients(a, b, c)
 
+    def wall_endpoints(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """Ground-plane ends (x, y) of the textured wall rectangle, for plots."""
+        nx, ny, _ = self.plane.normal_w
+        half = self.wall_size[0] / 2.0
+        cx, cy = self.wall_center[0], self.wall_center[1]
+        return (cx - half * ny, cy + half * nx), (cx + half * ny, cy - half * nx)
+
     def goal_normal(self) -> tuple[np.ndarray, float]:
         """True normal n (goal camera frame) and distance d of the wall at the goal pose."""
         return plane_in_camera(self.plane, self.goal)

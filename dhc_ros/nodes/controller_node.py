@@ -127,7 +127,7 @@ class ControllerNode(Node):
             ('wz_max', d.limits.wz_max, 'saturation of yaw rate (rad/s)', 0.0, 100.0),
             ('keep_direction', d.keep_direction, 'saturate vx, vy together (keep direction)', None, None),
             ('min_denominator', d.min_denominator, 'smallest usable Eq. (10) denominator, in |n|', 0.0, 1.0),
-            ('goal_tolerance', 0.02, 'goal reached when ||H - I||_F stays below this', 0.0, 10.0),
+            ('goal_tolerance', 0.005, 'goal reached when ||H - I||_F stays below this', 0.0, 10.0),
             ('goal_consecutive', 5, 'for this many consecutive valid homographies', 1, 10000),
             ('stop_at_goal', True, 'publish zero while the goal counts as reached', None, None),
             ('timeout', 0.5, 'zero velocity after this long without a valid homography (s)', 0.0, 60.0),

@@ -1,0 +1,232 @@
+"""The closed loop through DDS: sim_node, tracker_node and controller_node as three processes.
+
+`dhc demo`, `dhc bench loop` and the integration tests all go through ClosedLoop: it starts
+the installed executables with config/*.yaml (plus overrides), watches the run with a
+RunMonitor, and stops every process on exit, also on Ctrl-C.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from dhc_ros.core.loop import L_E
+from dhc_ros.domain import isolate_dds
+from dhc_ros.launch import NodeProcesses, config_file
+
+NODES = ('sim_node', 'tracker_node', 'controller_node')
+# Everything of a run but the camera stream, which goes into the bag at a reduced rate.
+RUN_TOPICS = ('/cmd_vel', '/homography', '/tracker/status', '/controller/status', '/goal_reached',
+              '/odom', '/goal_pose', '/camera/camera_info', '/camera/goal_image')
+IMAGE_TOPIC = '/camera/image_raw'
+
+
+@dataclass
+class LoopOptions:
+    """Scenario and settings of one run; overrides are -p values on top of config/*.yaml."""
+
+    t_max: float = 120.0
+    tolerance: float = L_E
+    sim: dict = field(default_factory=dict)
+    tracker: dict = field(default_factory=dict)
+    controller: dict = field(default_factory=dict)
+
+
+class ClosedLoop:
+    """Three node processes and a monitor in this process, on a private DDS domain."""
+
+    def __init__(self, opts: LoopOptions, log_dir: str | os.PathLike | None = None):
+        self.opts = opts
+        self.env = dict(os.environ)
+        self.domain_id = isolate_dds(self.env)
+        # This process joins the same domain as its children (rclpy reads the environment).
+        os.environ['ROS_DOMAIN_ID'] = self.env['ROS_DOMAIN_ID']
+        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.procs = NodeProcesses(self.env, log_dir)
+        self.context = None
+        self.executor = None
+        self.monitor = None
+        self.t_start = None
+
+    def __enter__(self) -> ClosedLoop:
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+
+        from dhc_ros.nodes.monitor import RunMonitor
+
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=self.domain_id)
+        stamped = bool(self.opts.controller.get('use_stamped_cmd_vel', False))
+        self.monitor = RunMonitor(stamped_cmd=stamped, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.monitor)
+        try:
+            for name in NODES:
+                self.start(name)
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+        self.t_start = self.monitor.now()
+        return self
+
+    def start(self, name: str) -> None:
+        """(Re)start one node with its config file and overrides."""
+        overrides = {'sim_node': self.opts.sim, 'tracker_node': self.opts.tracker,
+                     'controller_node': self.opts.controller}[name]
+        self.procs.start(name, [config_file(name.replace('_node', '') + '.yaml')], overrides)
+
+    def __exit__(self, *exc) -> None:
+        import rclpy
+
+        self.exit_codes = self.procs.stop_all()
+        if self.executor is not None:
+            self.executor.shutdown()
+        if self.monitor is not None:
+            self.monitor.destroy_node()
+        if self.context is not None:
+            rclpy.try_shutdown(context=self.context)
+
+    def spin(self, seconds: float) -> None:
+        """Process callbacks for this long."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Process callbacks until predicate() or timeout; returns predicate()."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return bool(predicate())
+
+    def arrived(self) -> bool:
+        """Ground truth within tolerance and the controller's own (image-space) goal test true."""
+        return self.monitor.distance() < self.opts.tolerance and self.monitor.rec.goal_reached
+
+    def dead(self) -> list[str]:
+        """Names of started processes that have exited."""
+        return [n for n in self.procs.procs if not self.procs.alive(n)]
+
+    def run_to_goal(self, on_tick: Callable[[ClosedLoop], None] | None = None,
+                    tick: float = 1.0) -> bool:
+        """Spin until arrival, the time limit, or a node dying; returns whether it arrived."""
+        t_end = time.monotonic() + self.opts.t_max
+        next_tick = time.monotonic()
+        while time.monotonic() < t_end:
+            if self.arrived():
+                return True
+            if self.dead():
+                return False
+            self.executor.spin_once(timeout_sec=0.02)
+            if on_tick is not None and time.monotonic() >= next_tick:
+                on_tick(self)
+                next_tick += tick
+        return self.arrived()
+
+    def summary(self, reached: bool) -> dict:
+        """Figures of the run so far, JSON-ready."""
+        m = self.monitor
+        err = m.error()
+        tr, ct = m.rec.tracker, m.rec.controller
+        poses = np.array([p[1:] for p in m.rec.poses]) if m.rec.poses else np.zeros((0, 3))
+        return {
+            'reached': bool(reached),
+            'time_s': round(m.now() - (self.t_start or 0.0), 3),
+            'final_error': None if err is None else {'x': float(err[0]), 'y': float(err[1]),
+                                                     'psi': float(err[2])},
+            'final_distance': None if err is None else float(np.linalg.norm(err)),
+            'tolerance': self.opts.tolerance,
+            'goal': m.rec.goal,
+            'start': None if not len(poses) else poses[0].tolist(),
+            'odom_messages': len(m.rec.poses),
+            'commands': len(m.rec.cmds),
+            'max_command': (np.abs(np.array([c[1:] for c in m.rec.cmds])).max(axis=0).tolist()
+                            if m.rec.cmds else None),
+            'tracker_status': tr,
+            'controller_status': ct,
+            'domain_id': self.domain_id,
+            'dead_processes': self.dead(),
+        }
+
+
+def progress_line(loop: ClosedLoop) -> str:
+    """One line of progress: time, distance and heading error, tracker state, last command."""
+    m = loop.monitor
+    e = m.error()
+    t = m.now() - (loop.t_start or 0.0)
+    if e is None:
+        return f't={t:6.1f}s  waiting for ground truth...'
+    tr = m.rec.tracker
+    cmd = m.rec.cmds[-1][1:] if m.rec.cmds else (math.nan,) * 3
+    return (f't={t:6.1f}s  dist={math.hypot(e[0], e[1]):6.3f} m  dpsi={math.degrees(e[2]):+7.2f} deg  '
+            f'tracker={tr.get("state", "?"):<8} inliers={tr.get("inliers", "?"):>4}  '
+            f'cmd=({cmd[0]:+.2f}, {cmd[1]:+.2f}, {cmd[2]:+.2f})  goal_reached={m.rec.goal_reached}')
+
+
+def run_dir(base: str | os.PathLike = 'runs') -> Path:
+    """A new run folder runs/YYYYmmdd-HHMMSS[-k]."""
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    for k in range(100):
+        p = Path(base) / (stamp if k == 0 else f'{stamp}-{k}')
+        try:
+            p.mkdir(parents=True)
+            return p
+        except FileExistsError:
+            continue
+    raise FileExistsError(f'cannot create a run folder under {base}')
+
+
+class RunRecorder:
+    """An MCAP bag of a run: RUN_TOPICS in full and camera images at `image_rate` Hz.
+
+    Built on dhc_ros.bag (the same writer and recorder as `dhc bag record`); its nodes join
+    the loop's executor. The bag appears under its final name only when close() completes.
+    """
+
+    def __init__(self, loop: ClosedLoop, path: str | os.PathLike, image_rate: float = 2.0):
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import Image
+
+        from dhc_ros.bag.record import Recorder, qos_from_rclpy
+        from dhc_ros.bag.storage import BagWriter
+
+        self.path = Path(path)
+        self._writer = BagWriter(self.path, 'mcap')
+        self._recorder = Recorder(self._writer, RUN_TOPICS, context=loop.context,
+                                  node_name='dhc_demo_recorder')
+        self._writer.add_topic(IMAGE_TOPIC, 'sensor_msgs/msg/Image',
+                               [qos_from_rclpy(qos_profile_sensor_data)])
+        self._period_ns = int(1e9 / image_rate)
+        self._next_ns = 0
+        self._recorder.create_subscription(Image, IMAGE_TOPIC, self._on_image, qos_profile_sensor_data,
+                                           raw=True)
+        self._executor = loop.executor
+        self._executor.add_node(self._recorder)
+
+    def _on_image(self, data: bytes) -> None:
+        now = self._recorder.get_clock().now().nanoseconds
+        if now >= self._next_ns:
+            self._next_ns = now + self._period_ns
+            self._writer.write(IMAGE_TOPIC, now, data)
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        return self._writer.topics
+
+    def close(self) -> Path:
+        """Finish the bag (idempotent)."""
+        if not self._writer.closed:
+            self._executor.remove_node(self._recorder)
+            self._recorder.destroy_node()
+            self._writer.close()
+        return self.path

@@ -20,7 +20,8 @@ tracker_node:
     debug_max_lines: 80       # most correspondence lines in tracker/debug_image
     # --- keypoints: find the goal in any view -------------------------------------------
     detector: orb             # orb, sift or akaze (where the OpenCV build has it; slower)
-    n_features: 1000          # most keypoints per image (goal and camera)
+    n_features: 1000          # most keypoints per camera image (where the goal may be small)
+    goal_features: 700        # most keypoints of the goal image (matching costs n_features x goal_features)
     matcher: ratio            # ratio: Lowe's ratio test; cross: mutual nearest neighbours
     ratio: 0.8                # ratio test threshold
     min_goal_features: 50     # a goal image with fewer keypoints or corners is refused

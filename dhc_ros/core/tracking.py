@@ -223,8 +223,11 @@ class TrackerParams:
 
     Attributes:
         detector: 'orb' (default), 'sift' or 'akaze' (where the OpenCV build has them).
-        n_features: most keypoints detected per image (AKAZE has no cap of its own and
-            keeps its strongest n_features).
+        n_features: most keypoints detected per camera image (AKAZE has no cap of its own
+            and keeps its strongest).
+        goal_features: most keypoints of the goal image. Matching costs n_features x
+            goal_features descriptor comparisons; beyond a few hundred, more goal keypoints
+            add few matches (the camera image, where the goal may be small, needs more).
         matcher: 'ratio' (Lowe's ratio test on the two nearest goal keypoints) or 'cross'
             (mutual nearest neighbours).
         ratio: the ratio test's threshold, in ]0, 1].
@@ -264,6 +267,7 @@ class TrackerParams:
 
     detector: str = 'orb'
     n_features: int = 1000
+    goal_features: int = 700
     matcher: str = 'ratio'
     ratio: float = 0.8
     min_goal_features: int = 50
@@ -304,6 +308,7 @@ class TrackerParams:
             return f'fit must be a FitParams, got {type(self.fit).__name__}'
         checks = [
             ('n_features', 10 <= self.n_features <= 100_000, 'in [10, 100000]'),
+            ('goal_features', 10 <= self.goal_features <= 100_000, 'in [10, 100000]'),
             ('ratio', 0.0 < self.ratio <= 1.0, 'in ]0, 1]'),
             ('min_goal_features', self.min_goal_features >= 4, '>= 4'),
             ('goal_corners', self.goal_corners >= self.min_goal_features, '>= min_goal_features'),
@@ -562,7 +567,8 @@ class Tracker:
         if not isinstance(self.params, TrackerParams):
             raise ValueError(f'params must be TrackerParams, got {type(self.params).__name__}')
         self.K = _check_k(K)
-        self._detector = self._make_detector()
+        self._detector = self._make_detector(self.params.n_features)
+        self._goal_detector = self._make_detector(self.params.goal_features)
         norm = cv2.NORM_L2 if self.params.detector == 'sift' else cv2.NORM_HAMMING
         self._matcher = cv2.BFMatcher(norm, crossCheck=self.params.matcher == 'cross')
         self._goal: np.ndarray | None = None
@@ -575,27 +581,29 @@ class Tracker:
 
     # -- set-up ----------------------------------------------------------------------------
 
-    def _make_detector(self):
+    def _make_detector(self, n: int):
         p = self.params
         if p.detector == 'orb':
-            return cv2.ORB_create(nfeatures=p.n_features)
+            return cv2.ORB_create(nfeatures=n)
         if p.detector == 'sift':
-            return cv2.SIFT_create(nfeatures=p.n_features)
+            return cv2.SIFT_create(nfeatures=n)
         return cv2.AKAZE_create()
 
-    def _keypoints(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    def _keypoints(self, gray: np.ndarray, goal: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """Keypoint positions (N, 2) and descriptors (N, D) of one image."""
+        detector = self._goal_detector if goal else self._detector
         if self.params.detector == 'akaze':
-            kps = self._detector.detect(gray, None)
-            if len(kps) > self.params.n_features:
+            n = self.params.goal_features if goal else self.params.n_features
+            kps = detector.detect(gray, None)
+            if len(kps) > n:
                 # AKAZE has no cap; keep the strongest (ties broken by position: deterministic).
-                kps = sorted(kps, key=lambda kp: (-kp.response, kp.pt))[:self.params.n_features]
+                kps = sorted(kps, key=lambda kp: (-kp.response, kp.pt))[:n]
             if not kps:
                 return _NO_PTS, None
-            kps, des = self._detector.compute(gray, kps)
+            kps, des = detector.compute(gray, kps)
         else:
             # One call: detect() then compute() would build the scale pyramid twice.
-            kps, des = self._detector.detectAndCompute(gray, None)
+            kps, des = detector.detectAndCompute(gray, None)
         if des is None or not kps:
             return _NO_PTS, None
         return np.array([kp.pt for kp in kps], dtype=np.float64), des
@@ -633,7 +641,7 @@ class Tracker:
                 min_goal_features keypoints or corners; the previous goal, if any, is kept.
         """
         g = _check_gray(goal_gray, 'goal image')
-        pts, des = self._keypoints(g)
+        pts, des = self._keypoints(g, goal=True)
         corners = self._corners(g)
         need = self.params.min_goal_features
         for what, n in ((f'{self.params.detector} keypoints', pts.shape[0]), ('corners', corners.shape[0])):

@@ -71,10 +71,10 @@ _LEVEL = {'tracking': DiagnosticStatus.OK, 'lost': DiagnosticStatus.WARN, 'no_go
 
 # ROS parameter name -> TrackerParams field (the fit's fields carry a fit_ prefix).
 _TRACKER_FIELDS = [
-    'detector', 'n_features', 'matcher', 'ratio', 'min_goal_features', 'goal_corners', 'lk_window',
-    'lk_levels', 'lk_max_iters', 'lk_epsilon', 'fb_max_error', 'track_fb_check', 'min_tracks',
-    'max_tracks', 'anchor_interval', 'anchor_rms_px', 'min_contrast', 'min_match_inliers', 'min_inliers',
-    'min_inlier_ratio', 'max_rms_px', 'max_condition', 'max_planar_residual',
+    'detector', 'n_features', 'goal_features', 'matcher', 'ratio', 'min_goal_features', 'goal_corners',
+    'lk_window', 'lk_levels', 'lk_max_iters', 'lk_epsilon', 'fb_max_error', 'track_fb_check',
+    'min_tracks', 'max_tracks', 'anchor_interval', 'anchor_rms_px', 'min_contrast', 'min_match_inliers',
+    'min_inliers', 'min_inlier_ratio', 'max_rms_px', 'max_condition', 'max_planar_residual',
 ]
 _FIT_FIELDS = ['method', 'reproj_threshold', 'max_iters', 'confidence', 'refine', 'seed']
 
@@ -193,7 +193,8 @@ class TrackerNode(Node):
             ('debug_max_lines', 80, 'most correspondence lines drawn in tracker/debug_image',
              0, 100000, False, None),
             ('detector', t.detector, 'keypoint detector', None, None, False, DETECTORS),
-            ('n_features', t.n_features, 'most keypoints per image', 10, 100000, False, None),
+            ('n_features', t.n_features, 'most keypoints per camera image', 10, 100000, False, None),
+            ('goal_features', t.goal_features, 'most keypoints of the goal image', 10, 100000, False, None),
             ('matcher', t.matcher, 'ratio test or mutual nearest neighbours', None, None, False, MATCHERS),
             ('ratio', t.ratio, 'ratio test threshold', 0.0, 1.0, False, None),
             ('min_goal_features', t.min_goal_features,

@@ -18,6 +18,9 @@ tracker_node:
     intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px)
     warn_period: 5.0          # s: throttle of the warnings about dropped images
     debug_max_lines: 80       # most correspondence lines in tracker/debug_image
+    # OpenCV worker threads. 1 (default): the figures of `dhc bench tracker` are for one core, and
+    # the node leaves the other cores to the simulator and the controller. 0: OpenCV's default.
+    opencv_threads: 1
     # --- keypoints: find the goal in any view -------------------------------------------
     detector: orb             # orb, sift or akaze (where the OpenCV build has it; slower)
     n_features: 1000          # most keypoints per camera image (where the goal may be small)

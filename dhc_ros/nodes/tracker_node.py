@@ -90,6 +90,7 @@ class TrackerSettings:
     capture_timeout: float
     warn_period: float
     debug_max_lines: int
+    opencv_threads: int
 
     @classmethod
     def from_parameters(cls, p: dict) -> TrackerSettings:
@@ -107,10 +108,12 @@ class TrackerSettings:
                 raise ValueError(f'{name} must be finite and > 0, got {p[name]}')
         if p['debug_max_lines'] < 0:
             raise ValueError(f'debug_max_lines must be >= 0, got {p["debug_max_lines"]}')
+        if p['opencv_threads'] < 0:
+            raise ValueError(f'opencv_threads must be >= 0, got {p["opencv_threads"]}')
         fit = FitParams(**{f: p['fit_' + f] for f in _FIT_FIELDS})
         tracker = TrackerParams(fit=fit, **{f: p[f] for f in _TRACKER_FIELDS})
         return cls(tracker, p['goal_source'], p['goal_image_file'], intr, p['capture_timeout'],
-                   p['warn_period'], int(p['debug_max_lines']))
+                   p['warn_period'], int(p['debug_max_lines']), int(p['opencv_threads']))
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,7 @@ class TrackerNode(Node):
         self._declare_parameters()
         self._settings = TrackerSettings.from_parameters(values(self, self._param_names))
         s = self._settings
+        cv2.setNumThreads(s.opencv_threads)
         self._info: _CameraInfo | None = None
         self.tracker = Tracker(None, intrinsics_matrix(*s.intrinsics), s.tracker)
         self._goal_origin = 'none'
@@ -192,6 +196,8 @@ class TrackerNode(Node):
              1e-3, 3600.0, False, None),
             ('debug_max_lines', 80, 'most correspondence lines drawn in tracker/debug_image',
              0, 100000, False, None),
+            ('opencv_threads', 1, 'OpenCV worker threads (0: OpenCV default, all cores)',
+             0, 256, False, None),
             ('detector', t.detector, 'keypoint detector', None, None, False, DETECTORS),
             ('n_features', t.n_features, 'most keypoints per camera image', 10, 100000, False, None),
             ('goal_features', t.goal_features, 'most keypoints of the goal image', 10, 100000, False, None),
@@ -260,6 +266,7 @@ class TrackerNode(Node):
     def _on_parameters_set(self, params) -> None:
         old = self._settings
         self._settings = s = TrackerSettings.from_parameters(values(self, self._param_names))
+        cv2.setNumThreads(s.opencv_threads)
         if s.tracker != old.tracker:
             goal = self.tracker.goal_image
             self.tracker = Tracker(goal, self.tracker.K, s.tracker)

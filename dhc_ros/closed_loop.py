@@ -53,6 +53,8 @@ class ClosedLoop:
         self.executor = None
         self.monitor = None
         self.t_start = None
+        self.exit_codes: dict[str, int | None] = {}
+        self._param_clients: dict = {}
 
     def __enter__(self) -> ClosedLoop:
         import rclpy
@@ -107,6 +109,23 @@ class ClosedLoop:
                 return True
             self.executor.spin_once(timeout_sec=0.02)
         return bool(predicate())
+
+    def set_parameters(self, node: str, values: dict, timeout: float = 5.0) -> None:
+        """Set parameters of a running node through its parameter service; raises on refusal."""
+        from rclpy.parameter import Parameter
+        from rclpy.parameter_client import AsyncParameterClient
+
+        if node not in self._param_clients:
+            self._param_clients[node] = AsyncParameterClient(self.monitor, node)
+        client = self._param_clients[node]
+        if not self.spin_until(client.services_are_ready, timeout):
+            raise TimeoutError(f'parameter services of {node} not available')
+        future = client.set_parameters([Parameter(k, value=v) for k, v in values.items()])
+        if not self.spin_until(future.done, timeout):
+            raise TimeoutError(f'setting {values} on {node} timed out')
+        refused = [r.reason for r in future.result().results if not r.successful]
+        if refused:
+            raise ValueError(f'{node} refused {values}: {refused}')
 
     def arrived(self) -> bool:
         """Ground truth within tolerance and the controller's own (image-space) goal test true."""

@@ -1,0 +1,163 @@
+"""The closed loop: sim, tracker and controller converge, and survive faults (ground truth).
+
+Runs use c1 = c2 = -1 (twice the default gains) so that each takes ~15 s instead of ~25 s;
+saturation stays at the defaults (0.5 m/s, 0.5 rad/s).
+"""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rclpy.parameter import Parameter
+from rclpy.qos import qos_profile_sensor_data
+from sensor_msgs.msg import Image
+
+sys.path.insert(0, str(Path(__file__).parent / 'nodes'))
+from rclpy_harness import Harness  # noqa: E402
+
+from dhc_ros.closed_loop import ClosedLoop, LoopOptions  # noqa: E402
+from dhc_ros.core.loop import L_E  # noqa: E402
+from dhc_ros.core.scenario import paper_scenario  # noqa: E402
+from dhc_ros.nodes.controller_node import ControllerNode  # noqa: E402
+from dhc_ros.nodes.monitor import RunMonitor  # noqa: E402
+from dhc_ros.nodes.sim_node import SimNode  # noqa: E402
+from dhc_ros.nodes.tracker_node import TrackerNode  # noqa: E402
+
+pytestmark = pytest.mark.slow
+SC = paper_scenario()
+FAST = {'c1': -1.0, 'c2': -1.0}
+T_MAX = 60.0  # s, per run; the runs here take 10-20 s
+WATCHDOG = 0.5 + 1.0 / 20.0  # controller timeout + one watchdog period
+STARTS = [SC.start, (-2.0, 0.0, 0.3), (0.0, -3.0, 0.6), (3.0, -1.0, 0.9)]
+
+
+@pytest.mark.parametrize('start', STARTS, ids=lambda s: 'start=' + ','.join(f'{v:.2f}' for v in s))
+def test_three_nodes_in_one_executor_converge(start):
+    h = Harness()
+    try:
+        h.add(SimNode(context=h.context, parameter_overrides=[
+            Parameter('start_pose', value=[float(v) for v in start])]))
+        h.add(TrackerNode(context=h.context))
+        h.add(ControllerNode(context=h.context, parameter_overrides=[
+            Parameter(k, value=v) for k, v in FAST.items()]))
+        mon = h.add(RunMonitor(context=h.context))
+        arrived = h.spin_until(lambda: mon.distance() < L_E and mon.rec.goal_reached, T_MAX)
+        assert arrived, (start, mon.error(), mon.rec.tracker)
+        assert mon.rec.tracker['state'] == 'tracking'
+    finally:
+        h.close()
+
+
+def fast_loop(**sim) -> LoopOptions:
+    return LoopOptions(t_max=T_MAX, sim=sim, controller=dict(FAST))
+
+
+def run_until_moving(loop: ClosedLoop, distance: float = 6.0) -> None:
+    assert loop.spin_until(lambda: loop.monitor.distance() < distance, 30.0), loop.monitor.error()
+
+
+def first_zero_after(loop: ClosedLoop, t: float) -> float:
+    return next(tc for tc, *u in loop.monitor.rec.cmds if tc > t and not any(u))
+
+
+def test_tracker_killed_stops_the_vehicle_and_a_restart_resumes(tmp_path):
+    with ClosedLoop(fast_loop(), log_dir=tmp_path) as loop:
+        run_until_moving(loop)
+        t_kill = loop.monitor.now()
+        loop.procs.kill('tracker_node')
+        loop.spin(2.5)
+        assert first_zero_after(loop, t_kill) - t_kill <= WATCHDOG + 0.25
+        assert not any(any(u) for tc, *u in loop.monitor.rec.cmds if tc > t_kill + WATCHDOG + 0.25)
+        # Ground truth: still after the watchdog (and the simulator's own 0.5 s command timeout).
+        assert loop.monitor.moved_since(t_kill + 1.0) < 0.005
+        assert loop.monitor.distance() > 1.0  # it stopped on the way, not at the goal
+        loop.start('tracker_node')
+        assert loop.run_to_goal(), loop.summary(False)
+
+
+def test_thirty_percent_of_frames_dropped_still_converges(tmp_path):
+    with ClosedLoop(fast_loop(drop_probability=0.3), log_dir=tmp_path) as loop:
+        assert loop.run_to_goal(), loop.summary(False)
+
+
+def test_target_hidden_for_two_seconds_stops_then_continues(tmp_path):
+    with ClosedLoop(fast_loop(), log_dir=tmp_path) as loop:
+        run_until_moving(loop)
+        t_hide = loop.monitor.now()
+        loop.set_parameters('sim_node', {'occlude_target': True})
+        loop.spin(2.0 - (loop.monitor.now() - t_hide))
+        assert loop.monitor.moved_since(t_hide + 1.0) < 0.005  # stopped while hidden
+        assert loop.monitor.rec.tracker.get('state') != 'tracking'
+        d_hidden = loop.monitor.distance()
+        loop.set_parameters('sim_node', {'occlude_target': False})
+        loop.spin(2.0)
+        assert loop.monitor.distance() < d_hidden - 0.1  # moving again
+        assert loop.run_to_goal(), loop.summary(False)
+
+
+def malformed_images():
+    good = dict(height=480, width=640, encoding='bgr8', is_bigendian=0, step=640 * 3)
+    kinds = [
+        dict(good, encoding='yuv422'),  # unsupported encoding
+        dict(good, step=100),  # step shorter than a row
+        dict(good, height=0, width=0, step=0),  # zero size
+        dict(good, data_len=640 * 3 * 100),  # data length does not match height * step
+        dict(good, height=240, width=320, step=320 * 3),  # size differs from CameraInfo
+    ]
+    out = []
+    for k in kinds:
+        n = k.pop('data_len', k['height'] * k['step'])
+        msg = Image(**k)
+        msg.header.frame_id = 'camera_optical_frame'
+        msg.data = bytes(np.random.default_rng(0).integers(0, 255, n, dtype=np.uint8))
+        out.append(msg)
+    return out
+
+
+def tracker_dropped(loop: ClosedLoop) -> int:
+    return int(loop.monitor.rec.tracker.get('dropped', 0))
+
+
+def test_burst_of_malformed_images_no_crash_no_motion(tmp_path):
+    with ClosedLoop(fast_loop(), log_dir=tmp_path) as loop:
+        run_until_moving(loop)
+        # Hide the real target so that only the malformed images could cause motion.
+        loop.set_parameters('sim_node', {'occlude_target': True})
+        loop.spin(1.5)
+        pub = loop.monitor.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
+        before = tracker_dropped(loop)
+        t_burst = loop.monitor.now()
+        for _ in range(40):
+            for msg in malformed_images():
+                msg.header.stamp = loop.monitor.get_clock().now().to_msg()
+                pub.publish(msg)
+            loop.spin(0.025)
+        loop.spin(1.5)  # the tracker status comes at its own rate
+        assert loop.procs.alive('tracker_node') and not loop.dead()
+        assert tracker_dropped(loop) - before >= 100  # best effort may lose a few
+        assert not any(any(u) for tc, *u in loop.monitor.rec.cmds if tc > t_burst)
+        assert loop.monitor.moved_since(t_burst) < 0.005
+        loop.set_parameters('sim_node', {'occlude_target': False})
+        assert loop.run_to_goal(), loop.summary(False)
+
+
+def test_demo_converges_through_installed_executables_and_writes_its_run_folder(tmp_path):
+    exe = Path(sys.executable).parent / 'dhc'
+    proc = subprocess.run([str(exe), 'demo', '--out', str(tmp_path), '--t-max', '90'], capture_output=True,
+                          text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run = next(tmp_path.iterdir())
+    summary = json.loads((run / 'summary.json').read_text())
+    assert summary['reached'] and summary['final_distance'] < L_E
+    assert summary['dead_processes'] == [] and all(c == 0 for c in summary['exit_codes'].values())
+    assert (run / 'fig5.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    counts = summary['bag']['messages']
+    for topic in ('/cmd_vel', '/homography', '/odom', '/tracker/status', '/camera/image_raw'):
+        assert counts.get(topic, 0) > 0, (topic, counts)
+    assert (run / 'bag' / 'metadata.yaml').is_file()
+    assert not math.isnan(summary['time_s'])
+    assert 'GOAL REACHED' in proc.stdout

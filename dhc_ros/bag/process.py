@@ -36,7 +36,15 @@ from pathlib import Path
 
 import numpy as np
 
-from dhc_ros.bag.storage import BagError, BagReader, BagWriter, atomic_output_dir, normalize_topic, typestore
+from dhc_ros.bag.storage import (
+    BagError,
+    BagReader,
+    BagWriter,
+    atomic_output_dir,
+    canonical_cdr,
+    normalize_topic,
+    typestore,
+)
 
 __all__ = ['ControllerReplay', 'ProcessOptions', 'load_parameter_files', 'node_parameters',
            'process_bag']
@@ -433,6 +441,9 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
     from rclpy.serialization import serialize_message
     from std_msgs.msg import Bool
 
+    def ser(msg, msgtype: str) -> bytes:
+        return canonical_cdr(serialize_message(msg), msgtype)
+
     from dhc_ros.conversions import ImageError, homography_to_msg, msg_to_gray
     from dhc_ros.core.control import homography_error
     from dhc_ros.core.homography import intrinsics_matrix
@@ -502,13 +513,13 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
             with BagWriter(tmp / 'results', opts.storage) as writer:
                 writer.add_topic('/homography', 'std_msgs/msg/Float64MultiArray', [_qos()])
                 writer.add_topic('/tracker/status', 'diagnostic_msgs/msg/DiagnosticArray', [_qos()])
-                writer.add_topic('/cmd_vel', 'geometry_msgs/msg/TwistStamped' if stamped
-                                 else 'geometry_msgs/msg/Twist', [_qos()])
+                cmd_type = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
+                writer.add_topic('/cmd_vel', cmd_type, [_qos()])
                 writer.add_topic('/goal_reached', 'std_msgs/msg/Bool', [_qos()])
 
                 def emit_cmd(t_ns, cmd, reached, base: dict):
-                    writer.write('/cmd_vel', t_ns, serialize_message(_twist(cmd, stamped, t_ns, cmd_frame)))
-                    writer.write('/goal_reached', t_ns, serialize_message(Bool(data=bool(reached))))
+                    writer.write('/cmd_vel', t_ns, ser(_twist(cmd, stamped, t_ns, cmd_frame), cmd_type))
+                    writer.write('/goal_reached', t_ns, ser(Bool(data=bool(reached)), 'std_msgs/msg/Bool'))
                     base.update(vx=_g(cmd.vx), vy=_g(cmd.vy), wz=_g(cmd.wz), solution=cmd.solution,
                                 saturated=str(bool(cmd.saturated)).lower(),
                                 goal_reached=str(bool(reached)).lower())
@@ -588,11 +599,12 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                     if result.H is not None:
                         frames_tracking += 1
                         hmsg = homography_to_msg(result.H)
-                        writer.write('/homography', t_ns, serialize_message(hmsg))
+                        writer.write('/homography', t_ns, ser(hmsg, 'std_msgs/msg/Float64MultiArray'))
                         row['h_error'] = _g(homography_error(result.H))
                         row.update({f'h{i}{j}': _g(result.H[i, j]) for i in range(3) for j in range(3)})
-                    writer.write('/tracker/status', t_ns, serialize_message(
-                        _status_msg(msg.header, result, frames, frames_tracking, dropped)))
+                    writer.write('/tracker/status', t_ns, ser(
+                        _status_msg(msg.header, result, frames, frames_tracking, dropped),
+                        'diagnostic_msgs/msg/DiagnosticArray'))
                     if result.H is not None:
                         out_cmd, reason = ctrl.on_homography(hmsg, t_ns)
                         if out_cmd is None:

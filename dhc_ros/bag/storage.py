@@ -35,6 +35,7 @@ __all__ = [
     'BagWriter',
     'TopicRecord',
     'atomic_output_dir',
+    'canonical_cdr',
     'ensure_type',
     'is_hidden',
     'normalize_topic',
@@ -130,6 +131,17 @@ def ensure_type(msgtype: str) -> None:
             pending.extend(ref for _fname, desc in fields for ref in _referenced_types(desc))
     if found:
         ts.register(found)
+
+
+def canonical_cdr(data: bytes, msgtype: str) -> bytes:
+    """The same message in CDR with zeroed alignment padding.
+
+    rclpy's serializer leaves the padding bytes after short fields uninitialized, so the same
+    message can serialize to different bytes; re-encoding with rosbags zeroes them, which makes
+    written bags a function of their content alone.
+    """
+    ts = typestore()
+    return bytes(ts.serialize_cdr(ts.deserialize_cdr(data, msgtype), msgtype))
 
 
 # --- QoS ---------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dhc_ros.bag.storage import BagWriter
+from dhc_ros.bag.storage import BagWriter, canonical_cdr
 
 __all__ = ['paper_path_poses', 'write_sim_bag']
 
@@ -86,20 +86,25 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
     info.r = np.eye(3).reshape(-1).tolist()
     info.p = np.hstack([cam.K, np.zeros((3, 1))]).reshape(-1).tolist()
     period = int(round(1e9 / rate))
+
+    def ser(msg, msgtype):
+        return canonical_cdr(serialize_message(msg), msgtype)
+
     with BagWriter(Path(path), storage) as w:
         w.add_topic('/camera/goal_image', 'sensor_msgs/msg/Image', [_qos(True, True)])
         w.add_topic('/camera/image_raw', 'sensor_msgs/msg/Image', [_qos(False, False)])
         w.add_topic('/camera/camera_info', 'sensor_msgs/msg/CameraInfo', [_qos(False, False)])
         stamp = Time(sec=start_ns // 10**9, nanosec=start_ns % 10**9)
         w.write('/camera/goal_image', start_ns,
-                serialize_message(image_to_msg(sim.goal_image(mono), encoding, stamp, frame_id)))
+                ser(image_to_msg(sim.goal_image(mono), encoding, stamp, frame_id), 'sensor_msgs/msg/Image'))
         for i, pose in enumerate(poses):
             t = start_ns + (i + 1) * period
             stamp = Time(sec=t // 10**9, nanosec=t % 10**9)
             img = sim.render(pose, mono=mono)
-            w.write('/camera/image_raw', t, serialize_message(image_to_msg(img, encoding, stamp, frame_id)))
+            w.write('/camera/image_raw', t,
+                    ser(image_to_msg(img, encoding, stamp, frame_id), 'sensor_msgs/msg/Image'))
             info.header.stamp = stamp
             # The camera_info leaves right after its image, as from sim_node.
-            w.write('/camera/camera_info', t + 1000, serialize_message(info))
+            w.write('/camera/camera_info', t + 1000, ser(info, 'sensor_msgs/msg/CameraInfo'))
     return {'path': str(path), 'frames': len(poses), 'seconds': seconds, 'rate': rate,
             'final_pose': poses[-1].tolist()}

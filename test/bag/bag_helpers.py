@@ -32,6 +32,9 @@ class Harness:
             self.executor.add_node(node)
         return node
 
+    def node(self, name: str):
+        return self.add(rclpy.create_node(name, context=self.context))
+
     def spin_until(self, predicate, timeout: float) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:

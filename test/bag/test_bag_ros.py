@@ -1,0 +1,206 @@
+"""record and play through DDS: round trip from the simulator, closed loop vs offline, the CLI.
+
+In-process runs (one context, one executor) deliver every message, images included: that is
+what makes exact counts a fair expectation. Between processes, best-effort images can be lost
+by DDS on a loaded machine, so the CLI tests use small reliable messages.
+"""
+
+import os
+import signal
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+from bag_helpers import DHC, Harness, decoded, payloads, string_bag
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+
+from dhc_ros.bag.info import summary
+from dhc_ros.bag.play import Player
+from dhc_ros.bag.process import ProcessOptions, process_bag
+from dhc_ros.bag.record import Recorder
+from dhc_ros.bag.storage import BagReader, BagWriter
+
+pytestmark = pytest.mark.slow
+
+LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture
+def harness():
+    h = Harness()
+    yield h
+    h.close()
+
+
+def _record_sim(h: Harness, out, seconds: float) -> dict:
+    from dhc_ros.nodes.sim_node import SimNode
+
+    sim = h.add(SimNode(context=h.context), spin=False)
+    writer = BagWriter(out)
+    rec = h.add(Recorder(writer, context=h.context))
+    sim_topics = {'/camera/image_raw', '/camera/camera_info', '/camera/goal_image', '/goal_pose', '/odom'}
+    # The recorder subscribes before the simulator's clock starts, so it sees every frame.
+    assert h.spin_until(lambda: sim_topics <= set(rec.recorded_topics), 10.0), rec.recorded_topics
+    h.executor.add_node(sim)
+    h.spin_for(seconds)
+    h.executor.remove_node(sim)
+    h.spin_for(0.2)
+    writer.close()
+    return writer.topics
+
+
+def test_record_play_record_round_trip(harness, tmp_path):
+    counts1 = _record_sim(harness, tmp_path / 'first', 2.0)
+    assert counts1['/camera/image_raw'] >= 20 and counts1['/camera/goal_image'] == 1
+    for n in list(harness.nodes):
+        harness.executor.remove_node(n)
+        n.destroy_node()
+    harness.nodes.clear()
+
+    h = harness
+    writer = BagWriter(tmp_path / 'second')
+    h.add(Recorder(writer, context=h.context, node_name='recorder_two'))
+    with BagReader(tmp_path / 'first') as bag:
+        player = h.add(Player(bag, context=h.context), spin=False)
+        stop = threading.Event()
+        done = threading.Event()
+
+        def play():
+            try:
+                assert not player.wait_for_subscribers(10.0, stop)
+                player.play_once(rate=2.0, stop=stop)
+            finally:
+                done.set()
+
+        th = threading.Thread(target=play, daemon=True)
+        th.start()
+        assert h.spin_until(done.is_set, 30.0)
+        th.join(5.0)
+        h.spin_for(0.3)
+    writer.close()
+
+    first, second = summary(tmp_path / 'first'), summary(tmp_path / 'second')
+    assert [(t['name'], t['type'], t['count']) for t in first['topics']] == \
+        [(t['name'], t['type'], t['count']) for t in second['topics']]
+    # The player offered the recorded reliability and durability, so the second recorder
+    # recorded the same QoS (the goal image stays transient-local).
+    assert [t['qos'] for t in first['topics']] == [t['qos'] for t in second['topics']]
+    for t in counts1:
+        assert payloads(tmp_path / 'first', t) == payloads(tmp_path / 'second', t), t
+
+
+def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_path):
+    """sim + tracker + controller live; the recorded images, processed offline, give the same H and cmd."""
+    from dhc_ros.nodes.controller_node import ControllerNode
+    from dhc_ros.nodes.sim_node import SimNode
+    from dhc_ros.nodes.tracker_node import TrackerNode
+
+    h = harness
+    sim = h.add(SimNode(context=h.context), spin=False)
+    tracker = h.add(TrackerNode(context=h.context))
+    ctrl = h.add(ControllerNode(context=h.context))
+    writer = BagWriter(tmp_path / 'live')
+    topics = ['/camera/image_raw', '/camera/camera_info', '/camera/goal_image', '/homography', '/cmd_vel',
+              '/tracker/status']
+    rec = h.add(Recorder(writer, topics, context=h.context))
+    assert h.spin_until(lambda: set(topics) <= set(rec.recorded_topics) and tracker.tracker.has_goal
+                        and writer.counts['/camera/goal_image'] == 1, 10.0)
+    h.executor.add_node(sim)
+    h.spin_for(2.5)
+    h.executor.remove_node(sim)
+    h.spin_for(0.2)
+    writer.close()
+    n_images = writer.counts['/camera/image_raw']
+    assert n_images >= 20
+    # The live tracker saw exactly the recorded images (nothing dropped or lost in between).
+    assert tracker.frames == n_images and sum(tracker.dropped.values()) == 0
+    assert ctrl.counts['timeouts'] == 0
+
+    result = process_bag(tmp_path / 'live', tmp_path / 'offline', ProcessOptions(plots=False))
+    assert result['frames'] == n_images
+
+    h_live = np.array([m.data for m in decoded(tmp_path / 'live', '/homography')])
+    h_off = np.array([m.data for m in decoded(tmp_path / 'offline' / 'results', '/homography')])
+    assert h_live.shape == h_off.shape and len(h_live) >= 0.9 * n_images
+    np.testing.assert_allclose(h_off, h_live, rtol=0, atol=1e-12)
+
+    import csv
+    with open(tmp_path / 'offline' / 'results.csv') as f:
+        rows = [r for r in csv.DictReader(f) if r['event'] == 'frame' and r['controller'] == 'accepted']
+    off = np.array([[float(r['vx']), float(r['vy']), float(r['wz'])] for r in rows])
+    live = np.array([[m.linear.x, m.linear.y, m.angular.z] for m in decoded(tmp_path / 'live', '/cmd_vel')])
+    # The live controller published zeros (watchdog) until the first homography, then one
+    # command per homography. Far from the goal no command is zero.
+    assert np.all(np.any(off != 0, axis=1))
+    first = int(np.argmax(np.any(live != 0, axis=1)))
+    assert np.all(live[:first] == 0)
+    assert len(live) - first >= len(off)
+    np.testing.assert_allclose(live[first:first + len(off)], off, rtol=0, atol=1e-12)
+    assert np.all(live[first + len(off):] == 0)
+
+
+@pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')])
+def test_cli_record_finishes_the_bag_on_a_signal(harness, tmp_path, sig, storage):
+    node = harness.node('talker')
+    chatter = node.create_publisher(String, 'chatter', 10)
+    latched = node.create_publisher(String, 'latched', LATCHED)
+    latched.publish(String(data='goal'))  # before the recorder exists
+    out = tmp_path / 'rec'
+    proc = subprocess.Popen([*DHC, 'bag', 'record', str(out), '--topics', 'chatter', '/latched',
+                             '--storage', storage], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, env=dict(os.environ))
+    try:
+        assert harness.spin_until(lambda: chatter.get_subscription_count() > 0
+                                  and latched.get_subscription_count() > 0, 30.0)
+        for i in range(20):
+            chatter.publish(String(data=f'msg {i}'))
+            harness.spin_for(0.02)
+        # While recording, only a hidden temporary folder exists.
+        assert not out.exists()
+        assert [p.name for p in tmp_path.iterdir() if p.name.startswith('.rec.')]
+        harness.spin_for(0.5)
+        proc.send_signal(sig)
+        _out, err = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ['rec']
+    s = summary(out)
+    assert s['storage'] == storage
+    assert {t['name']: t['count'] for t in s['topics']} == {'/chatter': 20, '/latched': 1}
+    assert [m.data for m in decoded(out, '/chatter')] == [f'msg {i}' for i in range(20)]
+    assert next(t for t in s['topics'] if t['name'] == '/latched')['qos'] == 'reliable transient_local'
+
+
+def test_cli_play_timing_rate_and_latched_topic(harness, tmp_path):
+    bag = string_bag(tmp_path / 'strings', n=20, period_ns=50_000_000)  # 0.95 s of /chatter
+    got, stamps = [], []
+    node = harness.node('listener')
+    node.create_subscription(String, 'chatter',
+                             lambda m: (got.append(m.data), stamps.append(time.monotonic())), 10)
+    early = []
+    node.create_subscription(String, 'latched', lambda m: early.append(m.data), LATCHED)
+    proc = subprocess.Popen([*DHC, 'bag', 'play', str(bag), '--rate', '0.5', '--wait-for-subscribers', '20',
+                             '--topics', 'chatter', 'latched'], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=dict(os.environ))
+    late = []
+    try:
+        assert harness.spin_until(lambda: len(got) >= 2, 30.0), got
+        # This subscriber starts after the latched message went out (with the bag's first
+        # message); transient-local durability still delivers it.
+        harness.node('late').create_subscription(String, 'latched', lambda m: late.append(m.data), LATCHED)
+        assert harness.spin_until(lambda: len(got) == 20 and late, 10.0), (got, late)
+        proc.wait(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, proc.stderr.read()
+    assert got == [f'msg {i}' for i in range(20)]
+    assert early == ['goal'] and late == ['goal']
+    # 19 gaps of 50 ms at rate 0.5: 1.9 s.
+    assert 1.7 < stamps[-1] - stamps[0] < 2.3, stamps[-1] - stamps[0]

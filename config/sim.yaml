@@ -4,8 +4,9 @@
 # Parameters marked (run time) can be changed with `ros2 param set`; the others are read at start.
 sim_node:
   ros__parameters:
-    physics_rate: 100.0     # Hz, fixed physics step (exact integration of the held twist per step)
+    physics_rate: 100.0     # Hz, fixed physics step (exact integration of the twist held over each step)
     camera_rate: 30.0       # Hz, camera frames (camera/image_raw + camera/camera_info)
+    odom_rate: 50.0         # Hz, odom messages; the physics is brought up to date at every event regardless
     cmd_timeout: 0.5        # s (run time): a command older than this stops the vehicle
     use_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped (as Nav2 in Jazzy)
     vx_max: 0.5             # m/s (run time), saturation of forward speed
@@ -27,7 +28,10 @@ sim_node:
     camera: tum_freiburg1
     intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px), only for camera: custom
     image_size: [640, 480]                    # width, height (px), only for camera: custom
-    encoding: bgr8          # (run time) bgr8 or mono8, for camera/image_raw and camera/goal_image
+    # (run time) mono8 or bgr8, for camera/image_raw and camera/goal_image. mono8 by default: a 640x480
+    # bgr8 frame (921 KB) exceeds Fast DDS's default 512 KB shared-memory segment and goes over UDP,
+    # where best-effort subscribers lose about half the frames (docs/simulator.md).
+    encoding: mono8
     noise_std: 0.0          # (run time) Gaussian pixel noise, standard deviation in grey levels; 0 = off
     drop_probability: 0.0   # (run time) probability that a frame is not published; 0 = off
     occlude_target: false   # (run time) true: render the background only (the target is hidden)

@@ -13,6 +13,7 @@ import tempfile
 # name -> module with add_arguments(parser) and run(args) -> dict of figures.
 BENCHES = {
     'controller': 'dhc_ros.bench.controller',
+    'sim': 'dhc_ros.bench.sim',
     'tracker': 'dhc_ros.bench.tracker',
 }
 

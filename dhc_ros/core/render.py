@@ -164,7 +164,9 @@ class PlaneRenderer:
         half_w, half_h = width / 2, height / 2
         self.corners_w = np.array([centre + sx * half_w * e_u + sy * half_h * e_v
                                    for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
-        self._work = np.empty_like(self.texture)
+        # Grey images are rendered from a grey texture: a third of the work of colour.
+        self._textures = {False: self.texture, True: cv2.cvtColor(self.texture, cv2.COLOR_BGR2GRAY)}
+        self._work = {m: np.empty_like(t) for m, t in self._textures.items()}
         self._blank = np.full((self.size[1], self.size[0], 3), self.background, np.uint8)
         w, h = self.size
         self._image_rect = [(np.array([1.0, 0.0]), -0.5), (np.array([-1.0, 0.0]), -(w - 0.5)),
@@ -221,20 +223,26 @@ class PlaneRenderer:
         area = 0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
         return float(area / (self.size[0] * self.size[1]))
 
-    def blank(self) -> np.ndarray:
-        """An image of background only, BGR uint8, shape (height, width, 3)."""
-        return self._blank.copy()
+    def blank(self, mono: bool = False) -> np.ndarray:
+        """An image of background only: BGR (height, width, 3), or (height, width) if mono."""
+        return np.ascontiguousarray(self._blank[..., 0]) if mono else self._blank.copy()
 
-    def render(self, pose) -> np.ndarray:
-        """The camera image at vehicle pose (x, y, psi): BGR uint8, shape (height, width, 3)."""
+    def render(self, pose, mono: bool = False) -> np.ndarray:
+        """The camera image at vehicle pose (x, y, psi).
+
+        Returns:
+            uint8 BGR of shape (height, width, 3), or grey (height, width) if mono (rendered
+            from the grey texture; within one grey level of converting the colour image).
+        """
         if not self.faces_texture(pose):
-            return self._blank.copy()
+            return self.blank(mono)
         rot, c = self._camera(pose)
         depth = (self.corners_w - c) @ rot[:, 2]
         if np.all(depth <= _NEAR):
-            return self._blank.copy()
+            return self.blank(mono)
         t = self.texture_homography(pose)
-        tex = self.texture
+        tex = self._textures[mono]
+        bg = (self.background,) * (1 if mono else 3)
         if not np.all(depth > _NEAR):
             # The warp maps every pixel to where its line (not ray) meets the plane, so texture
             # behind the camera would show up mirrored. Depth is affine in texture pixels
@@ -242,12 +250,12 @@ class PlaneRenderer:
             th, tw = tex.shape[:2]
             rect = np.array([[-1.0, -1.0], [tw, -1.0], [tw, th], [-1.0, th]])
             behind = _clip_polygon(rect, -t[2, :2], t[2, 2] - _NEAR)
-            np.copyto(self._work, tex)
-            tex = self._work
+            work = self._work[mono]
+            np.copyto(work, tex)
+            tex = work
             if len(behind) >= 3:
                 # 8 fractional bits keep the polygon's edges where the clip put them.
-                cv2.fillConvexPoly(tex, np.round(behind * 256).astype(np.int32), (self.background,) * 3,
+                cv2.fillConvexPoly(tex, np.round(behind * 256).astype(np.int32), bg,
                                    lineType=cv2.LINE_8, shift=8)
-        bg = (self.background,) * 3
         return cv2.warpPerspective(tex, t, self.size, flags=cv2.INTER_LINEAR,
                                    borderMode=cv2.BORDER_CONSTANT, borderValue=bg)

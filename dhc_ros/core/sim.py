@@ -209,8 +209,7 @@ class Simulator:
     # --- camera ---------------------------------------------------------------------------
     def render(self, pose=None, mono: bool = False) -> np.ndarray:
         """Noise-free image at pose (default: the current pose), BGR or grey if mono."""
-        img = self.renderer.render(self.pose if pose is None else pose)
-        return cv2.cvtColor(img, cv2.COLOR_BGR2GRAY) if mono else img
+        return self.renderer.render(self.pose if pose is None else pose, mono)
 
     def goal_image(self, mono: bool = False) -> np.ndarray:
         """The noise-free view from the goal pose: the controller's reference image."""
@@ -225,8 +224,7 @@ class Simulator:
             self.dropped_frames += 1
             return None
         if cfg.occlude_target:
-            img = self.renderer.blank()
-            img = np.ascontiguousarray(img[..., 0]) if mono else img
+            img = self.renderer.blank(mono)
         else:
             img = self.render(pose, mono=mono)
         if cfg.noise_std > 0:

@@ -38,7 +38,9 @@ from dhc_ros.core.sim import SimConfig, Simulator
 from dhc_ros.core.vehicle import Limits
 from dhc_ros.nodes.params import declare, values
 
-ENCODINGS = ('bgr8', 'mono8')
+ENCODINGS = ('mono8', 'bgr8')
+# Fast DDS's default shared-memory segment (bytes); larger samples go over UDP.
+_SHM_SEGMENT = 512 * 1024
 CAMERA_CHOICES = tuple(CAMERAS) + ('custom',)
 # Latched like /tf_static: a late subscriber still gets the goal image and goal pose.
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
@@ -60,6 +62,7 @@ class SimSettings:
     sim: SimConfig
     start: tuple[float, float, float]
     camera_rate: float
+    odom_rate: float
     encoding: str
     texture: str
     background: int
@@ -70,7 +73,7 @@ class SimSettings:
     @classmethod
     def from_parameters(cls, p: dict) -> SimSettings:
         """Build from a name -> value mapping; ValueError names the offending parameter."""
-        for name in ('physics_rate', 'camera_rate', 'cmd_timeout', 'vx_max', 'vy_max', 'wz_max'):
+        for name in ('physics_rate', 'camera_rate', 'odom_rate', 'cmd_timeout', 'vx_max', 'vy_max', 'wz_max'):
             if not (math.isfinite(p[name]) and p[name] > 0):
                 raise ValueError(f'{name} must be finite and > 0, got {p[name]}')
         if p['encoding'] not in ENCODINGS:
@@ -103,8 +106,8 @@ class SimSettings:
                         limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
                         noise_std=p['noise_std'], drop_probability=p['drop_probability'],
                         occlude_target=p['occlude_target'], seed=p['seed'])
-        return cls(scenario, sim, scenario.start, p['camera_rate'], p['encoding'], p['texture'],
-                   p['background'], p['odom_frame'], p['base_frame'], p['camera_frame'])
+        return cls(scenario, sim, scenario.start, p['camera_rate'], p['odom_rate'], p['encoding'],
+                   p['texture'], p['background'], p['odom_frame'], p['base_frame'], p['camera_frame'])
 
 
 def _stamp(ns: int):
@@ -140,13 +143,17 @@ class SimNode(Node):
         self._odom_pub = self.create_publisher(Odometry, 'odom', 10)
         self.create_subscription(TwistStamped if self._stamped else Twist, 'cmd_vel', self._on_cmd_vel, 10)
         self.create_service(Trigger, 'reset', self._on_reset)
-        self._physics_timer = self.create_timer(1.0 / s.sim.physics_rate, self._on_physics_timer)
+        self._odom = Odometry()
+        self._odom.header.frame_id, self._odom.child_frame_id = s.odom_frame, s.base_frame
+        self._odom_timer = self.create_timer(1.0 / s.odom_rate, self._on_odom_timer)
         self._camera_timer = self.create_timer(1.0 / s.camera_rate, self._on_camera_timer)
         self._publish_goal()
+        self._warn_frame_size()
         cam = s.scenario.camera
         self.get_logger().info(
             f'ready: camera {cam.name} {cam.width}x{cam.height} fx={cam.fx} fy={cam.fy} cx={cam.cx} '
             f'cy={cam.cy} at {s.camera_rate} Hz ({s.encoding}), physics {s.sim.physics_rate} Hz, '
+            f'odom {s.odom_rate} Hz, '
             f'texture {s.texture!r}, start {s.start}, goal {s.scenario.goal}, '
             f'cmd_vel={"TwistStamped" if self._stamped else "Twist"}')
 
@@ -156,8 +163,11 @@ class SimNode(Node):
         cam = CAMERAS['tum_freiburg1']
         # name, default, description, low, high, read_only
         specs = [
-            ('physics_rate', cfg.physics_rate, 'physics steps per second (Hz)', 1.0, 10000.0, True),
+            ('physics_rate', cfg.physics_rate, 'physics steps per second (Hz): fixed integration step',
+             1.0, 10000.0, True),
             ('camera_rate', 30.0, 'camera frames per second (Hz)', 0.1, 1000.0, True),
+            ('odom_rate', 50.0, 'odom messages per second (Hz); physics runs at physics_rate regardless',
+             0.1, 1000.0, True),
             ('cmd_timeout', cfg.cmd_timeout, 'a command older than this stops the vehicle (s)',
              1e-3, 3600.0, False),
             ('vx_max', cfg.limits.vx_max, 'saturation of forward speed (m/s)', 0.0, 100.0, False),
@@ -180,7 +190,7 @@ class SimNode(Node):
              None, None, True),
             ('image_size', [cam.width, cam.height], 'width, height (px) when camera is custom',
              None, None, True),
-            ('encoding', 'bgr8', 'encoding of camera/image_raw and camera/goal_image', None, None, False),
+            ('encoding', 'mono8', 'encoding of camera/image_raw and camera/goal_image', None, None, False),
             ('noise_std', 0.0, 'Gaussian pixel noise, standard deviation in grey levels (0: off)',
              0.0, 255.0, False),
             ('drop_probability', 0.0, 'probability that a camera frame is not published', 0.0, 1.0, False),
@@ -215,7 +225,18 @@ class SimNode(Node):
         self.sim.configure(self._settings.sim)
         if self._settings.encoding != old.encoding:
             self._publish_goal()
+            self._warn_frame_size()
         self.get_logger().info('parameters updated: ' + ', '.join(f'{p.name}={p.value}' for p in params))
+
+    def _warn_frame_size(self) -> None:
+        cam, enc = self._settings.scenario.camera, self._settings.encoding
+        size = cam.width * cam.height * (3 if enc == 'bgr8' else 1)
+        if size > _SHM_SEGMENT:
+            # Measured here: best-effort subscribers then lose about half of the frames.
+            self.get_logger().warn(
+                f'{enc} frames of {size // 1024} KiB exceed the {_SHM_SEGMENT // 1024} KiB default '
+                'shared-memory segment of Fast DDS and travel over UDP, where best-effort '
+                'subscribers may lose frames; mono8 fits (see docs/simulator.md)')
 
     # -- time ---------------------------------------------------------------------------
     def _now(self) -> tuple[int, float]:
@@ -234,7 +255,7 @@ class SimNode(Node):
                 f'ignored a non-finite cmd_vel ({self.sim.rejected_commands} so far)',
                 throttle_duration_sec=2.0)
 
-    def _on_physics_timer(self) -> None:
+    def _on_odom_timer(self) -> None:
         _, now = self._now()
         self.sim.advance(now)
         self._publish_odom()
@@ -289,15 +310,11 @@ class SimNode(Node):
         self._goal_pose_pub.publish(goal)
 
     def _publish_odom(self) -> None:
-        s = self._settings
-        t = self.sim.time
         x, y, psi = self.sim.pose
         vx, vy, wz = self.sim.twist
-        odom = Odometry()
+        odom = self._odom  # reused: only the moving parts change
         # Stamped with the physics time of the pose, not the (later) time of publishing.
-        odom.header.stamp = _stamp(self._ns(t))
-        odom.header.frame_id = s.odom_frame
-        odom.child_frame_id = s.base_frame
+        odom.header.stamp = _stamp(self._ns(self.sim.time))
         odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
         _yaw_quaternion(odom.pose.pose.orientation, float(psi))
         odom.twist.twist.linear.x, odom.twist.twist.linear.y = float(vx), float(vy)

@@ -224,3 +224,14 @@ def test_bad_inputs_are_refused():
         RENDERER.render((1.0, 2.0))
     with pytest.raises(ValueError):
         RENDERER.render((1.0, float('nan'), 0.0))
+
+
+@pytest.mark.parametrize('name', ['goal', 'start', 'yaw_left', 'along_wall_behind', 'back_side'])
+def test_grey_render_matches_the_colour_render(name):
+    pose = RAY_POSES[name]
+    grey = RENDERER.render(pose, mono=True)
+    assert grey.shape == (480, 640) and grey.dtype == np.uint8
+    converted = cv2.cvtColor(RENDERER.render(pose), cv2.COLOR_BGR2GRAY).astype(int)
+    # Interpolating then converting vs converting then interpolating: rounding only.
+    assert np.abs(grey.astype(int) - converted).max() <= 2
+    assert np.abs(grey.astype(int) - converted).mean() < 0.5

@@ -137,8 +137,8 @@ def test_goal_image_reaches_a_late_subscriber_and_camera_info_matches(rig):
     peer.create_subscription(Image, 'camera/goal_image', late.append, LATCHED)
     assert h.spin_until(lambda: late, 3.0)
     goal = late[0]
-    assert goal.encoding == 'bgr8' and goal.header.frame_id == 'camera_optical_frame'
-    expected = sim.sim.renderer.render(SC.goal)
+    assert goal.encoding == 'mono8' and goal.header.frame_id == 'camera_optical_frame'
+    expected = sim.sim.renderer.render(SC.goal, mono=True)
     np.testing.assert_array_equal(np.frombuffer(bytes(goal.data), np.uint8).reshape(expected.shape), expected)
     gp = got['goal_pose'][-1]
     assert (gp.pose.position.x, gp.pose.position.y) == SC.goal[:2] and gp.header.frame_id == 'odom'
@@ -153,19 +153,21 @@ def test_goal_image_reaches_a_late_subscriber_and_camera_info_matches(rig):
     img = got['image'][-1]
     assert img.header.frame_id == 'camera_optical_frame'
     assert any(i.header.stamp == img.header.stamp for i in got['info'])
-    np.testing.assert_array_equal(np.frombuffer(bytes(img.data), np.uint8).reshape(480, 640, 3),
-                                  sim.sim.renderer.render(SC.start))
+    np.testing.assert_array_equal(msg_to_gray(img), sim.sim.renderer.render(SC.start, mono=True))
 
 
 def test_run_time_parameters_encoding_occlusion_and_refusals(rig):
     h, sim, _, pub, got = rig
-    ok = sim.set_parameters([Parameter('encoding', value='mono8'), Parameter('occlude_target', value=True)])
+    ok = sim.set_parameters([Parameter('encoding', value='bgr8'), Parameter('occlude_target', value=True)])
     assert all(r.successful for r in ok)
     got['image'].clear()
     assert h.spin_until(lambda: len(got['image']) >= 2, 2.0)
     img = got['image'][-1]
-    assert img.encoding == 'mono8' and np.all(msg_to_gray(img) == 0)
-    assert h.spin_until(lambda: got['goal'] and got['goal'][-1].encoding == 'mono8', 2.0)
+    assert img.encoding == 'bgr8' and len(img.data) == 480 * 640 * 3 and np.all(msg_to_gray(img) == 0)
+    assert h.spin_until(lambda: got['goal'] and got['goal'][-1].encoding == 'bgr8', 2.0)
+    goal = got['goal'][-1]
+    np.testing.assert_array_equal(np.frombuffer(bytes(goal.data), np.uint8).reshape(480, 640, 3),
+                                  sim.sim.renderer.render(SC.goal))
     bad = sim.set_parameters([Parameter('encoding', value='rgb16')])[0]
     assert not bad.successful and 'encoding' in bad.reason
     bad = sim.set_parameters([Parameter('start_pose', value=[1.0, 2.0])])[0]

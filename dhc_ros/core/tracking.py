@@ -575,6 +575,7 @@ class Tracker:
         self._goal_pts = _NO_PTS
         self._goal_des: np.ndarray | None = None
         self._goal_corners = _NO_PTS
+        self._blurred: dict[int, np.ndarray] = {}
         self.reset()
         if goal_gray is not None:
             self.set_goal(goal_gray)
@@ -649,7 +650,7 @@ class Tracker:
                 raise ValueError(f'goal image has {n} {what}, fewer than min_goal_features = {need} '
                                  f'(too little texture, or a blurred or dark image)')
         self._goal, self._goal_pts, self._goal_des, self._goal_corners = g.copy(), pts, des, corners
-        self._blurred: dict[int, np.ndarray] = {}
+        self._blurred = {}
         self.reset()
         return pts.shape[0], corners.shape[0]
 
@@ -713,7 +714,8 @@ class Tracker:
 
     def _keep(self, img: np.ndarray, attempt: _Attempt) -> None:
         """Carry the accepted correspondences over to the next frame."""
-        self._prev = img
+        # A copy: the caller may reuse its frame buffer for the next image.
+        self._prev = img.copy()
         if not attempt.ok:
             self._tracks_goal, self._tracks_cur, self._last_g = _NO_PTS, _NO_PTS, None
             return

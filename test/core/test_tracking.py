@@ -254,6 +254,19 @@ def test_results_are_deterministic_for_an_image_sequence():
         assert np.array_equal(a.H, b.H)
 
 
+def test_tracker_does_not_depend_on_the_callers_frame_buffer():
+    r = renderer('motorcycle_left')
+    sc = r.scenario
+    poses = paper_path(sc, 20)[14:18]
+    a, b = Tracker(view(r, sc.goal), sc.camera.K), Tracker(view(r, sc.goal), sc.camera.K)
+    buf = np.empty((480, 640), np.uint8)
+    for pose in poses:
+        img = view(r, pose)
+        buf[:] = img  # a driver writing every frame into the same array
+        ra, rb = a.process(buf), b.process(img.copy())
+        assert np.array_equal(ra.H, rb.H)
+
+
 @pytest.fixture(scope='module')
 def near():
     """A tracker locked on the goal from a pose near it, and that pose's frame."""

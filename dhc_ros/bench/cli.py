@@ -15,6 +15,8 @@ BENCHES = {
     'controller': 'dhc_ros.bench.controller',
     'sim': 'dhc_ros.bench.sim',
     'tracker': 'dhc_ros.bench.tracker',
+    'bag': 'dhc_ros.bench.bag',
+    'loop': 'dhc_ros.bench.loop',
 }
 
 

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import math
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -55,6 +57,7 @@ class ClosedLoop:
         self.t_start = None
         self.exit_codes: dict[str, int | None] = {}
         self._param_clients: dict = {}
+        self._old_handlers: dict = {}
 
     def __enter__(self) -> ClosedLoop:
         import rclpy
@@ -63,6 +66,12 @@ class ClosedLoop:
 
         from dhc_ros.nodes.monitor import RunMonitor
 
+        # SIGTERM (and SIGHUP) must unwind like Ctrl-C, or the node processes, which live in
+        # their own sessions, would outlive this one.
+        self._old_handlers = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGHUP):
+                self._old_handlers[sig] = signal.signal(sig, _raise_keyboard_interrupt)
         self.context = Context()
         rclpy.init(context=self.context, domain_id=self.domain_id)
         stamped = bool(self.opts.controller.get('use_stamped_cmd_vel', False))
@@ -94,6 +103,8 @@ class ClosedLoop:
             self.monitor.destroy_node()
         if self.context is not None:
             rclpy.try_shutdown(context=self.context)
+        for sig, handler in self._old_handlers.items():
+            signal.signal(sig, handler)
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for this long."""
@@ -175,6 +186,10 @@ class ClosedLoop:
             'domain_id': self.domain_id,
             'dead_processes': self.dead(),
         }
+
+
+def _raise_keyboard_interrupt(signum, frame):
+    raise KeyboardInterrupt(f'signal {signum}')
 
 
 def progress_line(loop: ClosedLoop) -> str:

@@ -161,3 +161,33 @@ def test_demo_converges_through_installed_executables_and_writes_its_run_folder(
     assert (run / 'bag' / 'metadata.yaml').is_file()
     assert not math.isnan(summary['time_s'])
     assert 'GOAL REACHED' in proc.stdout
+
+
+@pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])
+def test_demo_interrupted_leaves_no_process_behind(tmp_path, sig):
+    import signal
+    import time
+
+    import psutil
+
+    exe = Path(sys.executable).parent / 'dhc'
+    proc = subprocess.Popen([str(exe), 'demo', '--out', str(tmp_path), '--no-bag'], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        kids = []
+        while time.monotonic() < deadline and len(kids) < 3:
+            time.sleep(0.5)
+            kids = psutil.Process(proc.pid).children(recursive=True)
+        assert len(kids) >= 3
+        time.sleep(3.0)  # nodes up and talking
+        proc.send_signal(getattr(signal, sig))
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, out[-2000:]
+    gone, alive = psutil.wait_procs(kids, timeout=5)
+    assert not alive, [p.cmdline() for p in alive]
+    summary = json.loads(next(tmp_path.iterdir()).joinpath('summary.json').read_text())
+    assert summary['interrupted'] and not summary['reached']

@@ -152,7 +152,9 @@ class TrackerNode(Node):
         self.dropped = dict.fromkeys(DROP_KINDS, 0)
         self.frames = 0
         self.frames_tracking = 0
-        self._last_image_time = None
+        self._last_image_time = None  # monotonic time of the last image, processed or not
+        self._last_status_time = None  # of the last image that was processed
+        self._last_drop = ''
         self._pending_captures: list[Future] = []
         self._result: TrackResult | None = None
 
@@ -368,6 +370,7 @@ class TrackerNode(Node):
 
     def _drop(self, kind: str, reason: str) -> None:
         self.dropped[kind] += 1
+        self._last_drop = f'{kind}: {reason}'
         self.get_logger().warn(f'dropped an image ({kind}): {reason}; dropped so far: '
                                f'{sum(self.dropped.values())}',
                                throttle_duration_sec=self._settings.warn_period)
@@ -404,6 +407,7 @@ class TrackerNode(Node):
         self._result = result
         elapsed = (time.perf_counter() - t0) * 1e3
         self._publish_status(msg.header, result, elapsed)
+        self._last_status_time = time.monotonic()
         if self._debug_pub.get_subscription_count() > 0:
             canvas = draw_debug(goal, gray, result, self._settings.debug_max_lines)
             self._debug_pub.publish(image_to_msg(canvas, 'bgr8', msg.header.stamp, msg.header.frame_id))
@@ -458,15 +462,19 @@ class TrackerNode(Node):
         self._status_pub.publish(arr)
 
     def _on_timer(self) -> None:
-        """Say so in the status when the camera has gone quiet (no image for a second)."""
-        last = self._last_image_time
-        quiet = math.inf if last is None else time.monotonic() - last
-        if quiet < 1.0:
+        """Say so in the status when no image was processed for a second (none came, or all dropped)."""
+        now = time.monotonic()
+        last = self._last_status_time
+        if last is not None and now - last < 1.0:
             return
-        arr_header = Header(stamp=self.get_clock().now().to_msg())
-        what = 'no camera image yet' if last is None else f'no camera image for {quiet:.1f} s'
+        if self._last_image_time is not None and now - self._last_image_time < 1.0:
+            what = f'every camera image dropped, last: {self._last_drop}'
+        elif self._last_image_time is None:
+            what = 'no camera image yet'
+        else:
+            what = f'no camera image for {now - self._last_image_time:.1f} s'
         result = self._result if self.tracker.has_goal else None
-        self._publish_status(arr_header, result, 0.0, stale=what)
+        self._publish_status(Header(stamp=self.get_clock().now().to_msg()), result, 0.0, stale=what)
 
 
 def main(args=None) -> int:

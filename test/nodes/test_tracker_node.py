@@ -214,6 +214,16 @@ def test_each_malformed_image_is_dropped_counted_and_the_node_keeps_serving(rig)
     assert rig.homographies
 
 
+def test_heartbeat_reports_a_camera_whose_images_are_all_dropped(rig):
+    got = []
+    for _ in range(15):  # 1.5 s of undecodable images
+        rig.send(malformed('encoding'), wait=False)
+        rig.h.spin_for(0.1)
+        got += [status_values(s) for s in rig.status if s.status[0].level == DiagnosticStatus.STALE]
+    assert got and 'every camera image dropped' in got[-1]['_message'] and 'encoding' in got[-1]['_message']
+    assert int(got[-1]['dropped_encoding']) >= 5
+
+
 def test_a_failure_inside_the_tracker_is_dropped_not_fatal(rig, monkeypatch):
     rig.goal_pub.publish(bgr_msg(frame(-1)))
     assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)

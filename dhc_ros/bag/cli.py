@@ -95,6 +95,8 @@ def _process(args) -> int:
                           goal_image_file=args.goal_image, camera_info_file=args.camera_info,
                           storage=args.storage, plots=not args.no_plots)
     result = process_bag(args.bag, args.out, opts)
+    for w in result['warnings']:
+        _log(f'warning: {w}')
     _log(f'processed {result["frames"]} frames ({result["tracked"]} tracked) in '
          f'{result["seconds"]:.2f} s: {result["fps"]:.1f} frames/s; results in {args.out}')
     return 0

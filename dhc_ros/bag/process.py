@@ -481,6 +481,9 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                 raise BagError(f'{bag.path}: {info_topic} has type {bag.topics[info_topic].msgtype}, '
                                f'not {CAMERA_INFO_TYPE}')
             topics.append(info_topic)
+        elif fixed_info is None:
+            warnings.append(f'no {info_topic} in the bag: K comes from the tracker parameter intrinsics '
+                            f'{list(tset.intrinsics)}, as tracker_node does until a camera_info arrives')
         if goal_gray is None:
             if goal_topic not in bag.topics:
                 raise BagError(f'{bag.path} has no goal image topic {goal_topic}: give the goal with '

@@ -41,7 +41,6 @@ from dhc_ros.bag.storage import (
     BagReader,
     BagWriter,
     atomic_output_dir,
-    canonical_cdr,
     normalize_topic,
     typestore,
 )
@@ -349,36 +348,74 @@ def _qos(reliable: bool = True, latched: bool = False, depth: int = 10):
                inf, inf, QosLiveliness.AUTOMATIC, inf, False)
 
 
-def _status_msg(header, result, frames: int, frames_tracking: int, dropped: dict):
-    """tracker/status as tracker_node fills it, without its wall-clock timing fields."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+class _Encoder:
+    """The results' messages as CDR, built as rosbags messages.
 
-    levels = {'tracking': DiagnosticStatus.OK, 'lost': DiagnosticStatus.WARN,
-              'no_goal': DiagnosticStatus.WARN}
-    st = DiagnosticStatus(name='tracker_node', hardware_id=header.frame_id or 'camera')
-    st.level = levels[result.state]
-    st.message = {'tracking': 'tracking', 'no_goal': 'no goal image'}.get(
-        result.state, f'lost: {result.gate}: {result.reason}')
-    kv = {
-        'state': result.state, 'gate': result.gate or '', 'reason': result.reason,
-        'path': result.path, 'anchored': str(bool(getattr(result, 'anchored', False))).lower(),
-        'inliers': result.n_inliers, 'correspondences': result.n_points,
-        'inlier_ratio': f'{result.inlier_ratio:.4f}', 'rms_px': f'{result.rms:.4f}',
-        'condition': f'{result.condition:.4g}', 'planar_residual': f'{result.planar_residual:.5f}',
-        'frames': frames, 'frames_tracking': frames_tracking, 'dropped': sum(dropped.values()),
-    }
-    kv.update({f'dropped_{k}': v for k, v in dropped.items()})
-    st.values = [KeyValue(key=k, value=str(v)) for k, v in kv.items()]
-    arr = DiagnosticArray(status=[st])
-    arr.header.stamp = _stamp_msg(header.stamp)
-    arr.header.frame_id = str(header.frame_id)
-    return arr
+    Serialized by rosbags (zeroed alignment padding: the same content always gives the same
+    bytes; rclpy's serializer leaves padding bytes uninitialized) and without a round trip
+    through rclpy's C structures, which cost more than the messages themselves.
+    """
 
+    def __init__(self):
+        self.ts = typestore()
+        self.T = self.ts.types
 
-def _stamp_msg(stamp):
-    from builtin_interfaces.msg import Time
+    def _time(self, sec: int, nanosec: int):
+        return self.T['builtin_interfaces/msg/Time'](sec=int(sec), nanosec=int(nanosec))
 
-    return Time(sec=int(stamp.sec), nanosec=int(stamp.nanosec))
+    def homography(self, msg) -> bytes:
+        """CDR of the Float64MultiArray that conversions.homography_to_msg built."""
+        t = self.T
+        dims = [t['std_msgs/msg/MultiArrayDimension'](label=d.label, size=int(d.size), stride=int(d.stride))
+                for d in msg.layout.dim]
+        out = t['std_msgs/msg/Float64MultiArray'](
+            layout=t['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=int(msg.layout.data_offset)),
+            data=np.asarray(msg.data, dtype=np.float64))
+        return bytes(self.ts.serialize_cdr(out, 'std_msgs/msg/Float64MultiArray'))
+
+    def status(self, header, result, frames: int, frames_tracking: int, dropped: dict) -> bytes:
+        """tracker/status as tracker_node fills it, without its wall-clock timing fields."""
+        t = self.T
+        status_cls = t['diagnostic_msgs/msg/DiagnosticStatus']
+        level = status_cls.OK if result.state == 'tracking' else status_cls.WARN
+        message = {'tracking': 'tracking', 'no_goal': 'no goal image'}.get(
+            result.state, f'lost: {result.gate}: {result.reason}')
+        kv = {
+            'state': result.state, 'gate': result.gate or '', 'reason': result.reason,
+            'path': result.path, 'anchored': str(bool(getattr(result, 'anchored', False))).lower(),
+            'inliers': result.n_inliers, 'correspondences': result.n_points,
+            'inlier_ratio': f'{result.inlier_ratio:.4f}', 'rms_px': f'{result.rms:.4f}',
+            'condition': f'{result.condition:.4g}', 'planar_residual': f'{result.planar_residual:.5f}',
+            'frames': frames, 'frames_tracking': frames_tracking, 'dropped': sum(dropped.values()),
+        }
+        kv.update({f'dropped_{k}': v for k, v in dropped.items()})
+        keyvalue = t['diagnostic_msgs/msg/KeyValue']
+        st = status_cls(level=level, name='tracker_node', message=message,
+                        hardware_id=str(header.frame_id) or 'camera',
+                        values=[keyvalue(key=k, value=str(v)) for k, v in kv.items()])
+        arr = t['diagnostic_msgs/msg/DiagnosticArray'](
+            header=t['std_msgs/msg/Header'](stamp=self._time(header.stamp.sec, header.stamp.nanosec),
+                                            frame_id=str(header.frame_id)),
+            status=[st])
+        return bytes(self.ts.serialize_cdr(arr, 'diagnostic_msgs/msg/DiagnosticArray'))
+
+    def twist(self, cmd, stamped: bool, t_ns: int, frame_id: str) -> bytes:
+        """cmd_vel as controller_node publishes it (TwistStamped stamped with the event time)."""
+        t = self.T
+        vec = t['geometry_msgs/msg/Vector3']
+        twist = t['geometry_msgs/msg/Twist'](linear=vec(x=float(cmd.vx), y=float(cmd.vy), z=0.0),
+                                             angular=vec(x=0.0, y=0.0, z=float(cmd.wz)))
+        if not stamped:
+            return bytes(self.ts.serialize_cdr(twist, 'geometry_msgs/msg/Twist'))
+        out = t['geometry_msgs/msg/TwistStamped'](
+            header=t['std_msgs/msg/Header'](stamp=self._time(*divmod(int(t_ns), 10**9)), frame_id=frame_id),
+            twist=twist)
+        return bytes(self.ts.serialize_cdr(out, 'geometry_msgs/msg/TwistStamped'))
+
+    def boolean(self, value: bool) -> bytes:
+        """std_msgs/Bool."""
+        msg = self.T['std_msgs/msg/Bool'](data=bool(value))
+        return bytes(self.ts.serialize_cdr(msg, 'std_msgs/msg/Bool'))
 
 
 def _plots(rows: list[dict], out: Path) -> None:
@@ -392,17 +429,19 @@ def _plots(rows: list[dict], out: Path) -> None:
     cmds = [r for r in rows if r['vx'] != '']
     meta = {'Software': None}  # no version string: the same input gives the same bytes
 
+    # Fixed margins: tight_layout would measure every label first, a third of the plotting time.
     fig, ax = plt.subplots(figsize=(8, 4))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.13, top=0.9)
     ax.plot([float(r['time_s']) for r in with_h], [float(r['h_error']) for r in with_h], '.-', ms=3)
     ax.set_xlabel('time (s)')
     ax.set_ylabel('||H - I||_F')
     ax.set_title('homography error (tracked frames)')
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
     fig.savefig(out / 'h_error.png', dpi=100, metadata=meta)
     plt.close(fig)
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.08, top=0.95, hspace=0.12)
     t = [float(r['time_s']) for r in cmds]
     for ax, key, label in zip(axes, ('vx', 'vy', 'wz'), ('vx (m/s)', 'vy (m/s)', 'wz (rad/s)'),
                               strict=True):
@@ -411,17 +450,16 @@ def _plots(rows: list[dict], out: Path) -> None:
         ax.grid(True, alpha=0.3)
     axes[0].set_title('commands (cmd_vel)')
     axes[-1].set_xlabel('time (s)')
-    fig.tight_layout()
     fig.savefig(out / 'commands.png', dpi=100, metadata=meta)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 4))
+    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.13, top=0.9)
     ax.plot([float(r['time_s']) for r in frames], [int(r['inliers'] or 0) for r in frames], '.-', ms=3)
     ax.set_xlabel('time (s)')
     ax.set_ylabel('inliers')
     ax.set_title('inliers of the homography fit per frame')
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
     fig.savefig(out / 'inliers.png', dpi=100, metadata=meta)
     plt.close(fig)
 
@@ -438,11 +476,7 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
         BagError: bad input (missing path, not a bag, corrupt, no image topic, unknown type,
             bad parameter or calibration files), with nothing left in `out`.
     """
-    from rclpy.serialization import serialize_message
-    from std_msgs.msg import Bool
-
-    def ser(msg, msgtype: str) -> bytes:
-        return canonical_cdr(serialize_message(msg), msgtype)
+    enc = _Encoder()
 
     from dhc_ros.conversions import ImageError, homography_to_msg, msg_to_gray
     from dhc_ros.core.control import homography_error
@@ -521,8 +555,8 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                 writer.add_topic('/goal_reached', 'std_msgs/msg/Bool', [_qos()])
 
                 def emit_cmd(t_ns, cmd, reached, base: dict):
-                    writer.write('/cmd_vel', t_ns, ser(_twist(cmd, stamped, t_ns, cmd_frame), cmd_type))
-                    writer.write('/goal_reached', t_ns, ser(Bool(data=bool(reached)), 'std_msgs/msg/Bool'))
+                    writer.write('/cmd_vel', t_ns, enc.twist(cmd, stamped, t_ns, cmd_frame))
+                    writer.write('/goal_reached', t_ns, enc.boolean(reached))
                     base.update(vx=_g(cmd.vx), vy=_g(cmd.vy), wz=_g(cmd.wz), solution=cmd.solution,
                                 saturated=str(bool(cmd.saturated)).lower(),
                                 goal_reached=str(bool(reached)).lower())
@@ -602,12 +636,11 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                     if result.H is not None:
                         frames_tracking += 1
                         hmsg = homography_to_msg(result.H)
-                        writer.write('/homography', t_ns, ser(hmsg, 'std_msgs/msg/Float64MultiArray'))
+                        writer.write('/homography', t_ns, enc.homography(hmsg))
                         row['h_error'] = _g(homography_error(result.H))
                         row.update({f'h{i}{j}': _g(result.H[i, j]) for i in range(3) for j in range(3)})
-                    writer.write('/tracker/status', t_ns, ser(
-                        _status_msg(msg.header, result, frames, frames_tracking, dropped),
-                        'diagnostic_msgs/msg/DiagnosticArray'))
+                    writer.write('/tracker/status', t_ns,
+                                 enc.status(msg.header, result, frames, frames_tracking, dropped))
                     if result.H is not None:
                         out_cmd, reason = ctrl.on_homography(hmsg, t_ns)
                         if out_cmd is None:
@@ -653,20 +686,6 @@ def _drop_kinds() -> tuple[str, ...]:
     from dhc_ros.nodes.tracker_node import DROP_KINDS
 
     return DROP_KINDS
-
-
-def _twist(cmd, stamped: bool, t_ns: int, frame_id: str):
-    from geometry_msgs.msg import Twist, TwistStamped
-
-    twist = Twist()
-    twist.linear.x, twist.linear.y, twist.angular.z = float(cmd.vx), float(cmd.vy), float(cmd.wz)
-    if not stamped:
-        return twist
-    out = TwistStamped()
-    out.header.stamp.sec, out.header.stamp.nanosec = divmod(int(t_ns), 10**9)
-    out.header.frame_id = frame_id
-    out.twist = twist
-    return out
 
 
 def _jsonable(v):

@@ -6,7 +6,9 @@ sim_node:
   ros__parameters:
     physics_rate: 100.0     # Hz, fixed physics step (exact integration of the twist held over each step)
     camera_rate: 30.0       # Hz, camera frames (camera/image_raw + camera/camera_info)
-    odom_rate: 50.0         # Hz, odom messages; the physics is brought up to date at every event regardless
+    # Hz, odom messages. The physics runs in fixed 1/physics_rate steps regardless (brought up to date at
+    # every command, frame and odom message); 30 Hz instead of 100 saves ~5 % of a core of rclpy overhead.
+    odom_rate: 30.0
     cmd_timeout: 0.5        # s (run time): a command older than this stops the vehicle
     use_stamped_cmd_vel: false  # true: cmd_vel is geometry_msgs/TwistStamped (as Nav2 in Jazzy)
     vx_max: 0.5             # m/s (run time), saturation of forward speed

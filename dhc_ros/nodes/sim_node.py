@@ -166,7 +166,7 @@ class SimNode(Node):
             ('physics_rate', cfg.physics_rate, 'physics steps per second (Hz): fixed integration step',
              1.0, 10000.0, True),
             ('camera_rate', 30.0, 'camera frames per second (Hz)', 0.1, 1000.0, True),
-            ('odom_rate', 50.0, 'odom messages per second (Hz); physics runs at physics_rate regardless',
+            ('odom_rate', 30.0, 'odom messages per second (Hz); physics runs at physics_rate regardless',
              0.1, 1000.0, True),
             ('cmd_timeout', cfg.cmd_timeout, 'a command older than this stops the vehicle (s)',
              1e-3, 3600.0, False),

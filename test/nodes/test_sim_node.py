@@ -67,7 +67,7 @@ def test_twist_moves_odometry_then_timeout_stops_it(rig):
     got['odom'].clear()
     drive(h, pub, (0.4, 0.0, 0.0), 1.0)
     moving = [m for m in got['odom'] if m.twist.twist.linear.x > 0]
-    assert len(moving) > 20
+    assert len(moving) > 15
     a, b = moving[2], moving[-2]
     dp = pose_of(b) - pose_of(a)
     dt = stamp_s(b.header) - stamp_s(a.header)
@@ -78,9 +78,9 @@ def test_twist_moves_odometry_then_timeout_stops_it(rig):
     # No more commands: still after cmd_timeout (0.5 s) plus scheduling slack.
     h.spin_for(0.7)
     got['odom'].clear()
-    h.spin_for(0.3)
+    h.spin_for(0.5)
     poses = np.array([pose_of(m) for m in got['odom']])
-    assert len(poses) > 10
+    assert len(poses) > 8  # odom_rate 30 Hz
     np.testing.assert_array_equal(poses, np.repeat(poses[:1], len(poses), axis=0))
     assert all(m.twist.twist.linear.x == 0.0 for m in got['odom'])
 

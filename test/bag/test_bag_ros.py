@@ -204,3 +204,18 @@ def test_cli_play_timing_rate_and_latched_topic(harness, tmp_path):
     assert early == ['goal'] and late == ['goal']
     # 19 gaps of 50 ms at rate 0.5: 1.9 s.
     assert 1.7 < stamps[-1] - stamps[0] < 2.3, stamps[-1] - stamps[0]
+
+
+def test_record_with_duration_gets_latched_messages_published_before(harness, tmp_path):
+    from dhc_ros.bag.record import record
+
+    node = harness.node('latcher')
+    pub = node.create_publisher(String, 'goal_text', LATCHED)
+    pub.publish(String(data='the goal'))
+    t0 = time.monotonic()
+    result = record(tmp_path / 'dur', ['goal_text', 'never_published'], 'sqlite3', duration=1.5,
+                    log=lambda _text: None)
+    assert 1.5 <= time.monotonic() - t0 < 10
+    assert result['topics'] == {'/goal_text': 1}
+    assert [m.data for m in decoded(tmp_path / 'dur', '/goal_text')] == ['the goal']
+    assert summary(tmp_path / 'dur')['storage'] == 'sqlite3'

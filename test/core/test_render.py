@@ -106,12 +106,16 @@ def test_render_equals_ray_casting(name):
         assert np.all(img == 0)
 
 
-# Poses with overlap with the goal view: the start, strong yaw each way, close range.
+# Poses that overlap the goal view: the start, strong yaw each way (alpha = +0.8 and -0.6 rad),
+# close range (1.1 m and 2 m from the wall), and near the goal.
 HOMOGRAPHY_POSES = [
     SC.start,
-    (0.0, 0.0, 0.6),
+    (0.0, 0.0, 0.8),
+    (1.0, 1.0, -0.6),
     (3.0, 1.5, -0.45),
     (1.0, 2.5, 0.5),
+    (5.0, 3.5, 0.0),
+    (4.5, 4.0, 0.2),
     (4.0, 3.2, 0.1),
     (2.3, 1.8, 0.05),
 ]

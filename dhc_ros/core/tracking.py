@@ -851,12 +851,13 @@ class Tracker:
         if des is None or pts.shape[0] < 2:
             return _Attempt.failed('detect', 'min_match_inliers', f'{pts.shape[0]} keypoints in the image')
         if p.matcher == 'cross':
-            matches = self._matcher.match(des, self._goal_des)
+            pairs = [(m.queryIdx, m.trainIdx) for m in self._matcher.match(des, self._goal_des)]
         else:
-            matches = [m[0] for m in self._matcher.knnMatch(des, self._goal_des, k=2)
-                       if len(m) == 2 and m[0].distance < p.ratio * m[1].distance]
-        q = np.array([m.queryIdx for m in matches], dtype=int)
-        t = np.array([m.trainIdx for m in matches], dtype=int)
+            ratio = p.ratio
+            pairs = [(m[0].queryIdx, m[0].trainIdx) for m in self._matcher.knnMatch(des, self._goal_des, k=2)
+                     if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+        matches = np.array(pairs, dtype=int).reshape(-1, 2)
+        q, t = matches[:, 0], matches[:, 1]
         goal_pts, cur_pts = self._goal_pts[t], pts[q]
         coarse = fit_homography(goal_pts, cur_pts, self.K, p.fit) if len(matches) >= 4 else None
         if coarse is None or coarse.n_inliers < p.min_match_inliers:

@@ -148,7 +148,11 @@ class TrackerNode(Node):
         self._goal_origin = 'none'
         self._goal_error = ''
         if s.goal_source == 'file':
-            self._load_goal_file(s.goal_image_file)
+            try:
+                self._load_goal_file(s.goal_image_file)
+            except ValueError:
+                self.destroy_node()  # main() never gets the node to destroy
+                raise
         self.dropped = dict.fromkeys(DROP_KINDS, 0)
         self.frames = 0
         self.frames_tracking = 0

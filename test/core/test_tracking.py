@@ -224,6 +224,25 @@ def test_accuracy_along_the_paper_path(photo, cam):
     assert paths[0] == 'detect' and paths.count('track') >= 15
 
 
+@pytest.mark.parametrize('photo', ['motorcycle_left', 'coffee'])
+def test_accuracy_with_sensor_noise(photo):
+    r = renderer(photo)
+    sc = r.scenario
+    rng = np.random.default_rng(11)
+
+    def noisy(pose):
+        img = view(r, pose).astype(float) + rng.normal(0.0, 3.0, (480, 640))
+        return np.clip(np.round(img), 0, 255).astype(np.uint8)
+
+    tracker = Tracker(noisy(sc.goal), sc.camera.K)
+    errors = []
+    for pose in paper_path(sc, 20):
+        res = tracker.process(noisy(pose))
+        assert res.state == 'tracking', res.reason
+        errors.append(np.linalg.norm(res.H - true_h(r, pose)))
+    assert np.median(errors) <= 0.01 and np.max(errors) <= 0.05, errors
+
+
 def test_most_frames_take_the_tracking_path_at_camera_rate():
     r = renderer('motorcycle_left')
     sc = r.scenario

@@ -186,9 +186,14 @@ def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
         rclpy.try_shutdown(context=ctx)
     values = [{kv.key: kv.value for kv in s.status[0].values} for s in status if s.status]
     processed = [v for v in values if v.get('state') in ('tracking', 'lost')]
+    # The node's own counters: frames it processed (a best-effort image the node was too busy
+    # for, or that the transport lost, never reaches it) and frames it dropped.
+    last = values[-1] if values else {}
     out = {'peak_rss_mb': round(peak_kb / 1024.0, 1), 'node_frames_sent': len(msgs),
-           'node_frames_processed': len(processed),
-           'node_frames_tracking': sum(v['state'] == 'tracking' for v in processed)}
+           'node_frames_processed': int(last.get('frames', 0)),
+           'node_frames_tracking': int(last.get('frames_tracking', 0)),
+           'node_frames_dropped': int(last.get('dropped', 0)),
+           'node_status_received': len(processed)}
     if processed:
         out['node_processing_ms'] = round(statistics.median(float(v['processing_ms']) for v in processed), 3)
     return out

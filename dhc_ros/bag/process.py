@@ -201,72 +201,48 @@ def node_parameters(node_class, node_name: str, files: dict[str, dict]) -> tuple
 # --- the controller node's data path on the recorded clock ----------------------------------
 
 class ControllerReplay:
-    """controller_node's homography callback and watchdog, driven by recorded times (ns).
+    """controller_node's data path (core.supervisor.CommandSupervisor) on the recorded clock.
 
-    Mirrors ControllerNode._on_homography and _on_timer: the same checks, goal detector and
-    law, the same counters. Outputs are (t_ns, Command, goal_reached, source) with source
-    'homography' or 'watchdog'.
+    The node calls the same supervisor from its homography callback and its watchdog timer;
+    here the watchdog ticks every 1/rate s of recorded time from t0_ns. Outputs are
+    (t_ns, Command, goal_reached, source) with source 'homography' or 'watchdog'.
     """
 
     def __init__(self, settings, t0_ns: int):
-        from dhc_ros.core.control import GoalDetector
+        from dhc_ros.core.supervisor import CommandSupervisor
 
         self.s = settings
-        self._goal = GoalDetector(settings.goal_tolerance, settings.goal_consecutive)
-        self._last_valid: int | None = None
-        self._timed_out = True
+        self._sup = CommandSupervisor(settings)
+        self.counts = self._sup.counts
+        self.drop_reasons = self._sup.drop_reasons
         self._period_ns = int(1e9 / settings.rate)
         self._next_tick = int(t0_ns)
-        self.counts = {'received': 0, 'accepted': 0, 'dropped': 0, 'timeouts': 0}
-        self.drop_reasons: dict[str, int] = {}
 
     def advance(self, t_ns: int) -> list[tuple]:
         """Watchdog ticks up to and including t_ns."""
-        from dhc_ros.core.control import ZERO
-
         out = []
         while self._next_tick <= t_ns:
             now = self._next_tick
             self._next_tick += self._period_ns
-            stale = (self._last_valid is None
-                     or (now - self._last_valid) * 1e-9 > self.s.timeout)
-            if not stale:
-                continue
-            if not self._timed_out:
-                self._timed_out = True
-                self.counts['timeouts'] += 1
-                self._goal.reset()
-            out.append((now, ZERO, False, 'watchdog'))
+            tick = self._sup.on_tick(now)
+            if tick is not None:
+                out.append((now, tick[0], False, 'watchdog'))
         return out
 
     def on_homography(self, msg, t_ns: int) -> tuple[tuple | None, str | None]:
         """One homography message: (output or None, drop reason or None)."""
         from dhc_ros.conversions import msg_to_homography
-        from dhc_ros.core.control import ZERO, check_homography, direct_command
 
-        self.counts['received'] += 1
         try:
             h = msg_to_homography(msg)
         except ValueError as exc:
-            return None, self._drop(str(exc))
-        reason = check_homography(h, self.s.max_condition, self.s.max_planar_residual)
-        if reason is not None:
-            return None, self._drop(reason)
-        self.counts['accepted'] += 1
-        self._last_valid = t_ns
-        self._timed_out = False
-        reached = self._goal.update(h)
-        cmd = ZERO if (reached and self.s.stop_at_goal) else direct_command(h, self.s.law)
+            return None, self._sup.on_invalid(str(exc))
+        res = self._sup.on_homography(h, t_ns)
+        if isinstance(res, str):
+            return None, res
+        cmd, reached, _resumed = res
         return (t_ns, cmd, reached, 'homography'), None
 
-    def _drop(self, reason: str) -> str:
-        self.counts['dropped'] += 1
-        key = reason.split(' (')[0]
-        self.drop_reasons[key] = self.drop_reasons.get(key, 0) + 1
-        return reason
-
-
-# --- inputs -----------------------------------------------------------------------------------
 
 def _read_goal_file(path: str) -> np.ndarray:
     """The goal image file as tracker_node reads it (OpenCV, grayscale)."""

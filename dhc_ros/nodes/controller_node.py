@@ -12,9 +12,7 @@ until valid input returns.
 
 from __future__ import annotations
 
-import math
 import sys
-from dataclasses import dataclass
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -26,55 +24,11 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
 from dhc_ros.conversions import msg_to_homography
-from dhc_ros.core.control import (
-    ALPHA_MODES,
-    POLICIES,
-    ZERO,
-    Command,
-    ControllerConfig,
-    GoalDetector,
-    check_homography,
-    direct_command,
-    homography_error,
-)
-from dhc_ros.core.vehicle import Limits
+from dhc_ros.core.control import ALPHA_MODES, POLICIES, Command, ControllerConfig
+from dhc_ros.core.supervisor import CommandSupervisor, NodeSettings
 from dhc_ros.nodes.params import declare, values
 
-_SQ = math.sqrt(0.5)
-
-
-@dataclass(frozen=True)
-class NodeSettings:
-    """Everything the node reads from its parameters, validated as a whole."""
-
-    law: ControllerConfig
-    goal_tolerance: float
-    goal_consecutive: int
-    stop_at_goal: bool
-    timeout: float
-    rate: float
-    max_condition: float
-    max_planar_residual: float
-
-    @classmethod
-    def from_parameters(cls, p: dict) -> NodeSettings:
-        """Build from a name -> value mapping; ValueError names the offending parameter."""
-        n = tuple(float(v) for v in p['n'])
-        if len(n) != 3:
-            raise ValueError(f'n must have 3 elements (n1, n2, n3), got {len(n)}')
-        for name in ('vx_max', 'vy_max', 'wz_max', 'timeout', 'rate', 'goal_tolerance',
-                     'max_condition', 'max_planar_residual'):
-            v = p[name]
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be finite and > 0, got {v}')
-        if p['goal_consecutive'] < 1:
-            raise ValueError(f'goal_consecutive must be >= 1, got {p["goal_consecutive"]}')
-        law = ControllerConfig(
-            c1=p['c1'], c2=p['c2'], n=n, d=p['d'], alpha_mode=p['alpha_mode'], policy=p['policy'],
-            limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
-            keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
-        return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
-                   p['rate'], p['max_condition'], p['max_planar_residual'])
+__all__ = ['ControllerNode', 'NodeSettings', 'main']
 
 
 class ControllerNode(Node):
@@ -89,13 +43,10 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
 
-        self._goal = GoalDetector(self._settings.goal_tolerance, self._settings.goal_consecutive)
-        self._last_valid = None  # rclpy Time of the last valid homography
-        self._timed_out = True  # nothing valid yet: the wheels stay at zero
-        self._last_cmd = ZERO
-        self._last_error = math.nan
-        self.counts = {'received': 0, 'accepted': 0, 'dropped': 0, 'timeouts': 0}
-        self.drop_reasons: dict[str, int] = {}
+        # Nothing valid yet: the supervisor starts timed out, so the wheels stay at zero.
+        self._sup = CommandSupervisor(self._settings)
+        self.counts = self._sup.counts
+        self.drop_reasons = self._sup.drop_reasons
 
         self._cmd_pub = self.create_publisher(TwistStamped if self._stamped else Twist, 'cmd_vel', 10)
         self._goal_pub = self.create_publisher(Bool, 'goal_reached', 10)
@@ -157,57 +108,42 @@ class ControllerNode(Node):
 
     def _on_parameters_set(self, params) -> None:
         self._settings = NodeSettings.from_parameters(values(self, self._param_names))
-        self._goal = GoalDetector(self._settings.goal_tolerance, self._settings.goal_consecutive)
+        self._sup.configure(self._settings)
         self._timer.timer_period_ns = int(1e9 / self._settings.rate)
         self.get_logger().info('parameters updated: ' + ', '.join(f'{p.name}={p.value}' for p in params))
 
     # -- data path ----------------------------------------------------------------------
-    def _drop(self, reason: str) -> None:
-        self.counts['dropped'] += 1
-        key = reason.split(' (')[0]
-        self.drop_reasons[key] = self.drop_reasons.get(key, 0) + 1
+    def _warn_drop(self, reason: str) -> None:
         self.get_logger().warn(f'dropped homography: {reason}', throttle_duration_sec=2.0)
 
     def _on_homography(self, msg: Float64MultiArray) -> None:
-        self.counts['received'] += 1
         try:
             h = msg_to_homography(msg)
         except ValueError as exc:
-            self._drop(str(exc))
+            self._warn_drop(self._sup.on_invalid(str(exc)))
             return
-        s = self._settings
-        reason = check_homography(h, s.max_condition, s.max_planar_residual)
-        if reason is not None:
-            self._drop(reason)
+        out = self._sup.on_homography(h, self.get_clock().now().nanoseconds)
+        if isinstance(out, str):
+            self._warn_drop(out)
             return
-        self.counts['accepted'] += 1
-        self._last_valid = self.get_clock().now()
-        if self._timed_out:
-            self._timed_out = False
-            self.get_logger().info('valid homographies again: control resumed')
-        self._last_error = homography_error(h)
-        reached = self._goal.update(h)
-        cmd = ZERO if (reached and s.stop_at_goal) else direct_command(h, s.law)
+        cmd, reached, resumed = out
+        if resumed:
+            self.get_logger().info('valid homographies: control running')
         self._publish(cmd)
         self._goal_pub.publish(Bool(data=reached))
 
     def _on_timer(self) -> None:
-        now = self.get_clock().now()
-        stale = (self._last_valid is None
-                 or (now - self._last_valid).nanoseconds * 1e-9 > self._settings.timeout)
-        if not stale:
+        out = self._sup.on_tick(self.get_clock().now().nanoseconds)
+        if out is None:
             return
-        if not self._timed_out:
-            self._timed_out = True
-            self.counts['timeouts'] += 1
-            self._goal.reset()
+        cmd, newly = out
+        if newly:
             self.get_logger().warn(f'no valid homography for {self._settings.timeout} s: '
                                    'publishing zero velocity')
-        self._publish(ZERO)
+        self._publish(cmd)
         self._goal_pub.publish(Bool(data=False))
 
     def _publish(self, cmd: Command) -> None:
-        self._last_cmd = cmd
         twist = Twist()
         twist.linear.x, twist.linear.y, twist.angular.z = cmd.vx, cmd.vy, cmd.wz
         if self._stamped:
@@ -221,16 +157,17 @@ class ControllerNode(Node):
 
     def _on_status_timer(self) -> None:
         st = DiagnosticStatus(name='controller_node', hardware_id='dhc_ros')
-        if self._timed_out:
+        sup = self._sup
+        if sup.timed_out:
             st.level, st.message = DiagnosticStatus.WARN, 'waiting for valid homography'
-        elif self._goal.reached:
+        elif sup.goal.reached:
             st.level, st.message = DiagnosticStatus.OK, 'goal reached'
         else:
             st.level, st.message = DiagnosticStatus.OK, 'controlling'
-        fields = dict(self.counts)
-        fields.update({'h_error': f'{self._last_error:.6g}', 'solution': self._last_cmd.solution,
-                       'saturated': str(self._last_cmd.saturated)})
-        fields.update({f'dropped[{k}]': v for k, v in self.drop_reasons.items()})
+        fields = dict(sup.counts)
+        fields.update({'h_error': f'{sup.last_error:.6g}', 'solution': sup.last_cmd.solution,
+                       'saturated': str(sup.last_cmd.saturated)})
+        fields.update({f'dropped[{k}]': v for k, v in sup.drop_reasons.items()})
         st.values = [KeyValue(key=k, value=str(v)) for k, v in fields.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()

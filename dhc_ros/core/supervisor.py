@@ -1,0 +1,132 @@
+"""The controller node's data path without ROS: input checks, law, goal test, watchdog.
+
+controller_node drives it with its clock; `dhc bag process` drives it with recorded times, so
+the commands of a replay are those the live node would have sent. Times are integers in
+nanoseconds on whatever clock the caller uses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from dhc_ros.core.control import (
+    ZERO,
+    Command,
+    ControllerConfig,
+    GoalDetector,
+    check_homography,
+    direct_command,
+    homography_error,
+)
+from dhc_ros.core.vehicle import Limits
+
+__all__ = ['CommandSupervisor', 'NodeSettings']
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """Everything controller_node reads from its parameters, validated as a whole."""
+
+    law: ControllerConfig
+    goal_tolerance: float
+    goal_consecutive: int
+    stop_at_goal: bool
+    timeout: float
+    rate: float
+    max_condition: float
+    max_planar_residual: float
+
+    @classmethod
+    def from_parameters(cls, p: dict) -> NodeSettings:
+        """Build from a name -> value mapping; ValueError names the offending parameter."""
+        n = tuple(float(v) for v in p['n'])
+        if len(n) != 3:
+            raise ValueError(f'n must have 3 elements (n1, n2, n3), got {len(n)}')
+        for name in ('vx_max', 'vy_max', 'wz_max', 'timeout', 'rate', 'goal_tolerance',
+                     'max_condition', 'max_planar_residual'):
+            v = p[name]
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f'{name} must be finite and > 0, got {v}')
+        if p['goal_consecutive'] < 1:
+            raise ValueError(f'goal_consecutive must be >= 1, got {p["goal_consecutive"]}')
+        law = ControllerConfig(
+            c1=p['c1'], c2=p['c2'], n=n, d=p['d'], alpha_mode=p['alpha_mode'], policy=p['policy'],
+            limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
+            keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
+        return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
+                   p['rate'], p['max_condition'], p['max_planar_residual'])
+
+
+class CommandSupervisor:
+    """Turns homographies into commands and keeps the wheels at zero without valid input.
+
+    Attributes:
+        counts: received, accepted, dropped, timeouts.
+        drop_reasons: reason (without its figures) -> count.
+        timed_out: True until the first valid homography, and after `timeout` without one.
+        last_cmd, last_error: the last command and ||H - I||_F of the last valid H.
+    """
+
+    def __init__(self, settings: NodeSettings):
+        self.counts = {'received': 0, 'accepted': 0, 'dropped': 0, 'timeouts': 0}
+        self.drop_reasons: dict[str, int] = {}
+        self.timed_out = True
+        self.last_cmd: Command = ZERO
+        self.last_error = math.nan
+        self._last_valid_ns: int | None = None
+        self.configure(settings)
+
+    def configure(self, settings: NodeSettings) -> None:
+        """Take new settings (the goal streak starts again)."""
+        self.settings = settings
+        self.goal = GoalDetector(settings.goal_tolerance, settings.goal_consecutive)
+
+    def drop(self, reason: str) -> str:
+        """Count an input that must not reach the law; returns the reason."""
+        self.counts['dropped'] += 1
+        key = reason.split(' (')[0]
+        self.drop_reasons[key] = self.drop_reasons.get(key, 0) + 1
+        return reason
+
+    def on_invalid(self, reason: str) -> str:
+        """A message that could not even be read as a homography."""
+        self.counts['received'] += 1
+        return self.drop(reason)
+
+    def on_homography(self, h: np.ndarray, t_ns: int) -> tuple[Command, bool, bool] | str:
+        """One homography received at t_ns.
+
+        Returns:
+            (command, goal_reached, resumed) to publish, resumed True on the first valid input
+            after a timeout; or the reason why H was dropped (nothing to publish).
+        """
+        self.counts['received'] += 1
+        s = self.settings
+        reason = check_homography(h, s.max_condition, s.max_planar_residual)
+        if reason is not None:
+            return self.drop(reason)
+        self.counts['accepted'] += 1
+        self._last_valid_ns = int(t_ns)
+        resumed, self.timed_out = self.timed_out, False
+        self.last_error = homography_error(h)
+        reached = self.goal.update(h)
+        cmd = ZERO if (reached and s.stop_at_goal) else direct_command(h, s.law)
+        self.last_cmd = cmd
+        return cmd, reached, resumed
+
+    def on_tick(self, t_ns: int) -> tuple[Command, bool] | None:
+        """Watchdog tick at t_ns: (ZERO, newly_timed_out) while input is stale, else None."""
+        stale = (self._last_valid_ns is None
+                 or (int(t_ns) - self._last_valid_ns) * 1e-9 > self.settings.timeout)
+        if not stale:
+            return None
+        newly = not self.timed_out
+        if newly:
+            self.timed_out = True
+            self.counts['timeouts'] += 1
+            self.goal.reset()
+        self.last_cmd = ZERO
+        return ZERO, newly

@@ -607,7 +607,7 @@ class Tracker:
             kps, des = detector.detectAndCompute(gray, None)
         if des is None or not kps:
             return _NO_PTS, None
-        return np.array([kp.pt for kp in kps], dtype=np.float64), des
+        return cv2.KeyPoint_convert(kps).astype(np.float64).reshape(-1, 2), des
 
     def _corners(self, gray: np.ndarray) -> np.ndarray:
         """Sub-pixel Shi-Tomasi corners (N, 2) of the goal image."""
@@ -854,8 +854,9 @@ class Tracker:
             pairs = [(m.queryIdx, m.trainIdx) for m in self._matcher.match(des, self._goal_des)]
         else:
             ratio = p.ratio
-            pairs = [(m[0].queryIdx, m[0].trainIdx) for m in self._matcher.knnMatch(des, self._goal_des, k=2)
-                     if len(m) == 2 and m[0].distance < ratio * m[1].distance]
+            # Two neighbours each: the goal has at least min_goal_features >= 4 keypoints.
+            pairs = [(m.queryIdx, m.trainIdx) for m, n in self._matcher.knnMatch(des, self._goal_des, k=2)
+                     if m.distance < ratio * n.distance]
         matches = np.array(pairs, dtype=int).reshape(-1, 2)
         q, t = matches[:, 0], matches[:, 1]
         goal_pts, cur_pts = self._goal_pts[t], pts[q]

@@ -145,7 +145,11 @@ class SimNode(Node):
         self.create_service(Trigger, 'reset', self._on_reset)
         self._odom = Odometry()
         self._odom.header.frame_id, self._odom.child_frame_id = s.odom_frame, s.base_frame
-        self._odom_timer = self.create_timer(1.0 / s.odom_rate, self._on_odom_timer)
+        # Every timer wake-up costs ~0.7 ms of rclpy executor time here, so at equal rates
+        # (the default) odometry rides on the camera tick instead of a timer of its own.
+        self._odom_on_camera = s.odom_rate == s.camera_rate
+        if not self._odom_on_camera:
+            self._odom_timer = self.create_timer(1.0 / s.odom_rate, self._on_odom_timer)
         self._camera_timer = self.create_timer(1.0 / s.camera_rate, self._on_camera_timer)
         self._publish_goal()
         self._warn_frame_size()
@@ -263,6 +267,8 @@ class SimNode(Node):
     def _on_camera_timer(self) -> None:
         ns, now = self._now()
         frame = self.sim.capture(now, mono=self._settings.encoding == 'mono8')
+        if self._odom_on_camera:
+            self._publish_odom()
         if frame is None:
             return
         stamp = _stamp(ns)
@@ -324,6 +330,12 @@ class SimNode(Node):
 
 def main(args=None) -> int:
     """Run sim_node (``ros2 run dhc_ros sim_node``)."""
+    import cv2
+
+    # One render thread for this process: a second one shortens a frame from ~1.3 to ~0.9 ms
+    # but nearly doubles its CPU time (measured), and at 30 Hz the CPU share is what counts.
+    # Set here, not in SimNode, so nodes sharing a process with it keep OpenCV's default.
+    cv2.setNumThreads(1)
     rclpy.init(args=args)
     node = None
     try:

@@ -205,3 +205,15 @@ def test_config_file_loads_with_the_declared_types():
         assert node.get_parameter('physics_rate').value == 100.0
     finally:
         h.close()
+
+
+@pytest.mark.parametrize('rig', [[Parameter('odom_rate', value=100.0)]], indirect=True)
+def test_odom_rate_of_its_own(rig):
+    h, sim, _, pub, got = rig
+    got['odom'].clear()
+    h.spin_for(1.0)
+    # 100 expected; a loaded machine delays timers, but a 30 Hz camera tick could not reach this.
+    assert len(got['odom']) > 45
+    stamps = [stamp_s(m.header) for m in got['odom']]
+    # Stamped with the physics time of the pose: never backwards (equal within one step).
+    assert all(b >= a for a, b in zip(stamps, stamps[1:], strict=False))

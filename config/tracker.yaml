@@ -24,7 +24,7 @@ tracker_node:
     # --- keypoints: find the goal in any view -------------------------------------------
     detector: orb             # orb, sift or akaze (where the OpenCV build has it; slower)
     n_features: 1000          # most keypoints per camera image (where the goal may be small)
-    goal_features: 700        # most keypoints of the goal image (matching costs n_features x goal_features)
+    goal_features: 500        # most keypoints of the goal image (matching costs n_features x goal_features)
     matcher: ratio            # ratio: Lowe's ratio test; cross: mutual nearest neighbours
     ratio: 0.8                # ratio test threshold
     min_goal_features: 50     # a goal image with fewer keypoints or corners is refused

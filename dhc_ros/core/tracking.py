@@ -267,7 +267,7 @@ class TrackerParams:
 
     detector: str = 'orb'
     n_features: int = 1000
-    goal_features: int = 700
+    goal_features: int = 500
     matcher: str = 'ratio'
     ratio: float = 0.8
     min_goal_features: int = 50

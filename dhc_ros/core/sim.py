@@ -122,6 +122,8 @@ class Simulator:
         if self._t0 is not None and config.physics_rate != self.config.physics_rate:
             self._t0, self._steps = self.time, 0
         self.config = config
+        if self._cmd is not None:
+            self._cmd_sat = saturate(self._cmd, config.limits)
 
     @property
     def dt(self) -> float:
@@ -139,7 +141,8 @@ class Simulator:
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
             raise ValueError(f'a start pose is a finite (x, y, psi), got {start!r}')
         self.pose = pose.copy()
-        self._cmd: np.ndarray | None = None
+        self._cmd: np.ndarray | None = None  # as received
+        self._cmd_sat = np.zeros(3)  # saturated once, not at every physics step
         self._cmd_time = -math.inf
         self._t0 = None if now is None else float(now)
         self._steps = 0
@@ -159,13 +162,14 @@ class Simulator:
             self.rejected_commands += 1
             return False
         self._cmd, self._cmd_time = u.copy(), float(now)
+        self._cmd_sat = saturate(u, self.config.limits)
         return True
 
     def twist_at(self, t: float) -> np.ndarray:
         """The saturated twist (vx, vy, wz) in force at time t (zeros after the timeout)."""
         if self._cmd is None or t - self._cmd_time > self.config.cmd_timeout:
             return np.zeros(3)
-        return saturate(self._cmd, self.config.limits)
+        return self._cmd_sat.copy()
 
     @property
     def twist(self) -> np.ndarray:

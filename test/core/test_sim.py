@@ -189,3 +189,12 @@ def test_configure_keeps_the_state_and_new_rate_takes_over():
 def test_bad_config_is_refused(field, value):
     with pytest.raises(ValueError, match=field):
         SimConfig(**{field: value})
+
+
+def test_new_limits_apply_to_the_command_in_force():
+    sim = make(SimConfig(limits=Limits(1.0, 1.0, 1.0)))
+    sim.advance(0.0)
+    sim.command((0.8, 0.0, 0.0), 0.0)
+    np.testing.assert_allclose(sim.twist, [0.8, 0.0, 0.0])
+    sim.configure(dataclasses.replace(sim.config, limits=Limits(0.3, 1.0, 1.0)))
+    np.testing.assert_allclose(sim.twist, [0.3, 0.0, 0.0])

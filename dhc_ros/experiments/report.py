@@ -110,7 +110,8 @@ def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
              _f(r['mean_dpsi'])] for r in rows]
     more = [[r['label'], f"{100 * r['convergence_rate']:.1f} %", str(r['ends']['timeout']),
              str(r['ends']['lost']), _f(r['median_time_to_goal_s'], 1), _f(r['max_time_to_goal_s'], 1),
-             ', '.join(f"{v['end']} ({v['time_s']:.1f} s)" for v in r['noise_free_run'])]
+             ', '.join(f"{v['end']} ({v['time_s']:.1f} s)" for v in r['noise_free_run']),
+             '{runs} ({reached} reached)'.format(**r['start_outside_17_for_n_hat'])]
             for r in rows]
     paper = []
     for r in rows:
@@ -128,7 +129,11 @@ def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
         _table(head, ours),
         '## More figures of the same runs',
         _table(['', 'rate', 'timed out', 'lost features', 'median time to goal (s)',
-                'max time to goal (s)', 'noise-free run (exact n, no pixel noise)'], more),
+                'max time to goal (s)', 'noise-free run (exact n, no pixel noise)',
+                'n_hat puts the start outside (17)'], more),
+        '"n_hat puts the start outside (17)": runs whose erroneous normal gives '
+        'gamma_hat - alpha_0 outside ]0, pi[ (gamma_hat = atan2(n_hat3, n_hat1)), where Theorem 1 '
+        'with the estimated normal predicts a rotation loop of the wrong sign at the start.',
         '## The paper',
         exp.paper_summary + '.',
         _table(head, paper),
@@ -147,7 +152,8 @@ def compete_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
              f"{_f(r['cd']['mean_time_to_goal_s'], 2)} / {_f(r['ch']['mean_time_to_goal_s'], 2)}",
              f"{_f(r['cd']['mean_yaw_rate_jitter'], 4)} / {_f(r['ch']['mean_yaw_rate_jitter'], 4)}",
              f"{_f(r['cd']['mean_yaw_rate_noise'], 4)} / {_f(r['ch']['mean_yaw_rate_noise'], 4)}",
-             f"{_f(r['cd']['mean_dpsi'], 4)} / {_f(r['ch']['mean_dpsi'], 4)}"] for r in rows]
+             f"{_f(r['cd']['mean_dpsi'], 4)} / {_f(r['ch']['mean_dpsi'], 4)}",
+             _share(r['cd_win_share_by_n3_factor'])] for r in rows]
     return '\n\n'.join([
         f'# {exp.title} (Section {exp.section})',
         f'{runs} runs per noise level; C_D and C_H are simulated concurrently with the same '
@@ -158,15 +164,23 @@ def compete_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
         '## More figures of the same runs (C_D / C_H)',
         _table(['', 'exact ties', 'same-step arrivals decided by distance', 'reached',
                 'mean time to goal (s)', 'yaw-rate jitter (rad/s)', 'yaw-rate noise (rad/s)',
-                'mean dpsi at the end (rad)'], more),
+                'mean dpsi at the end (rad)', 'C_D share of wins: f3 < 1 / f3 >= 1'], more),
         'Yaw-rate jitter: RMS over a run of the successive differences of the yaw-rate command, '
         'w_k - w_(k-1). Yaw-rate noise: RMS over a run of w_k minus the command the same law '
         'gives at the same pose from the exact homography (the part of the command that the '
-        'measurement noise makes). Both averaged over the runs.',
+        'measurement noise makes). Both averaged over the runs. f3: the factor on n3 of the '
+        'run (n_hat3 = f3 n3); the direct law\'s translation gain scales with 1/f3, while C_H '
+        'uses n_hat only to pick a decomposition solution.',
         '## The paper (Table II)',
         exp.paper_summary + '.',
         _table(head, paper),
     ]) + '\n'
+
+
+def _share(split: dict) -> str:
+    def one(v):
+        return '-' if v['cd_share'] is None else f"{100 * v['cd_share']:.0f} % of {v['runs']}"
+    return f"{one(split['f3<1'])} / {one(split['f3>=1'])}"
 
 
 def write_csv(path: str, exp: Experiment, result_rows: list[list[dict]]) -> None:
@@ -198,8 +212,8 @@ def write_fig5(path: str, traces: dict, scenario, label: str) -> None:
         scenario: the run's scenario (start, goal, wall).
         label: the noise level, for the title.
     """
-    fig = _figure((7.0, 7.5))
-    ax_xy, ax_psi = fig.subplots(2, 1, height_ratios=[1.4, 1.0])
+    fig = _figure((7.0, 9.5))
+    ax_xy, ax_psi, ax_w = fig.subplots(3, 1, height_ratios=[1.4, 1.0, 0.8])
     names = {'direct': 'C_D (direct, alpha_s = 0)', 'decomposition': 'C_H (decomposition)'}
     styles = {'direct': dict(color='tab:blue', lw=1.6), 'decomposition': dict(color='tab:red', lw=1.0)}
     a, b, c = scenario.plane_coefficients
@@ -234,27 +248,41 @@ def write_fig5(path: str, traces: dict, scenario, label: str) -> None:
     ins.set_title('second half (zoom)', fontsize=7)
     ins.tick_params(labelsize=7)
     ins.grid(True, alpha=0.3)
+    for law, tr in traces.items():
+        cmd = tr['commands']
+        ax_w.plot(tr['t'][:cmd.shape[0]], cmd[:, 2], **styles.get(law, {}))
+    ax_w.set_xlabel('t (s)')
+    ax_w.set_ylabel('yaw-rate command (rad/s)')
+    ax_w.set_title('Yaw-rate command, the signal the jitter is measured on')
+    ax_w.grid(True, alpha=0.3)
     fig.savefig(path)
 
 
 def write_jitter_figure(path: str, rows: list[dict]) -> None:
-    """Yaw-rate jitter and yaw-rate noise of C_D and C_H per noise level (means over runs)."""
-    fig = _figure((8.0, 6.0))
+    """Yaw-rate noise and yaw-rate jitter of C_D and C_H per noise level (means over runs).
+
+    Top: the part of the yaw-rate command the measurement noise makes (log scale). Bottom:
+    the successive differences of the command (linear scale), which also contain the smooth
+    change of the command along the path.
+    """
+    fig = _figure((8.0, 6.5))
     axes = fig.subplots(2, 1, sharex=True)
     labels = [r['label'].replace('nu_f in ', '') for r in rows]
     x = np.arange(len(rows))
-    for ax, key, title in ((axes[0], 'mean_yaw_rate_jitter', 'yaw-rate jitter: RMS of w_k - w_(k-1)'),
-                           (axes[1], 'mean_yaw_rate_noise',
-                            'yaw-rate noise: RMS of w_k - w_k(exact H), same pose')):
-        cd = [r['cd'][key] or np.nan for r in rows]
-        ch = [r['ch'][key] or np.nan for r in rows]
+    panels = ((axes[0], 'mean_yaw_rate_noise', 'log',
+               'yaw-rate noise: RMS of w_k - w_k(exact H) at the same pose'),
+              (axes[1], 'mean_yaw_rate_jitter', 'linear',
+               'yaw-rate jitter: RMS of w_k - w_(k-1) (includes the smooth part of the motion)'))
+    for ax, key, scale, title in panels:
+        cd = [np.nan if r['cd'][key] is None else r['cd'][key] for r in rows]
+        ch = [np.nan if r['ch'][key] is None else r['ch'][key] for r in rows]
         ax.bar(x - 0.2, cd, 0.4, label='C_D (direct)', color='tab:blue')
         ax.bar(x + 0.2, ch, 0.4, label='C_H (decomposition)', color='tab:red')
-        ax.set_yscale('log')
+        ax.set_yscale(scale)
         ax.set_ylabel('rad/s (mean over runs)')
         ax.set_title(title, fontsize=10)
         ax.grid(True, axis='y', alpha=0.3)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc='upper left')
     axes[1].set_xticks(x, labels)
     axes[1].set_xlabel('pixel noise nu_f (px)')
     fig.savefig(path)

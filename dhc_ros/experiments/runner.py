@@ -251,6 +251,28 @@ def winner(cd: dict, ch: dict) -> tuple[str, bool]:
     return ('cd_closest' if d_cd < d_ch else 'ch_closest'), True
 
 
+def _outside_17(cond: Condition, rows: list[dict]) -> dict:
+    """Runs whose n_hat puts the start outside condition (17), 0 < gamma_hat - alpha_0 < pi.
+
+    Theorem 1 with the estimated normal: there the rotation loop starts with the wrong sign.
+    """
+    alpha0 = cond.scenario.start[2] - cond.scenario.goal[2]
+    sel = [r for r in rows if not 0.0 < math.atan2(r['n_hat'][1], r['n_hat'][0]) - alpha0 < math.pi]
+    return {'runs': len(sel), 'reached': sum(r['vehicles'][0]['end'] == 'reached' for r in sel)}
+
+
+def _win_share_by_n3(cond: Condition, rows: list[dict]) -> dict:
+    """C_D's share of the wins split by the factor on n3 (C_D's translation gain is ~1/f3)."""
+    n3 = cond.scenario.goal_normal()[0][2]
+    out = {}
+    for name, below in (('f3<1', True), ('f3>=1', False)):
+        sel = [r for r in rows if (r['n_hat'][1] / n3 < 1.0) == below]
+        wins = sum(winner(r['vehicles'][0], r['vehicles'][1])[0] in ('cd_wins', 'cd_closest')
+                   for r in sel)
+        out[name] = {'runs': len(sel), 'cd_share': wins / len(sel) if sel else None}
+    return out
+
+
 def summarize(result: ExperimentRun) -> list[dict]:
     """The table rows of an experiment: one dict per condition (see docs/experiments.md)."""
     out = []
@@ -263,6 +285,7 @@ def summarize(result: ExperimentRun) -> list[dict]:
                    for i, law in enumerate(cond.laws)}
         if len(cond.laws) == 1:
             entry.update(per_law[cond.laws[0]])
+            entry['start_outside_17_for_n_hat'] = _outside_17(cond, rows)
         else:
             counts = dict.fromkeys(('cd_wins', 'cd_closest', 'ch_wins', 'ch_closest', 'tie'), 0)
             by_distance = 0
@@ -275,6 +298,7 @@ def summarize(result: ExperimentRun) -> list[dict]:
             entry['ties'] = counts['tie']
             entry['wins_decided_by_distance_same_step'] = by_distance
             entry['cd_win_share'] = (counts['cd_wins'] + counts['cd_closest']) / len(rows)
+            entry['cd_win_share_by_n3_factor'] = _win_share_by_n3(cond, rows)
             entry['cd'] = per_law['direct']
             entry['ch'] = per_law['decomposition']
             # Mean deviations of the row: both controllers' (the table has one run per row).

@@ -5,7 +5,8 @@ paper's start-to-goal path: `tracking_ms` over the frames of a sequence that too
 tracking path (optical flow; the anchoring on the goal image every anchor_interval frames
 included), `detection_ms` over frames processed after reset() (keypoints, matching, coarse
 fit, anchoring). Wall-clock figures, with the thread's CPU time alongside (robust to other
-load on the machine). `peak_rss_mb` is the peak resident memory (VmHWM) of a tracker_node
+load on the machine) and the time of ORB detection alone on the same frames (a yardstick of
+the machine's speed at the moment). `peak_rss_mb` is the peak resident memory (VmHWM) of a tracker_node
 child process fed the same images over DDS at the camera rate.
 """
 
@@ -94,6 +95,13 @@ def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int) -> dict:
             if res.path == 'detect':
                 wall['detect'].append((t1 - t0) / 1e6)
                 cpu['detect'].append((c1 - c0) / 1e6)
+    # The keypoint detector alone, as a yardstick of this machine's speed at the moment.
+    orb = cv2.ORB_create(nfeatures=tracker.params.n_features)
+    orb_ms = []
+    for f in frames[::step][:detections]:
+        t0 = time.perf_counter_ns()
+        orb.detectAndCompute(f, None)
+        orb_ms.append((time.perf_counter_ns() - t0) / 1e6)
     if not wall['track'] or not wall['detect']:
         raise RuntimeError('the tracker took no tracking or no detection path: nothing to time')
     out = _stats(wall['track'], 'tracking')
@@ -104,6 +112,7 @@ def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int) -> dict:
     out['track_path_fraction'] = round(paths.count('track') / len(paths), 3)
     out['anchored_fraction_of_track'] = round(anchored / max(1, paths.count('track')), 3)
     out['lost_frames'] = lost
+    out['orb_detect_compute_ms'] = round(statistics.median(orb_ms), 3)
     return out
 
 

@@ -164,7 +164,9 @@ class TrackerNode(Node):
 
         self._h_pub = self.create_publisher(Float64MultiArray, 'homography', 10)
         self._status_pub = self.create_publisher(DiagnosticArray, 'tracker/status', 10)
-        self._debug_pub = self.create_publisher(Image, 'tracker/debug_image', qos_profile_sensor_data)
+        # Reliable, depth 1: matches both best-effort and reliable subscribers (image viewers
+        # ask for reliable by default; a best-effort publisher would not serve them).
+        self._debug_pub = self.create_publisher(Image, 'tracker/debug_image', 1)
         self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                  qos_profile_sensor_data)

@@ -6,8 +6,8 @@ Subscribes `camera/image_raw` (sensor_msgs/Image, sensor-data QoS), `camera/came
 only for frames that pass every quality gate), `tracker/status` (diagnostic_msgs/
 DiagnosticArray stamped with the source image's stamp: state, failed gate, inliers, RMS,
 timings, dropped-image counters) and `tracker/debug_image` (goal and current image side by
-side with the matches; computed only while someone subscribes). Service `capture_goal`
-(std_srvs/Trigger): the next camera frame becomes the goal image.
+side with the matches, reliable depth 1; computed only while someone subscribes). Service
+`capture_goal` (std_srvs/Trigger): the next camera frame becomes the goal image.
 
 The goal image comes from `goal_source`: 'topic' (camera/goal_image, the simulator publishes
 it), 'file' (`goal_image_file`, read at start: the node exits naming the file if it is

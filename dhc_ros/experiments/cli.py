@@ -86,6 +86,8 @@ def _settings_doc() -> dict:
         'fit_failure': 'no homography: zero command for that step',
         'lost': 'fewer than min_points measured features: the run ends (a zero command cannot '
                 'bring them back)',
+        'diverged': 'farther from the goal (x, y) than diverge_factor times the start distance: '
+                    'the run ends',
         'laws': {
             'direct': 'C_D: control.direct_command, policy auto, alpha_s = 0',
             'direct_alpha0': 'C_D with alpha_s = alpha_0 = psi - psi_goal (ground truth)',

@@ -109,7 +109,8 @@ def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
     ours = [[r['label'], str(r['reached']), str(r['not_reached']), _f(r['mean_dx']), _f(r['mean_dy']),
              _f(r['mean_dpsi'])] for r in rows]
     more = [[r['label'], f"{100 * r['convergence_rate']:.1f} %", str(r['ends']['timeout']),
-             str(r['ends']['lost']), _f(r['median_time_to_goal_s'], 1), _f(r['max_time_to_goal_s'], 1),
+             str(r['ends']['diverged']), str(r['ends']['lost']), _f(r['median_time_to_goal_s'], 1),
+             _f(r['max_time_to_goal_s'], 1),
              ', '.join(f"{v['end']} ({v['time_s']:.1f} s)" for v in r['noise_free_run']),
              '{runs} ({reached} reached)'.format(**r['start_outside_17_for_n_hat'])]
             for r in rows]
@@ -125,15 +126,15 @@ def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
         f'# {exp.title} (Section {exp.section})',
         f'{runs} runs per condition. Mean deviations: mean over all runs of |x - x_goal|, '
         f'|y - y_goal| and |psi - psi_goal| (rad) where the run ended (at arrival, at the time '
-        f'limit, or where the features were lost).',
+        f'limit, where it diverged, or where the features were lost).',
         _table(head, ours),
         '## More figures of the same runs',
-        _table(['', 'rate', 'timed out', 'lost features', 'median time to goal (s)',
+        _table(['', 'rate', 'timed out', 'diverged', 'lost features', 'median time to goal (s)',
                 'max time to goal (s)', 'noise-free run (exact n, no pixel noise)',
                 'n_hat puts the start outside (17)'], more),
         '"n_hat puts the start outside (17)": runs whose erroneous normal gives '
-        'gamma_hat - alpha_0 outside ]0, pi[ (gamma_hat = atan2(n_hat3, n_hat1)), where Theorem 1 '
-        'with the estimated normal predicts a rotation loop of the wrong sign at the start.',
+        'gamma_hat - alpha_0 outside ]0, pi[ (gamma_hat = atan2(n_hat3, n_hat1)): condition (17) '
+        'of Theorem 1 evaluated with n_hat instead of n, at the start.',
         '## The paper',
         exp.paper_summary + '.',
         _table(head, paper),

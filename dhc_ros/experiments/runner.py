@@ -31,7 +31,7 @@ __all__ = [
     'winner',
 ]
 
-ENDS = ('reached', 'timeout', 'lost')
+ENDS = ('reached', 'timeout', 'diverged', 'lost')
 _CHUNK = 10
 _cameras: dict[tuple[str, str], FeatureCamera] = {}
 
@@ -254,7 +254,7 @@ def winner(cd: dict, ch: dict) -> tuple[str, bool]:
 def _outside_17(cond: Condition, rows: list[dict]) -> dict:
     """Runs whose n_hat puts the start outside condition (17), 0 < gamma_hat - alpha_0 < pi.
 
-    Theorem 1 with the estimated normal: there the rotation loop starts with the wrong sign.
+    That is condition (17) of Theorem 1 evaluated with n_hat instead of n, at the start.
     """
     alpha0 = cond.scenario.start[2] - cond.scenario.goal[2]
     sel = [r for r in rows if not 0.0 < math.atan2(r['n_hat'][1], r['n_hat'][0]) - alpha0 < math.pi]

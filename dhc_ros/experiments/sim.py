@@ -18,7 +18,8 @@ control step, for each vehicle:
 
 A vehicle has reached the goal when |(x, y, psi) - goal| < l_e (Section IV-A; loop.L_E);
 it is lost when fewer than min_points features are measured (it cannot move again: the
-command would be zero for ever), and it times out at the time limit.
+command would be zero for ever), it has diverged when it is farther from the goal than
+diverge_factor times its start distance, and it times out at the time limit.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import numpy as np
 
 from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.decomposition import decomposition_command
-from dhc_ros.core.homography import camera_rotation, euclidean_homography
+from dhc_ros.core.homography import plane_in_camera, relative_pose
 from dhc_ros.core.loop import L_E
 from dhc_ros.core.scenario import Scenario
 from dhc_ros.core.tracking import FitParams, fit_homography
@@ -63,6 +64,8 @@ class SimSettings:
         tolerance: l_e of Section IV-A on the Euclidean norm of (dx, dy, dpsi).
         min_z: a point nearer than this to the camera plane (metres) is not measured.
         min_points: fewest measured features for a fit; with fewer the vehicle is lost.
+        diverge_factor: a vehicle farther from the goal (x, y) than this many times its start
+            distance has diverged; the run ends there instead of at the time limit.
         c1, c2: gains of both laws (Theorem 1: both < 0).
         limits: actuator saturation of vx, vy and the yaw rate.
         fit: parameters of tracking.fit_homography.
@@ -73,6 +76,7 @@ class SimSettings:
     tolerance: float = L_E
     min_z: float = 0.1
     min_points: int = 8
+    diverge_factor: float = 3.0
     c1: float = ControllerConfig.c1
     c2: float = ControllerConfig.c2
     limits: Limits = field(default_factory=Limits)
@@ -86,6 +90,8 @@ class SimSettings:
             raise ValueError(f'time_limit must be finite and >= dt, got {self.time_limit}')
         if not (math.isfinite(self.tolerance) and self.tolerance > 0):
             raise ValueError(f'tolerance must be finite and > 0, got {self.tolerance}')
+        if not (math.isfinite(self.diverge_factor) and self.diverge_factor > 1.0):
+            raise ValueError(f'diverge_factor must be finite and > 1, got {self.diverge_factor}')
         if self.min_points < 4:
             raise ValueError(f'min_points must be >= 4 (a homography needs 4), got {self.min_points}')
 
@@ -106,6 +112,7 @@ class SimSettings:
             'dt_s': self.dt, 'time_limit_s': self.time_limit, 'steps': self.steps,
             'tolerance_l_e': self.tolerance,
             'min_depth_m': self.min_z, 'min_points': self.min_points,
+            'diverge_factor': self.diverge_factor,
             'c1': self.c1, 'c2': self.c2,
             'limits': {'vx_max': self.limits.vx_max, 'vy_max': self.limits.vy_max,
                        'wz_max': self.limits.wz_max},
@@ -161,13 +168,17 @@ class FeatureCamera:
         return int(self.points.shape[0])
 
     def _project(self, pts: np.ndarray, pose) -> tuple[np.ndarray, np.ndarray]:
-        x, y, psi = pose
-        xc = (pts - np.array([x, y, 0.0])) @ camera_rotation(psi)  # camera coordinates (N, 3)
-        z = xc[:, 2]
+        # Camera coordinates with the axes of homography.camera_rotation(psi), written out:
+        # this runs once per vehicle and step (a test checks it against camera_rotation).
+        x, y, psi = float(pose[0]), float(pose[1]), float(pose[2])
+        c, s = math.cos(psi), math.sin(psi)
+        dx, dy = pts[:, 0] - x, pts[:, 1] - y
+        z = c * dx + s * dy
         vis = z > self.min_z
         with np.errstate(divide='ignore', invalid='ignore'):
-            u = self._fx * xc[:, 0] / z + self._cx
-            v = self._fy * xc[:, 1] / z + self._cy
+            inv_z = 1.0 / z
+            u = self._fx * (s * dx - c * dy) * inv_z + self._cx
+            v = self._fy * -pts[:, 2] * inv_z + self._cy
         vis &= (u >= 0.0) & (u <= self._w - 1) & (v >= 0.0) & (v <= self._h - 1)
         return np.column_stack([u, v]), vis
 
@@ -207,8 +218,9 @@ class Outcome:
     """How one vehicle's run ended.
 
     Attributes:
-        end: 'reached', 'timeout' or 'lost' (too few features measured).
-        time: time of arrival, of loss, or the time limit (s).
+        end: 'reached', 'timeout', 'diverged' (farther than diverge_factor times the start
+            distance) or 'lost' (too few features measured).
+        time: when the run ended (s).
         error: (dx, dy, dpsi) from the goal at the end, shape (3,).
         steps: control steps taken.
         fit_failures: steps where the fit found no homography (the command was zero).
@@ -246,12 +258,6 @@ class Outcome:
         return math.sqrt(self.wz_noise_sq / self.steps) if self.steps > 0 else math.nan
 
 
-def _pose_error(pose: np.ndarray, goal: np.ndarray) -> np.ndarray:
-    e = pose - goal
-    e[2] = (e[2] + math.pi) % (2.0 * math.pi) - math.pi
-    return e
-
-
 def _command(law: str, h: np.ndarray, cfg: ControllerConfig, alpha0: float):
     if law == 'decomposition':
         return decomposition_command(h, cfg)
@@ -261,7 +267,7 @@ def _command(law: str, h: np.ndarray, cfg: ControllerConfig, alpha0: float):
 def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_range,
              rng: np.random.Generator, settings: SimSettings, *,
              yaw_noise: bool = False) -> list[Outcome]:
-    """Run the vehicles from the scenario's start until each has reached, timed out or is lost.
+    """Run the vehicles from the scenario's start until each has reached the goal or failed.
 
     Args:
         camera: feature points and camera model (its scenario gives start, goal and wall).
@@ -278,13 +284,17 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_ra
     """
     sc = camera.scenario
     goal = np.asarray(sc.goal, dtype=float)
+    gx, gy, gpsi = (float(v) for v in sc.goal)
     cfg = settings.controller(n_hat)
     lo, hi = float(noise_range[0]), float(noise_range[1])
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
         raise ValueError(f'noise range must be finite with low <= high, got {noise_range}')
-    plane = sc.plane if yaw_noise else None
+    if yaw_noise:
+        n_goal, d_goal = plane_in_camera(sc.plane, sc.goal)
+        n_over_d = np.asarray(n_goal) / d_goal
     k_mat, fit_params, dt = camera.K, settings.fit, settings.dt
     m = camera.n_points
+    far = settings.diverge_factor * math.hypot(sc.start[0] - gx, sc.start[1] - gy)
     poses = [np.asarray(sc.start, dtype=float) for _ in vehicles]
     outs = [Outcome(trace=Trace() if v.record else None) for v in vehicles]
     last_wz = [0.0] * len(vehicles)
@@ -294,17 +304,23 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_ra
         t = round(k * dt, 9)  # no 17.400000000000002 in the tables
         still = []
         for i in active:
-            err = _pose_error(poses[i].copy(), goal)
-            out = outs[i]
+            pose, out = poses[i], outs[i]
+            ex, ey = float(pose[0]) - gx, float(pose[1]) - gy
+            epsi = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
             if out.trace is not None:
                 out.trace.t.append(t)
-                out.trace.poses.append(poses[i].copy())
-            if math.sqrt(err @ err) < settings.tolerance:
-                out.end, out.time, out.error = 'reached', t, err
+                out.trace.poses.append(pose.copy())
+            end = None
+            if math.sqrt(ex * ex + ey * ey + epsi * epsi) < settings.tolerance:
+                end = 'reached'
+            elif math.hypot(ex, ey) > far:
+                end = 'diverged'
             elif k == n_steps:
-                out.end, out.time, out.error = 'timeout', t, err
-            else:
+                end = 'timeout'
+            if end is None:
                 still.append(i)
+            else:
+                out.end, out.time, out.error = end, t, np.array([ex, ey, epsi])
         active = still
         if not active:
             break
@@ -314,10 +330,12 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_ra
             out, pose = outs[i], poses[i]
             uv, vis = camera.project(pose)
             if np.count_nonzero(vis) < settings.min_points:
-                out.end, out.time, out.error = 'lost', t, _pose_error(pose.copy(), goal)
+                ex, ey = float(pose[0]) - gx, float(pose[1]) - gy
+                epsi = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
+                out.end, out.time, out.error = 'lost', t, np.array([ex, ey, epsi])
                 continue
             law = vehicles[i].law
-            alpha0 = float(pose[2] - goal[2])
+            alpha0 = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
             fit = fit_homography(camera.goal_uv[vis], uv[vis] + noise[vis], k_mat, fit_params)
             if fit is None:
                 out.fit_failures += 1
@@ -326,7 +344,8 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_ra
                 c = _command(law, fit.H, cfg, alpha0)
                 u = (c.vx, c.vy, c.wz)
             if yaw_noise:
-                exact = _command(law, euclidean_homography(goal, pose, plane), cfg, alpha0)
+                rot, tr = relative_pose(goal, pose)
+                exact = _command(law, rot + np.outer(tr, n_over_d), cfg, alpha0)  # Eq. 3
                 out.wz_noise_sq += (u[2] - exact.wz) ** 2
             if out.steps > 0:
                 out.dwz_sq += (u[2] - last_wz[i]) ** 2

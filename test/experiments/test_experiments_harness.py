@@ -182,6 +182,36 @@ def test_feature_camera_measures_only_points_in_front_and_inside_the_image():
     assert not vis.any()
 
 
+def test_projection_matches_the_camera_frame_of_homography_py():
+    from dhc_ros.core.homography import camera_rotation
+    sc = paper_scenario()
+    cam = FeatureCamera(sc, (33, 25))
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        pose = np.array([rng.uniform(-4, 2), rng.uniform(-4, 2), rng.uniform(-0.5, 1.2)])
+        uv, vis = cam.project(pose)
+        xc = (cam.points - np.array([pose[0], pose[1], 0.0])) @ camera_rotation(pose[2])
+        k = cam.K
+        expect = np.column_stack([k[0, 0] * xc[:, 0] / xc[:, 2] + k[0, 2],
+                                  k[1, 1] * xc[:, 1] / xc[:, 2] + k[1, 2]])
+        np.testing.assert_allclose(uv[vis], expect[vis], rtol=0, atol=1e-9)
+        assert np.all(xc[vis, 2] > cam.min_z)
+
+
+def test_a_diverging_vehicle_ends_early():
+    # The boundary experiment's reference: the paper's geometry seen by the wide camera. A
+    # normal tilted past the start's alpha (gamma_hat = 27 deg < alpha_0 = 45 deg) is what
+    # its diverging runs have in common.
+    cond = definitions.experiment('boundary').conditions[0]
+    cam = FeatureCamera(cond.scenario, cond.grid)
+    g = math.radians(27.0)
+    out = simulate(cam, [Vehicle('direct')], np.array([math.cos(g), 0.0, math.sin(g)]), (0.0, 0.0),
+                   np.random.default_rng(0), SETTINGS)[0]
+    assert out.end == 'diverged'
+    assert out.time < SETTINGS.time_limit
+    assert np.hypot(out.error[0], out.error[1]) > SETTINGS.diverge_factor * math.hypot(6.0, 6.0)
+
+
 def test_draw_normal_stays_in_range_and_redraws_refused_normals():
     n = np.array([-math.sqrt(0.5), 0.0, math.sqrt(0.5)])
     rng = np.random.default_rng(0)

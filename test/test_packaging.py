@@ -88,7 +88,7 @@ def test_bad_parameter_at_start_exits_non_zero_naming_it(install_space):
     proc = subprocess.run([str(exe), '--ros-args', '-p', 'd:=-1.0'], env=ros_env(install_space),
                           capture_output=True, text=True, timeout=20)
     assert proc.returncode != 0
-    assert 'd' in proc.stderr and 'invalid parameter' in proc.stderr
+    assert 'controller_node: cannot start' in proc.stderr and 'Parameter d out of range' in proc.stderr
 
 
 def test_venv_has_the_executables_on_path():

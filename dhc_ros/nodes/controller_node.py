@@ -14,19 +14,16 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
 from dhc_ros.conversions import msg_to_homography
 from dhc_ros.core.control import ALPHA_MODES, POLICIES, Command, ControllerConfig
 from dhc_ros.core.supervisor import CommandSupervisor, NodeSettings
-from dhc_ros.nodes.params import declare, values
+from dhc_ros.nodes.params import declare, proposed_values, run_node, values
 
 __all__ = ['ControllerNode', 'NodeSettings', 'main']
 
@@ -34,8 +31,10 @@ __all__ = ['ControllerNode', 'NodeSettings', 'main']
 class ControllerNode(Node):
     """The direct homography controller (Eq. 10) as a ROS 2 node."""
 
+    NODE_NAME = 'controller_node'
+
     def __init__(self, **kwargs):
-        super().__init__('controller_node', **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self._declare_parameters()
         self._settings = NodeSettings.from_parameters(values(self, self._param_names))
         self._stamped = self.get_parameter('use_stamped_cmd_vel').value
@@ -96,10 +95,7 @@ class ControllerNode(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Validate the whole configuration with the new values before accepting them."""
-        candidate = values(self, self._param_names)
-        for p in params:
-            if p.name in candidate:
-                candidate[p.name] = p.value
+        candidate = proposed_values(self, self._param_names, params)
         try:
             NodeSettings.from_parameters(candidate)
         except (ValueError, TypeError) as exc:
@@ -176,22 +172,7 @@ class ControllerNode(Node):
 
 def main(args=None) -> int:
     """Run controller_node (``ros2 run dhc_ros controller_node``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ControllerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, ParameterException) as exc:
-        # A bad parameter at start: say which, and exit non-zero.
-        print(f'controller_node: invalid parameter: {exc}', file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ControllerNode, args)
 
 
 if __name__ == '__main__':

@@ -5,7 +5,7 @@ from __future__ import annotations
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.node import Node
 
-__all__ = ['declare', 'values']
+__all__ = ['declare', 'proposed_values', 'run_node', 'values']
 
 
 def declare(node: Node, name: str, default, description: str, *, low=None, high=None,
@@ -35,3 +35,41 @@ def declare(node: Node, name: str, default, description: str, *, low=None, high=
 def values(node: Node, names) -> dict:
     """Current values of the named parameters, as plain Python values."""
     return {n: node.get_parameter(n).value for n in names}
+
+
+def proposed_values(node: Node, names, params) -> dict:
+    """The named parameters' values as they would be after `params` (an on-set callback's list)."""
+    out = values(node, names)
+    for p in params:
+        if p.name in out:
+            out[p.name] = p.value
+    return out
+
+
+def run_node(node_class, args=None) -> int:
+    """main() of a node executable: spin until Ctrl-C or shutdown; 1 if it cannot start.
+
+    A bad parameter or input file at start (ValueError, OSError, ParameterException from the
+    constructor) is printed naming the node and the problem, and the exit status is 1.
+    """
+    import sys
+
+    import rclpy
+    from rclpy.exceptions import ParameterException
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = node_class()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ValueError, OSError, ParameterException) as exc:
+        print(f'{node_class.NODE_NAME}: cannot start: {exc}', file=sys.stderr)
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

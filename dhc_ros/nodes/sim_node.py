@@ -19,13 +19,10 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
@@ -36,7 +33,7 @@ from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 from dhc_ros.core.sim import SimConfig, Simulator
 from dhc_ros.core.vehicle import Limits
-from dhc_ros.nodes.params import declare, values
+from dhc_ros.nodes.params import declare, proposed_values, run_node, values
 
 ENCODINGS = ('mono8', 'bgr8')
 # Fast DDS's default shared-memory segment (bytes); larger samples go over UDP.
@@ -123,8 +120,10 @@ def _yaw_quaternion(msg_orientation, psi: float) -> None:
 class SimNode(Node):
     """The kinematic simulator with a camera, as a ROS 2 node."""
 
+    NODE_NAME = 'sim_node'
+
     def __init__(self, **kwargs):
-        super().__init__('sim_node', **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self._declare_parameters()
         self._settings = SimSettings.from_parameters(values(self, self._param_names))
         s = self._settings
@@ -214,10 +213,7 @@ class SimNode(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Validate the whole configuration with the new values before accepting them."""
-        candidate = values(self, self._param_names)
-        for p in params:
-            if p.name in candidate:
-                candidate[p.name] = p.value
+        candidate = proposed_values(self, self._param_names, params)
         try:
             SimSettings.from_parameters(candidate)
         except (ValueError, TypeError) as exc:
@@ -337,22 +333,7 @@ def main(args=None) -> int:
     # but nearly doubles its CPU time (measured), and at 30 Hz the CPU share is what counts.
     # Set here, not in SimNode, so nodes sharing a process with it keep OpenCV's default.
     cv2.setNumThreads(1)
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, OSError, ParameterException) as exc:
-        # A bad parameter or texture at start: say which, and exit non-zero.
-        print(f'sim_node: cannot start: {exc}', file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimNode, args)
 
 
 if __name__ == '__main__':

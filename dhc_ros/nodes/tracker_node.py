@@ -31,12 +31,9 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.task import Future
@@ -57,7 +54,7 @@ from dhc_ros.core.tracking import (
     TrackResult,
     draw_debug,
 )
-from dhc_ros.nodes.params import declare, values
+from dhc_ros.nodes.params import declare, proposed_values, run_node, values
 
 __all__ = ['DROP_KINDS', 'GOAL_SOURCES', 'TrackerNode', 'TrackerSettings', 'main']
 
@@ -137,8 +134,10 @@ def _camera_info(msg: CameraInfo) -> _CameraInfo:
 class TrackerNode(Node):
     """The feature tracker (images -> Euclidean homography) as a ROS 2 node."""
 
+    NODE_NAME = 'tracker_node'
+
     def __init__(self, **kwargs):
-        super().__init__('tracker_node', **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self._declare_parameters()
         self._settings = TrackerSettings.from_parameters(values(self, self._param_names))
         s = self._settings
@@ -258,10 +257,7 @@ class TrackerNode(Node):
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         """Validate the whole configuration, and the goal against it, before accepting."""
-        candidate = values(self, self._param_names)
-        for p in params:
-            if p.name in candidate:
-                candidate[p.name] = p.value
+        candidate = proposed_values(self, self._param_names, params)
         try:
             new = TrackerSettings.from_parameters(candidate)
             if new.tracker != self._settings.tracker and self.tracker.has_goal:
@@ -485,22 +481,7 @@ class TrackerNode(Node):
 
 def main(args=None) -> int:
     """Run tracker_node (``ros2 run dhc_ros tracker_node``)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = TrackerNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ValueError, OSError, ParameterException) as exc:
-        # A bad parameter or goal image file at start: say which, and exit non-zero.
-        print(f'tracker_node: cannot start: {exc}', file=sys.stderr)
-        return 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TrackerNode, args)
 
 
 if __name__ == '__main__':

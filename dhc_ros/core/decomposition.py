@@ -7,6 +7,10 @@ the goal camera (n3 <= 0, so its optical-axis point would have negative depth) a
 of the other two the one whose normal is closest to the known normal is kept, as the paper
 suggests ("by e.g. estimating the real normal vector", [12]).
 
+For some exactly planar H (middle row [0, 1, 0] to within rounding, as a fit of noise-free
+points gives) OpenCV returns NaN for all four solutions; then the SVD construction of Ma et
+al., Algorithm 5.2, is used instead. Non-finite solutions are never picked.
+
 The law uses the same gains, d and saturation as the direct law, and is its Cartesian twin:
 with alpha = atan2(R13, R11) and t = d (t/d), u = (-c1 t3, c1 t1, c2 alpha). Near the goal the
 direct law with alpha_s = alpha gives exactly this command, so any difference between the two
@@ -59,20 +63,48 @@ def decompose(h, n_known) -> Decomposition | None:
     if a.shape != (3, 3):
         raise ValueError(f'homography must have shape (3, 3), got {a.shape}')
     nk = np.asarray(n_known, dtype=float)
-    count, rots, ts, normals = cv2.decomposeHomographyMat(a, _EYE)
+    _, rots, ts, normals = cv2.decomposeHomographyMat(a, _EYE)
+    sols = [(r, t.ravel(), n.ravel()) for r, t, n in zip(rots, ts, normals, strict=True)
+            if np.all(np.isfinite(r)) and np.all(np.isfinite(t)) and np.all(np.isfinite(n))]
+    if not sols and np.all(np.isfinite(a)):
+        sols = _decompose_svd(a)
     best, best_score = None, -math.inf
-    for i in range(count):
-        n = normals[i].ravel()
+    for rot, t, n in sols:
         if n[2] <= 0.0:  # plane behind the goal camera: negative depth
             continue
         score = float(n @ nk)
         if score > best_score:
-            best, best_score = i, score
+            best, best_score = (rot, t, n), score
     if best is None:
         return None
-    rot = rots[best]
-    return Decomposition(rot, ts[best].ravel(), normals[best].ravel(),
-                         math.atan2(rot[0, 2], rot[0, 0]))
+    rot, t, n = best
+    return Decomposition(rot, t, n, math.atan2(rot[0, 2], rot[0, 0]))
+
+
+def _decompose_svd(h: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The four (R, t/d, n) of Ma et al., Algorithm 5.2 (SVD of H^T H), for H with sigma_2 = 1."""
+    sv = np.linalg.svd(h, compute_uv=False)
+    if sv[1] <= 0.0:
+        return []
+    h = h / sv[1]
+    w, v = np.linalg.eigh(h.T @ h)  # ascending: sigma_3^2 <= sigma_2^2 = 1 <= sigma_1^2
+    s3, s1 = w[0], w[2]
+    v1, v2, v3 = v[:, 2], v[:, 1], v[:, 0]
+    if s1 - s3 < 1e-12:  # no translation: H is a rotation, the normal is unobservable
+        u, _, vt = np.linalg.svd(h)
+        return [(u @ vt, np.zeros(3), n) for n in (np.array([0.0, 0.0, 1.0]),)]
+    a, b = math.sqrt(max(1.0 - s3, 0.0)), math.sqrt(max(s1 - 1.0, 0.0))
+    out = []
+    for u in ((a * v1 + b * v3), (a * v1 - b * v3)):
+        u = u / math.sqrt(s1 - s3)
+        big_u = np.column_stack([v2, u, np.cross(v2, u)])
+        hv2, hu = h @ v2, h @ u
+        big_w = np.column_stack([hv2, hu, np.cross(hv2, hu)])
+        rot = big_w @ big_u.T
+        n = np.cross(v2, u)
+        t = (h - rot) @ n
+        out += [(rot, t, n), (rot, -t, -n)]
+    return out
 
 
 def decomposition_command(h, cfg: ControllerConfig) -> Command:

@@ -84,8 +84,8 @@ def _settings_doc() -> dict:
         'homography': 'tracking.fit_homography (the tracker\'s code) on the measured points, '
                       'Euclidean H = normalize(K^-1 G K)',
         'fit_failure': 'no homography: zero command for that step',
-        'lost': 'fewer than min_points measured features: the run ends (a zero command cannot '
-                'bring them back)',
+        'lost': 'fewer than min_points measured features (a zero command cannot bring them '
+                'back), or no homography for max_fit_failures steps in a row: the run ends',
         'diverged': 'farther from the goal (x, y) than diverge_factor times the start distance: '
                     'the run ends',
         'laws': {

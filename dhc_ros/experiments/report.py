@@ -129,9 +129,11 @@ def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
         f'limit, where it diverged, or where the features were lost).',
         _table(head, ours),
         '## More figures of the same runs',
-        _table(['', 'rate', 'timed out', 'diverged', 'lost features', 'median time to goal (s)',
+        _table(['', 'rate', 'timed out', 'diverged', 'lost', 'median time to goal (s)',
                 'max time to goal (s)', 'noise-free run (exact n, no pixel noise)',
                 'n_hat puts the start outside (17)'], more),
+        'Diverged: farther from the goal than 3 times the start distance. Lost: fewer than 8 '
+        'features measured, or no homography fits them for 10 steps in a row. '
         '"n_hat puts the start outside (17)": runs whose erroneous normal gives '
         'gamma_hat - alpha_0 outside ]0, pi[ (gamma_hat = atan2(n_hat3, n_hat1)): condition (17) '
         'of Theorem 1 evaluated with n_hat instead of n, at the start.',

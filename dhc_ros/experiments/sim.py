@@ -18,7 +18,8 @@ control step, for each vehicle:
 
 A vehicle has reached the goal when |(x, y, psi) - goal| < l_e (Section IV-A; loop.L_E);
 it is lost when fewer than min_points features are measured (it cannot move again: the
-command would be zero for ever), it has diverged when it is farther from the goal than
+command would be zero for ever) or no homography fits them for max_fit_failures steps in a
+row, it has diverged when it is farther from the goal than
 diverge_factor times its start distance, and it times out at the time limit.
 """
 
@@ -66,6 +67,8 @@ class SimSettings:
         min_points: fewest measured features for a fit; with fewer the vehicle is lost.
         diverge_factor: a vehicle farther from the goal (x, y) than this many times its start
             distance has diverged; the run ends there instead of at the time limit.
+        max_fit_failures: after this many consecutive steps without a homography (the fit
+            found none, e.g. all measured points on one line) the vehicle is lost.
         c1, c2: gains of both laws (Theorem 1: both < 0).
         limits: actuator saturation of vx, vy and the yaw rate.
         fit: parameters of tracking.fit_homography.
@@ -77,6 +80,7 @@ class SimSettings:
     min_z: float = 0.1
     min_points: int = 8
     diverge_factor: float = 3.0
+    max_fit_failures: int = 10
     c1: float = ControllerConfig.c1
     c2: float = ControllerConfig.c2
     limits: Limits = field(default_factory=Limits)
@@ -92,6 +96,8 @@ class SimSettings:
             raise ValueError(f'tolerance must be finite and > 0, got {self.tolerance}')
         if not (math.isfinite(self.diverge_factor) and self.diverge_factor > 1.0):
             raise ValueError(f'diverge_factor must be finite and > 1, got {self.diverge_factor}')
+        if self.max_fit_failures < 1:
+            raise ValueError(f'max_fit_failures must be >= 1, got {self.max_fit_failures}')
         if self.min_points < 4:
             raise ValueError(f'min_points must be >= 4 (a homography needs 4), got {self.min_points}')
 
@@ -112,7 +118,7 @@ class SimSettings:
             'dt_s': self.dt, 'time_limit_s': self.time_limit, 'steps': self.steps,
             'tolerance_l_e': self.tolerance,
             'min_depth_m': self.min_z, 'min_points': self.min_points,
-            'diverge_factor': self.diverge_factor,
+            'diverge_factor': self.diverge_factor, 'max_fit_failures': self.max_fit_failures,
             'c1': self.c1, 'c2': self.c2,
             'limits': {'vx_max': self.limits.vx_max, 'vy_max': self.limits.vy_max,
                        'wz_max': self.limits.wz_max},
@@ -219,7 +225,8 @@ class Outcome:
 
     Attributes:
         end: 'reached', 'timeout', 'diverged' (farther than diverge_factor times the start
-            distance) or 'lost' (too few features measured).
+            distance) or 'lost' (too few features, or no homography for max_fit_failures
+            steps in a row).
         time: when the run ended (s).
         error: (dx, dy, dpsi) from the goal at the end, shape (3,).
         steps: control steps taken.
@@ -298,6 +305,7 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_ra
     poses = [np.asarray(sc.start, dtype=float) for _ in vehicles]
     outs = [Outcome(trace=Trace() if v.record else None) for v in vehicles]
     last_wz = [0.0] * len(vehicles)
+    failing = [0] * len(vehicles)  # consecutive steps without a homography
     active = list(range(len(vehicles)))
     n_steps = settings.steps
     for k in range(n_steps + 1):
@@ -339,8 +347,15 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_ra
             fit = fit_homography(camera.goal_uv[vis], uv[vis] + noise[vis], k_mat, fit_params)
             if fit is None:
                 out.fit_failures += 1
+                failing[i] += 1
+                if failing[i] >= settings.max_fit_failures:
+                    ex, ey = float(pose[0]) - gx, float(pose[1]) - gy
+                    epsi = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
+                    out.end, out.time, out.error = 'lost', t, np.array([ex, ey, epsi])
+                    continue
                 u = (0.0, 0.0, 0.0)
             else:
+                failing[i] = 0
                 c = _command(law, fit.H, cfg, alpha0)
                 u = (c.vx, c.vy, c.wz)
             if yaw_noise:

@@ -212,6 +212,21 @@ def test_a_diverging_vehicle_ends_early():
     assert np.hypot(out.error[0], out.error[1]) > SETTINGS.diverge_factor * math.hypot(6.0, 6.0)
 
 
+def test_a_vehicle_without_homography_stops_and_is_lost(monkeypatch):
+    import dhc_ros.experiments.sim as sim
+    monkeypatch.setattr(sim, 'fit_homography', lambda *args, **kwargs: None)
+    sc = paper_scenario()
+    cam = FeatureCamera(sc, (17, 13))
+    n, _ = sc.goal_normal()
+    out = simulate(cam, [Vehicle('direct', record=True)], n, (-1.0, 1.0), np.random.default_rng(0),
+                   SETTINGS)[0]
+    assert out.end == 'lost'
+    assert out.fit_failures == SETTINGS.max_fit_failures
+    assert out.time == pytest.approx((SETTINGS.max_fit_failures - 1) * SETTINGS.dt)
+    poses = out.trace.arrays()['poses']
+    np.testing.assert_array_equal(poses, np.broadcast_to(sc.start, poses.shape))  # zero command
+
+
 def test_draw_normal_stays_in_range_and_redraws_refused_normals():
     n = np.array([-math.sqrt(0.5), 0.0, math.sqrt(0.5)])
     rng = np.random.default_rng(0)

@@ -64,21 +64,36 @@ def decompose(h, n_known) -> Decomposition | None:
         raise ValueError(f'homography must have shape (3, 3), got {a.shape}')
     nk = np.asarray(n_known, dtype=float)
     _, rots, ts, normals = cv2.decomposeHomographyMat(a, _EYE)
-    sols = [(r, t.ravel(), n.ravel()) for r, t, n in zip(rots, ts, normals, strict=True)
-            if np.all(np.isfinite(r)) and np.all(np.isfinite(t)) and np.all(np.isfinite(n))]
-    if not sols and np.all(np.isfinite(a)):
+    best = _pick(rots, ts, normals, nk)
+    if best is None and np.all(np.isfinite(a)):
         sols = _decompose_svd(a)
-    best, best_score = None, -math.inf
-    for rot, t, n in sols:
-        if n[2] <= 0.0:  # plane behind the goal camera: negative depth
-            continue
-        score = float(n @ nk)
-        if score > best_score:
-            best, best_score = (rot, t, n), score
+        best = _pick([s[0] for s in sols], [s[1] for s in sols], [s[2] for s in sols], nk)
     if best is None:
         return None
     rot, t, n = best
     return Decomposition(rot, t, n, math.atan2(rot[0, 2], rot[0, 0]))
+
+
+def _pick(rots, ts, normals, nk: np.ndarray):
+    """The solution with the plane in front (n3 > 0) whose normal is nearest nk, or None.
+
+    A NaN normal compares false everywhere, so it is never picked; the chosen solution is
+    checked for finiteness once (cheap on the hot path of the benchmark and experiments).
+    """
+    best, best_score = None, -math.inf
+    for i, n in enumerate(normals):
+        n = n.ravel()
+        if not n[2] > 0.0:  # plane behind the goal camera (negative depth), or NaN
+            continue
+        score = float(n @ nk)
+        if score > best_score:
+            best, best_score = i, score
+    if best is None:
+        return None
+    rot, t, n = rots[best], np.ravel(ts[best]), np.ravel(normals[best])
+    if not (np.isfinite(rot).all() and np.isfinite(t).all()):
+        return None
+    return rot, t, n
 
 
 def _decompose_svd(h: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:

@@ -14,18 +14,16 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from rclpy_harness import Harness
 from sensor_msgs.msg import Image
 
-sys.path.insert(0, str(Path(__file__).parent / 'nodes'))
-from rclpy_harness import Harness  # noqa: E402
-
-from dhc_ros.closed_loop import ClosedLoop, LoopOptions  # noqa: E402
-from dhc_ros.core.loop import L_E  # noqa: E402
-from dhc_ros.core.scenario import paper_scenario  # noqa: E402
-from dhc_ros.nodes.controller_node import ControllerNode  # noqa: E402
-from dhc_ros.nodes.monitor import RunMonitor  # noqa: E402
-from dhc_ros.nodes.sim_node import SimNode  # noqa: E402
-from dhc_ros.nodes.tracker_node import TrackerNode  # noqa: E402
+from dhc_ros.closed_loop import ClosedLoop, LoopOptions
+from dhc_ros.core.loop import L_E
+from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.nodes.controller_node import ControllerNode
+from dhc_ros.nodes.monitor import RunMonitor
+from dhc_ros.nodes.sim_node import SimNode
+from dhc_ros.nodes.tracker_node import TrackerNode
 
 pytestmark = pytest.mark.slow
 SC = paper_scenario()

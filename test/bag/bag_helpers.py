@@ -1,56 +1,17 @@
-"""Helpers of the bag tests: an rclpy harness, small bags, and reading messages back."""
+"""Helpers of the bag tests: small bags, reading messages back (and the shared rclpy Harness)."""
 
 from __future__ import annotations
 
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
-import rclpy
-from rclpy.context import Context
-from rclpy.executors import SingleThreadedExecutor
+from rclpy_harness import Harness  # noqa: F401 (re-exported for the bag tests)
 
 from dhc_ros.bag.storage import BagReader, BagWriter, typestore
 
 DHC = [sys.executable, '-m', 'dhc_ros.cli']
-
-
-class Harness:
-    """One rclpy context and one executor; capped spins only."""
-
-    def __init__(self):
-        self.context = Context()
-        rclpy.init(context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.nodes = []
-
-    def add(self, node, spin: bool = True):
-        self.nodes.append(node)
-        if spin:
-            self.executor.add_node(node)
-        return node
-
-    def node(self, name: str):
-        return self.add(rclpy.create_node(name, context=self.context))
-
-    def spin_until(self, predicate, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return bool(predicate())
-
-    def spin_for(self, seconds: float) -> None:
-        self.spin_until(lambda: False, seconds)
-
-    def close(self):
-        self.executor.shutdown()
-        for n in self.nodes:
-            n.destroy_node()
-        rclpy.try_shutdown(context=self.context)
 
 
 def payloads(bag, topic: str) -> list[bytes]:

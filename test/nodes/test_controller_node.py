@@ -1,21 +1,18 @@
 import math
-import sys
 import time
 
 import numpy as np
 import pytest
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.parameter import Parameter
+from rclpy_harness import Harness
 from std_msgs.msg import Bool, Float64MultiArray
 
-sys.path.insert(0, __file__.rsplit('/', 1)[0])
-from rclpy_harness import Harness  # noqa: E402
-
-from dhc_ros.conversions import homography_to_msg  # noqa: E402
-from dhc_ros.core.control import ControllerConfig, direct_command  # noqa: E402
-from dhc_ros.core.homography import euclidean_homography  # noqa: E402
-from dhc_ros.core.scenario import paper_scenario  # noqa: E402
-from dhc_ros.nodes.controller_node import ControllerNode  # noqa: E402
+from dhc_ros.conversions import homography_to_msg
+from dhc_ros.core.control import ControllerConfig, direct_command
+from dhc_ros.core.homography import euclidean_homography
+from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.nodes.controller_node import ControllerNode
 
 SC = paper_scenario()
 H_START = euclidean_homography(SC.goal, (0.0, 1.0, 0.2), SC.plane)

@@ -1,5 +1,4 @@
 import math
-import sys
 
 import numpy as np
 import pytest
@@ -7,15 +6,13 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from rclpy_harness import Harness
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
-sys.path.insert(0, __file__.rsplit('/', 1)[0])
-from rclpy_harness import Harness  # noqa: E402
-
-from dhc_ros.conversions import msg_to_gray  # noqa: E402
-from dhc_ros.core.scenario import CAMERAS, paper_scenario  # noqa: E402
-from dhc_ros.nodes.sim_node import LATCHED, SimNode  # noqa: E402
+from dhc_ros.conversions import msg_to_gray
+from dhc_ros.core.scenario import CAMERAS, paper_scenario
+from dhc_ros.nodes.sim_node import LATCHED, SimNode
 
 SC = paper_scenario()
 

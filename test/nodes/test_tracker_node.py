@@ -2,7 +2,6 @@
 
 import functools
 import os
-import sys
 
 import cv2
 import numpy as np
@@ -11,19 +10,17 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
+from rclpy_harness import Harness
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-sys.path.insert(0, __file__.rsplit('/', 1)[0])
-from rclpy_harness import Harness  # noqa: E402
-
-from dhc_ros.conversions import image_to_msg, msg_to_homography  # noqa: E402
-from dhc_ros.core.homography import euclidean_homography  # noqa: E402
-from dhc_ros.core.render import PlaneRenderer, load_texture  # noqa: E402
-from dhc_ros.core.scenario import paper_scenario  # noqa: E402
-from dhc_ros.nodes import tracker_node as tn  # noqa: E402
-from dhc_ros.nodes.tracker_node import DROP_KINDS, LATCHED, TrackerNode  # noqa: E402
+from dhc_ros.conversions import image_to_msg, msg_to_homography
+from dhc_ros.core.homography import euclidean_homography
+from dhc_ros.core.render import PlaneRenderer, load_texture
+from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.nodes import tracker_node as tn
+from dhc_ros.nodes.tracker_node import DROP_KINDS, LATCHED, TrackerNode
 
 SC = paper_scenario()
 POSES = [np.array(SC.goal) + d for d in ([-0.6, -0.5, 0.08], [-0.4, -0.3, 0.05], [-0.2, -0.2, 0.03])]

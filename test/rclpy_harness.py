@@ -1,4 +1,7 @@
-"""Helpers for in-process rclpy tests (no launch_testing): a context, an executor, capped spins."""
+"""Helpers for in-process rclpy tests (no launch_testing): a context, an executor, capped spins.
+
+Importable from every test module: pytest puts test/ (the conftest's folder) on sys.path.
+"""
 
 from __future__ import annotations
 
@@ -18,9 +21,11 @@ class Harness:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.nodes = []
 
-    def add(self, node):
+    def add(self, node, spin: bool = True):
+        """Own node (destroyed at close); spin it in the executor unless spin is False."""
         self.nodes.append(node)
-        self.executor.add_node(node)
+        if spin:
+            self.executor.add_node(node)
         return node
 
     def node(self, name: str):

@@ -16,6 +16,11 @@ COMMANDS = {
 }
 
 
+def first_paragraph(doc: str) -> str:
+    """The first paragraph of a docstring, on one line (a subcommand's description)."""
+    return ' '.join(doc.strip().split('\n\n')[0].split())
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
     parser = argparse.ArgumentParser(
@@ -25,7 +30,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest='command', metavar='COMMAND', required=True)
     for name, (module, help_text) in COMMANDS.items():
         mod = importlib.import_module(module)
-        p = sub.add_parser(name, help=help_text, description=mod.__doc__.splitlines()[0])
+        p = sub.add_parser(name, help=help_text, description=first_paragraph(mod.__doc__))
         mod.add_arguments(p)
         p.set_defaults(_run=mod.run)
     return parser

@@ -10,6 +10,8 @@ import platform
 import sys
 import tempfile
 
+from dhc_ros.cli import first_paragraph
+
 # name -> module with add_arguments(parser) and run(args) -> dict of figures.
 BENCHES = {
     'controller': 'dhc_ros.bench.controller',
@@ -25,8 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sub = parser.add_subparsers(dest='bench', metavar='NAME', required=True)
     for name, module in BENCHES.items():
         mod = importlib.import_module(module)
-        p = sub.add_parser(name, help=mod.__doc__.splitlines()[0],
-                           description=mod.__doc__.splitlines()[0])
+        text = first_paragraph(mod.__doc__)
+        p = sub.add_parser(name, help=text, description=text)
         p.add_argument('--json', metavar='FILE', required=True, help='where to write the figures')
         mod.add_arguments(p)
         p.set_defaults(_bench=mod.run)

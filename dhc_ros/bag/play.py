@@ -15,7 +15,6 @@ publisher would have delivered it to a subscriber joining at that point.
 from __future__ import annotations
 
 import importlib
-import signal
 import threading
 import time
 from collections.abc import Sequence
@@ -23,6 +22,7 @@ from collections.abc import Sequence
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from dhc_ros.bag.record import catch_stop_signals, restore_signals
 from dhc_ros.bag.storage import BagError, BagReader, TopicRecord, normalize_topic
 
 __all__ = ['Player', 'message_class', 'play', 'playback_qos']
@@ -181,10 +181,7 @@ def play(path, rate: float = 1.0, loop: bool = False, topics: Sequence[str] | No
     with BagReader(path) as bag:
         if bag.start_ns is not None and start > bag.duration_s:
             raise BagError(f'--start {start} s is past the end of the bag ({bag.duration_s:.3f} s)')
-        old = {}
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM):
-                old[sig] = signal.signal(sig, lambda *_: stop.set())
+        old = catch_stop_signals(stop)
         ctx = Context()
         rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
         player = None
@@ -209,5 +206,4 @@ def play(path, rate: float = 1.0, loop: bool = False, topics: Sequence[str] | No
             if player is not None:
                 player.destroy_node()
             rclpy.try_shutdown(context=ctx)
-            for sig, handler in old.items():
-                signal.signal(sig, handler)
+            restore_signals(old)

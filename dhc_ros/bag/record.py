@@ -21,10 +21,29 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from dhc_ros.bag.storage import DEFAULT_EXCLUDED, BagError, BagWriter, ensure_type, is_hidden, normalize_topic
 
-__all__ = ['Recorder', 'qos_from_rclpy', 'record', 'request_qos']
+__all__ = ['Recorder', 'catch_stop_signals', 'qos_from_rclpy', 'record', 'request_qos', 'restore_signals']
 
 # Messages a subscription buffers while the recorder is busy writing (images: ~1 MB each).
 DEPTH = 100
+
+
+def catch_stop_signals(stop: threading.Event) -> dict:
+    """Make SIGINT and SIGTERM set `stop` (main thread only); returns the old handlers.
+
+    The bag commands finish their bag on either signal, so rclpy's own handlers (which would
+    abort the spin first) are not used.
+    """
+    old = {}
+    if threading.current_thread() is threading.main_thread():
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            old[sig] = signal.signal(sig, lambda *_: stop.set())
+    return old
+
+
+def restore_signals(old: dict) -> None:
+    """Put back the handlers catch_stop_signals replaced."""
+    for sig, handler in old.items():
+        signal.signal(sig, handler)
 
 
 def _qos_time(ns: int):
@@ -195,10 +214,7 @@ def record(out, topics: Sequence[str] | None = None, storage: str = 'mcap',
     from rclpy.signals import SignalHandlerOptions
 
     stop = stop or threading.Event()
-    old = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            old[sig] = signal.signal(sig, lambda *_: stop.set())
+    old = catch_stop_signals(stop)
     ctx = Context()
     rclpy.init(context=ctx, signal_handler_options=SignalHandlerOptions.NO)
     node = None
@@ -227,5 +243,4 @@ def record(out, topics: Sequence[str] | None = None, storage: str = 'mcap',
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown(context=ctx)
-        for sig, handler in old.items():
-            signal.signal(sig, handler)
+        restore_signals(old)

@@ -16,7 +16,7 @@ import sys
 import time
 from pathlib import Path
 
-__all__ = ['NodeProcesses', 'config_file', 'executable']
+__all__ = ['NodeProcesses', 'config_file', 'executable', 'stop_child']
 
 PACKAGE = 'dhc_ros'
 
@@ -147,6 +147,18 @@ class NodeProcesses:
                 return True
             time.sleep(0.05)
         return False
+
+
+def stop_child(proc: subprocess.Popen, grace: float = 10.0) -> int:
+    """Stop one child (not in its own process group): SIGINT, then SIGKILL after grace s."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+    return proc.returncode
 
 
 def _ros_value(value) -> str:

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import statistics
 import subprocess
 import sys
 import time
+
+from dhc_ros.launch import stop_child
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -109,12 +110,7 @@ def _node_cpu(seconds: float, camera_rate: float, encoding: str) -> dict:
         spin(seconds)
         c1, w1, n1 = proc.cpu_times(), time.monotonic(), len(stamps)
     finally:
-        child.send_signal(signal.SIGINT)
-        try:
-            child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
+        stop_child(child)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

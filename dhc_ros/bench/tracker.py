@@ -14,11 +14,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import signal
 import statistics
 import subprocess
 import sys
 import time
+
+from dhc_ros.launch import stop_child
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -184,12 +185,7 @@ def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
             executor.spin_once(timeout_sec=0.05)
         peak_kb = max(peak_kb, hwm())
     finally:
-        child.send_signal(signal.SIGINT)
-        try:
-            child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
+        stop_child(child)
         executor.shutdown()
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)

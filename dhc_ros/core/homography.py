@@ -38,6 +38,7 @@ __all__ = [
     'intrinsics_matrix',
     'normalize_homography',
     'pixel_to_euclidean',
+    'pixel_to_euclidean_sv',
     'planar_motion_residual',
     'plane_in_camera',
     'relative_pose',
@@ -183,19 +184,32 @@ def normalize_homography(h, m_goal=None, m_cur=None) -> np.ndarray:
         ValueError: on a bad shape, non-finite entries or a rank-deficient matrix.
     """
     a = _check_3x3(h, 'homography')
-    sv = np.linalg.svd(a, compute_uv=False)
-    if sv[1] <= 1e-12 * max(sv[0], 1e-300):
-        raise ValueError(f'homography is rank deficient (singular values {sv})')
-    a = a / sv[1]
     if m_goal is not None and m_cur is not None:
         g, c = _homogeneous(m_goal), _homogeneous(m_cur)
         if g.shape != c.shape:
             raise ValueError(f'point sets differ in shape: {g.shape} vs {c.shape}')
-        score = np.einsum('ij,ij->i', c, g @ a.T)
-        positive = np.count_nonzero(score > 0) >= np.count_nonzero(score < 0)
-    else:
+        return _normalized(a, lambda b: np.einsum('ij,ij->i', c, g @ b.T))[0]
+    return _normalized(a, None)[0]
+
+
+def _normalized(a: np.ndarray, depth_score) -> tuple[np.ndarray, np.ndarray]:
+    """normalize_homography's scale and sign on a checked (3, 3) array.
+
+    depth_score(b) gives, per correspondence, a number with the sign of m_cur^T b m_goal; None
+    uses the optical-axis ray. Returns H and its singular values (sigma_1, 1, sigma_3), which
+    callers wanting a condition number need not compute again.
+    """
+    sv = np.linalg.svd(a, compute_uv=False)
+    if sv[1] <= 1e-12 * max(sv[0], 1e-300):
+        raise ValueError(f'homography is rank deficient (singular values {sv})')
+    a = a / sv[1]
+    sv = sv / sv[1]
+    if depth_score is None:
         positive = a[2, 2] >= 0
-    return a if positive else -a
+    else:
+        score = depth_score(a)
+        positive = np.count_nonzero(score > 0) >= np.count_nonzero(score < 0)
+    return (a if positive else -a), sv
 
 
 def _homogeneous(pts) -> np.ndarray:
@@ -216,15 +230,31 @@ def pixel_to_euclidean(g, k, pts_goal=None, pts_cur=None) -> np.ndarray:
         pts_goal: optional goal pixel points, shape (N, 2), for the sign test.
         pts_cur: optional current pixel points, shape (N, 2).
     """
+    return pixel_to_euclidean_sv(g, k, pts_goal, pts_cur)[0]
+
+
+def pixel_to_euclidean_sv(g, k, pts_goal=None, pts_cur=None) -> tuple[np.ndarray, np.ndarray]:
+    """pixel_to_euclidean, and the singular values (sigma_1, 1, sigma_3) of the H it returns.
+
+    The sign test runs in pixels: m^T H m' = p^T (K^-T H K^-1) p' for m = K^-1 p, so the
+    points need no normalization (this is the tracker's and the experiments' inner loop).
+    """
     g = _check_3x3(g, 'pixel homography')
     k = _check_3x3(k, 'intrinsics')
     k_inv = np.linalg.inv(k)
     h = k_inv @ g @ k
-    if pts_goal is not None and pts_cur is not None:
-        m_goal = _homogeneous(pts_goal) @ k_inv.T
-        m_cur = _homogeneous(pts_cur) @ k_inv.T
-        return normalize_homography(h, m_goal, m_cur)
-    return normalize_homography(h)
+    if pts_goal is None or pts_cur is None:
+        return _normalized(h, None)
+    pg, pc = np.asarray(pts_goal, dtype=float), np.asarray(pts_cur, dtype=float)
+    if pg.ndim != 2 or pg.shape[1] != 2 or pg.shape != pc.shape:
+        raise ValueError(f'pixel points must both have shape (N, 2), got {pg.shape} and {pc.shape}')
+
+    def depth_score(b):
+        m = k_inv.T @ b @ k_inv
+        q = pg @ m[:, :2].T + m[:, 2]  # m [u, v, 1] per goal point
+        return pc[:, 0] * q[:, 0] + pc[:, 1] * q[:, 1] + q[:, 2]
+
+    return _normalized(h, depth_score)
 
 
 def euclidean_to_pixel(h, k) -> np.ndarray:

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dhc_ros.core.homography import pixel_to_euclidean, planar_motion_residual
+from dhc_ros.core.homography import pixel_to_euclidean_sv, planar_motion_residual
 
 __all__ = [
     'DETECTORS',
@@ -125,16 +125,24 @@ def _transfer_error(g: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarr
     """Pixel distance |dst - G src| per point, shape (N,); inf where G sends a point to infinity."""
     q = src @ g[:, :2].T + g[:, 2]
     w = q[:, 2]
-    with np.errstate(divide='ignore', invalid='ignore'):
-        err = np.hypot(q[:, 0] / w - dst[:, 0], q[:, 1] / w - dst[:, 1])
-    err[~np.isfinite(err) | (np.abs(w) < 1e-12)] = np.inf
+    bad = np.abs(w) < 1e-12
+    w = np.where(bad, 1.0, w)
+    err = np.hypot(q[:, 0] / w - dst[:, 0], q[:, 1] / w - dst[:, 1])
+    err[bad | ~np.isfinite(err)] = np.inf
     return err
 
 
 def _collinear(pts: np.ndarray) -> bool:
-    """Whether points (N, 2) lie on a line (or a point): they determine no homography."""
-    sv = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
-    return bool(sv[1] <= 1e-6 * max(sv[0], 1e-12) or sv[1] < 1e-9)
+    """Whether points (N, 2) lie on a line (or a point): they determine no homography.
+
+    The test is on the singular values s1 >= s2 of the centred points, from the eigenvalues
+    s^2 of their 2x2 scatter matrix (closed form: this runs twice per fit).
+    """
+    c = pts - pts.mean(axis=0)
+    (sxx, sxy), (_, syy) = (c.T @ c).tolist()
+    big = 0.5 * (sxx + syy) + float(np.hypot(0.5 * (sxx - syy), sxy))  # s1^2
+    small = (sxx * syy - sxy * sxy) / big if big > 0 else 0.0  # s2^2 = det / s1^2
+    return small <= 1e-12 * max(big, 1e-24) or small < 1e-18
 
 
 def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit | None:  # noqa: N803
@@ -173,7 +181,7 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit
                                  maxIters=int(params.max_iters), confidence=params.confidence)
     if g is None or mask is None or not np.all(np.isfinite(g)):
         return None
-    inliers = mask.reshape(-1).astype(bool)
+    inliers = mask.reshape(-1) != 0
     if params.refine and np.count_nonzero(inliers) >= 4:
         g_ref, _ = cv2.findHomography(src[inliers], dst[inliers], 0)
         if g_ref is not None and np.all(np.isfinite(g_ref)):
@@ -183,16 +191,18 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit
             if np.count_nonzero(refined) >= np.count_nonzero(inliers):
                 g, inliers = g_ref, refined
     n_in = int(np.count_nonzero(inliers))
-    if n_in < 4 or abs(g[2, 2]) < 1e-12 or _collinear(src[inliers]) or _collinear(dst[inliers]):
+    if n_in < 4 or abs(g[2, 2]) < 1e-12:
+        return None
+    src_in, dst_in = src[inliers], dst[inliers]
+    if _collinear(src_in) or _collinear(dst_in):
         return None
     g = g / g[2, 2]
     try:
-        h = pixel_to_euclidean(g, k, src[inliers], dst[inliers])
+        h, sv = pixel_to_euclidean_sv(g, k, src_in, dst_in)
     except ValueError:
         return None
-    err = _transfer_error(g, src[inliers], dst[inliers])
+    err = _transfer_error(g, src_in, dst_in)
     rms = float(np.sqrt(np.mean(err * err)))
-    sv = np.linalg.svd(h, compute_uv=False)
     cond = float(sv[0] / sv[2]) if sv[2] > 0 else float('inf')
     return Fit(G=g, H=h, inliers=inliers, n_inliers=n_in, inlier_ratio=n_in / n, rms=rms,
                condition=cond, planar_residual=planar_motion_residual(h))

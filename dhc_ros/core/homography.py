@@ -183,33 +183,28 @@ def normalize_homography(h, m_goal=None, m_cur=None) -> np.ndarray:
     Raises:
         ValueError: on a bad shape, non-finite entries or a rank-deficient matrix.
     """
-    a = _check_3x3(h, 'homography')
+    a, _ = _scaled(_check_3x3(h, 'homography'))
     if m_goal is not None and m_cur is not None:
         g, c = _homogeneous(m_goal), _homogeneous(m_cur)
         if g.shape != c.shape:
             raise ValueError(f'point sets differ in shape: {g.shape} vs {c.shape}')
-        return _normalized(a, lambda b: np.einsum('ij,ij->i', c, g @ b.T))[0]
-    return _normalized(a, None)[0]
+        positive = _mostly_positive(np.einsum('ij,ij->i', c, g @ a.T))
+    else:
+        positive = a[2, 2] >= 0
+    return a if positive else -a
 
 
-def _normalized(a: np.ndarray, depth_score) -> tuple[np.ndarray, np.ndarray]:
-    """normalize_homography's scale and sign on a checked (3, 3) array.
-
-    depth_score(b) gives, per correspondence, a number with the sign of m_cur^T b m_goal; None
-    uses the optical-axis ray. Returns H and its singular values (sigma_1, 1, sigma_3), which
-    callers wanting a condition number need not compute again.
-    """
+def _scaled(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The matrix divided by its middle singular value, and its singular values (s1, 1, s3) then."""
     sv = np.linalg.svd(a, compute_uv=False)
     if sv[1] <= 1e-12 * max(sv[0], 1e-300):
         raise ValueError(f'homography is rank deficient (singular values {sv})')
-    a = a / sv[1]
-    sv = sv / sv[1]
-    if depth_score is None:
-        positive = a[2, 2] >= 0
-    else:
-        score = depth_score(a)
-        positive = np.count_nonzero(score > 0) >= np.count_nonzero(score < 0)
-    return (a if positive else -a), sv
+    return a / sv[1], sv / sv[1]
+
+
+def _mostly_positive(depth_score: np.ndarray) -> bool:
+    """The positive-depth sign rule: at least as many correspondences in front as behind."""
+    return np.count_nonzero(depth_score > 0) >= np.count_nonzero(depth_score < 0)
 
 
 def _homogeneous(pts) -> np.ndarray:
@@ -242,19 +237,17 @@ def pixel_to_euclidean_sv(g, k, pts_goal=None, pts_cur=None) -> tuple[np.ndarray
     g = _check_3x3(g, 'pixel homography')
     k = _check_3x3(k, 'intrinsics')
     k_inv = np.linalg.inv(k)
-    h = k_inv @ g @ k
+    h, sv = _scaled(k_inv @ g @ k)
     if pts_goal is None or pts_cur is None:
-        return _normalized(h, None)
+        return (h if h[2, 2] >= 0 else -h), sv
     pg, pc = np.asarray(pts_goal, dtype=float), np.asarray(pts_cur, dtype=float)
     if pg.ndim != 2 or pg.shape[1] != 2 or pg.shape != pc.shape:
         raise ValueError(f'pixel points must both have shape (N, 2), got {pg.shape} and {pc.shape}')
-
-    def depth_score(b):
-        m = k_inv.T @ b @ k_inv
-        q = pg @ m[:, :2].T + m[:, 2]  # m [u, v, 1] per goal point
-        return pc[:, 0] * q[:, 0] + pc[:, 1] * q[:, 1] + q[:, 2]
-
-    return _normalized(h, depth_score)
+    # m_cur^T (K^-1 G K) m_goal = p_cur^T (K^-T K^-1 G) p_goal, and h is K^-1 G K over s2 > 0.
+    w = k_inv.T @ (k_inv @ g)
+    q = pg @ w[:, :2].T + w[:, 2]
+    positive = _mostly_positive(pc[:, 0] * q[:, 0] + pc[:, 1] * q[:, 1] + q[:, 2])
+    return (h if positive else -h), sv
 
 
 def euclidean_to_pixel(h, k) -> np.ndarray:

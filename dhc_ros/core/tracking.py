@@ -10,6 +10,7 @@ the middle singular value, sign by positive depth of the inliers).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -132,17 +133,23 @@ def _transfer_error(g: np.ndarray, src: np.ndarray, dst: np.ndarray) -> np.ndarr
     return err
 
 
-def _collinear(pts: np.ndarray) -> bool:
-    """Whether points (N, 2) lie on a line (or a point): they determine no homography.
+def _collinear(*point_sets: np.ndarray) -> bool:
+    """Whether any of the point sets (N, 2) lies on a line (or a point): no homography then.
 
-    The test is on the singular values s1 >= s2 of the centred points, from the eigenvalues
-    s^2 of their 2x2 scatter matrix (closed form: this runs twice per fit).
+    The test is on the singular values s1 >= s2 of each set's centred points, from the
+    eigenvalues s^2 of its 2x2 scatter matrix in closed form; all sets share one product
+    (this runs on every fit).
     """
-    c = pts - pts.mean(axis=0)
-    (sxx, sxy), (_, syy) = (c.T @ c).tolist()
-    big = 0.5 * (sxx + syy) + float(np.hypot(0.5 * (sxx - syy), sxy))  # s1^2
-    small = (sxx * syy - sxy * sxy) / big if big > 0 else 0.0  # s2^2 = det / s1^2
-    return small <= 1e-12 * max(big, 1e-24) or small < 1e-18
+    c = np.hstack(point_sets)
+    c = c - c.mean(axis=0)
+    scatter = (c.T @ c).tolist()
+    for i in range(0, len(scatter), 2):
+        sxx, sxy, syy = scatter[i][i], scatter[i][i + 1], scatter[i + 1][i + 1]
+        big = 0.5 * (sxx + syy) + math.hypot(0.5 * (sxx - syy), sxy)  # s1^2
+        small = (sxx * syy - sxy * sxy) / big if big > 0 else 0.0  # s2^2 = det / s1^2
+        if small <= 1e-12 * max(big, 1e-24) or small < 1e-18:
+            return True
+    return False
 
 
 def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit | None:  # noqa: N803
@@ -194,7 +201,7 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit
     if n_in < 4 or abs(g[2, 2]) < 1e-12:
         return None
     src_in, dst_in = src[inliers], dst[inliers]
-    if _collinear(src_in) or _collinear(dst_in):
+    if _collinear(src_in, dst_in):
         return None
     g = g / g[2, 2]
     try:

@@ -24,13 +24,13 @@ tracker_node:
     # --- keypoints: find the goal in any view -------------------------------------------
     detector: orb             # orb, sift or akaze (where the OpenCV build has it; slower)
     n_features: 1000          # most keypoints per camera image (where the goal may be small)
-    goal_features: 500        # most keypoints of the goal image (matching costs n_features x goal_features)
+    goal_features: 300        # most keypoints of the goal image (matching costs n_features x goal_features)
     matcher: ratio            # ratio: Lowe's ratio test; cross: mutual nearest neighbours
     ratio: 0.8                # ratio test threshold
     min_goal_features: 50     # a goal image with fewer keypoints or corners is refused
     goal_corners: 500         # sub-pixel Shi-Tomasi corners of the goal: the goal points of the tracks
     # --- optical flow ---------------------------------------------------------------------
-    lk_window: 15             # px, odd: Lucas-Kanade window
+    lk_window: 11             # px, odd: Lucas-Kanade window
     lk_levels: 3              # pyramid levels above the image
     lk_max_iters: 20          # iterations per level
     lk_epsilon: 0.03          # px: stop criterion

@@ -284,12 +284,12 @@ class TrackerParams:
 
     detector: str = 'orb'
     n_features: int = 1000
-    goal_features: int = 500
+    goal_features: int = 300
     matcher: str = 'ratio'
     ratio: float = 0.8
     min_goal_features: int = 50
     goal_corners: int = 500
-    lk_window: int = 15
+    lk_window: int = 11
     lk_levels: int = 3
     lk_max_iters: int = 20
     lk_epsilon: float = 0.03
@@ -586,8 +586,8 @@ class Tracker:
         self.K = _check_k(K)
         self._detector = self._make_detector(self.params.n_features)
         self._goal_detector = self._make_detector(self.params.goal_features)
-        norm = cv2.NORM_L2 if self.params.detector == 'sift' else cv2.NORM_HAMMING
-        self._matcher = cv2.BFMatcher(norm, crossCheck=self.params.matcher == 'cross')
+        self._norm = cv2.NORM_L2 if self.params.detector == 'sift' else cv2.NORM_HAMMING
+        self._matcher = cv2.BFMatcher(self._norm, crossCheck=True)
         self._goal: np.ndarray | None = None
         self._goal_pts = _NO_PTS
         self._goal_des: np.ndarray | None = None
@@ -868,21 +868,24 @@ class Tracker:
         if des is None or pts.shape[0] < 2:
             return _Attempt.failed('detect', 'min_match_inliers', f'{pts.shape[0]} keypoints in the image')
         if p.matcher == 'cross':
-            pairs = [(m.queryIdx, m.trainIdx) for m in self._matcher.match(des, self._goal_des)]
+            found = self._matcher.match(des, self._goal_des)
+            q = np.array([m.queryIdx for m in found], dtype=int)
+            t = np.array([m.trainIdx for m in found], dtype=int)
         else:
-            ratio = p.ratio
-            # Two neighbours each: the goal has at least min_goal_features >= 4 keypoints.
-            pairs = [(m.queryIdx, m.trainIdx) for m, n in self._matcher.knnMatch(des, self._goal_des, k=2)
-                     if m.distance < ratio * n.distance]
-        matches = np.array(pairs, dtype=int).reshape(-1, 2)
-        q, t = matches[:, 0], matches[:, 1]
+            # The two nearest goal keypoints of each image keypoint as arrays (the goal has at
+            # least min_goal_features >= 4): the same pairs as BFMatcher.knnMatch, without a
+            # Python object per match.
+            dtype = cv2.CV_32F if self._norm == cv2.NORM_L2 else cv2.CV_32S
+            dist, nearest = cv2.batchDistance(des, self._goal_des, dtype, normType=self._norm, K=2)
+            q = np.flatnonzero(dist[:, 0] < p.ratio * dist[:, 1])
+            t = nearest[q, 0].astype(int)
         goal_pts, cur_pts = self._goal_pts[t], pts[q]
-        coarse = fit_homography(goal_pts, cur_pts, self.K, p.fit) if len(matches) >= 4 else None
+        coarse = fit_homography(goal_pts, cur_pts, self.K, p.fit) if len(q) >= 4 else None
         if coarse is None or coarse.n_inliers < p.min_match_inliers:
             n_in = 0 if coarse is None else coarse.n_inliers
             return _Attempt.failed('detect', 'min_match_inliers',
-                                   f'{n_in} of {len(matches)} keypoint matches fit a homography '
-                                   f'(min_match_inliers = {p.min_match_inliers})', len(matches))
+                                   f'{n_in} of {len(q)} keypoint matches fit a homography '
+                                   f'(min_match_inliers = {p.min_match_inliers})', len(q))
         # The keypoint fit itself is never published: its points are quantized by the scale
         # they were found at (errors of several pixels at a distance), which no gate can see.
         return self._anchor(img, coarse.G, 'detect')

@@ -37,7 +37,8 @@ tracker_node:
     fb_max_error: 1.0         # px: forward-backward check when anchoring on the goal image (0: off)
     track_fb_check: false     # the same check on the frame-to-frame flow (costs a second flow)
     min_tracks: 40            # fewest tracks worth a tracking step (or an anchoring)
-    max_tracks: 200           # most tracks kept, spread over the image: bounds the tracking cost
+    max_tracks: 120           # most tracks carried frame to frame, spread over the image: bounds the tracking cost
+    anchor_corners: 200       # most goal corners sought when anchoring (more: far from the goal many are lost)
     anchor_interval: 10       # re-anchor the tracks on the goal image every this many tracked frames
                               # (0: only after detection and when tracking fails)
     anchor_rms_px: 0.5        # px: re-anchor as soon as a tracked fit's RMS exceeds this (drift)

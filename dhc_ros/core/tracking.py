@@ -262,7 +262,12 @@ class TrackerParams:
             it costs a second flow (about as much again as the whole tracking step) and the
             robust fit rejects the tracks it would drop.
         min_tracks: fewest tracks that make a tracking step (or an anchoring) worth fitting.
-        max_tracks: most tracks kept (spread over the image); bounds the tracking cost.
+        max_tracks: most tracks carried from frame to frame (spread over the image); bounds
+            the cost of a tracking step (whose fixed part, the two image pyramids, costs
+            about as much as 130 tracks).
+        anchor_corners: most goal corners sought when anchoring (spread over the view). More
+            than max_tracks: an anchoring after a detection starts from a coarse G, and far
+            from the goal many corners are lost; the inliers then seed max_tracks tracks.
         anchor_interval: re-anchor the tracks on the goal image every this many tracked
             frames (removes optical-flow drift and replaces tracks that left the view);
             0 anchors only after detection or when tracking fails.
@@ -296,7 +301,8 @@ class TrackerParams:
     fb_max_error: float = 1.0
     track_fb_check: bool = False
     min_tracks: int = 40
-    max_tracks: int = 200
+    max_tracks: int = 120
+    anchor_corners: int = 200
     anchor_interval: int = 10
     anchor_rms_px: float = 0.5
     fit: FitParams = FitParams()  # frozen, so sharing the default instance is safe
@@ -336,6 +342,7 @@ class TrackerParams:
             ('fb_max_error', np.isfinite(self.fb_max_error) and self.fb_max_error >= 0, '>= 0'),
             ('min_tracks', self.min_tracks >= 4, '>= 4'),
             ('max_tracks', self.max_tracks >= self.min_tracks, '>= min_tracks'),
+            ('anchor_corners', self.anchor_corners >= self.min_tracks, '>= min_tracks'),
             ('anchor_interval', self.anchor_interval >= 0, '>= 0'),
             ('anchor_rms_px', np.isfinite(self.anchor_rms_px) and self.anchor_rms_px > 0, 'finite and > 0'),
             ('min_contrast', np.isfinite(self.min_contrast) and self.min_contrast >= 0, 'finite and >= 0'),
@@ -826,7 +833,7 @@ class Tracker:
             with np.errstate(invalid='ignore'):
                 inside &= (q[:, 0] >= 0) & (q[:, 0] <= w - 1) & (q[:, 1] >= 0) & (q[:, 1] <= h - 1)
         goal_pts = corners[inside]
-        keep = spread_indices(_project(g0, goal_pts), p.max_tracks, w, h)
+        keep = spread_indices(_project(g0, goal_pts), p.anchor_corners, w, h)
         return goal_pts[keep]
 
     def _anchor_once(self, img: np.ndarray, g0: np.ndarray, goal_pts: np.ndarray, path: str) -> _Attempt:

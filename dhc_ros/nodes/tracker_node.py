@@ -70,8 +70,9 @@ _LEVEL = {'tracking': DiagnosticStatus.OK, 'lost': DiagnosticStatus.WARN, 'no_go
 _TRACKER_FIELDS = [
     'detector', 'n_features', 'goal_features', 'matcher', 'ratio', 'min_goal_features', 'goal_corners',
     'lk_window', 'lk_levels', 'lk_max_iters', 'lk_epsilon', 'fb_max_error', 'track_fb_check',
-    'min_tracks', 'max_tracks', 'anchor_interval', 'anchor_rms_px', 'min_contrast', 'min_match_inliers',
-    'min_inliers', 'min_inlier_ratio', 'max_rms_px', 'max_condition', 'max_planar_residual',
+    'min_tracks', 'max_tracks', 'anchor_corners', 'anchor_interval', 'anchor_rms_px', 'min_contrast',
+    'min_match_inliers', 'min_inliers', 'min_inlier_ratio', 'max_rms_px', 'max_condition',
+    'max_planar_residual',
 ]
 _FIT_FIELDS = ['method', 'reproj_threshold', 'max_iters', 'confidence', 'refine', 'seed']
 
@@ -224,7 +225,9 @@ class TrackerNode(Node):
              None, None, False, None),
             ('min_tracks', t.min_tracks, 'fewest tracks worth a tracking step or an anchoring',
              4, 100000, False, None),
-            ('max_tracks', t.max_tracks, 'most tracks kept (bounds the tracking cost)',
+            ('max_tracks', t.max_tracks, 'most tracks carried frame to frame (bounds the tracking cost)',
+             4, 100000, False, None),
+            ('anchor_corners', t.anchor_corners, 'most goal corners sought when anchoring',
              4, 100000, False, None),
             ('anchor_interval', t.anchor_interval,
              're-anchor the tracks on the goal every this many tracked frames (0: only when needed)',

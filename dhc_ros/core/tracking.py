@@ -42,6 +42,7 @@ __all__ = [
 FIT_METHODS = {
     'magsac': cv2.USAC_MAGSAC,
     'ransac': cv2.RANSAC,
+    'usac_fast': cv2.USAC_FAST,
 }
 
 
@@ -50,7 +51,9 @@ class FitParams:
     """Parameters of the robust homography fit.
 
     Attributes:
-        method: 'magsac' (cv2.USAC_MAGSAC, MAGSAC++) or 'ransac' (cv2.RANSAC).
+        method: 'magsac' (cv2.USAC_MAGSAC, MAGSAC++), 'ransac' (cv2.RANSAC) or 'usac_fast'
+            (cv2.USAC_FAST: RANSAC with MSAC scoring and a short local optimization, about half
+            MAGSAC++'s cost where there are few outliers).
         reproj_threshold: inlier threshold in pixels (for MAGSAC++ the upper bound of the
             noise scale it marginalizes over).
         max_iters: bound on the robust iterations, so one frame's cost is bounded.

@@ -15,6 +15,8 @@ import time
 # The experiment names, without importing the simulation (kept equal to definitions.NAMES;
 # a test checks it).
 NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
+# tracking.FIT_METHODS' keys, spelled out so that `dhc --help` does not import OpenCV.
+FIT_METHOD_NAMES = ('magsac', 'ransac', 'usac_fast')
 FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
 
 
@@ -61,6 +63,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='output directory, replaced as a whole (default runs/experiments)')
     parser.add_argument('--dt', type=_positive_float, default=None,
                         help='control period in seconds (default 0.2, see docs/experiments.md)')
+    parser.add_argument('--fit-method', choices=FIT_METHOD_NAMES, default=None,
+                        help='robust fit of the homography (default usac_fast: the points have noise '
+                             'but no outliers; see docs/experiments.md)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
@@ -111,6 +116,20 @@ def _settings_doc() -> dict:
     }
 
 
+def _settings(args: argparse.Namespace):
+    """SimSettings with the command line's --dt and --fit-method over the defaults."""
+    import dataclasses
+
+    from dhc_ros.experiments.sim import SimSettings
+
+    s = SimSettings()
+    if args.dt is not None:
+        s = dataclasses.replace(s, dt=args.dt)
+    if args.fit_method is not None:
+        s = dataclasses.replace(s, fit=dataclasses.replace(s.fit, method=args.fit_method))
+    return s
+
+
 def _terminate(signum, frame):
     raise KeyboardInterrupt(f'signal {signum}')
 
@@ -133,14 +152,16 @@ def _run(args: argparse.Namespace) -> int:
     import cv2
     from tqdm import tqdm
 
+    from dhc_ros.core.tracking import FIT_METHODS
     from dhc_ros.experiments import definitions, report, runner
-    from dhc_ros.experiments.sim import SimSettings
 
     if NAMES != definitions.NAMES:  # pragma: no cover (guarded by a test)
         raise RuntimeError(f'cli.NAMES {NAMES} differs from definitions.NAMES {definitions.NAMES}')
+    if FIT_METHOD_NAMES != tuple(FIT_METHODS):  # pragma: no cover (guarded by a test)
+        raise RuntimeError(f'cli.FIT_METHOD_NAMES {FIT_METHOD_NAMES} differs from {tuple(FIT_METHODS)}')
     names = list(NAMES) if args.name == 'all' else [args.name]
     jobs = args.jobs or runner.cpu_count()
-    settings = SimSettings() if args.dt is None else SimSettings(dt=args.dt)
+    settings = _settings(args)
     total = sum(args.runs * len(definitions.experiment(n).conditions) for n in names)
     t0 = time.perf_counter()
     results, timing = {}, {}
@@ -187,8 +208,9 @@ def _run(args: argparse.Namespace) -> int:
             figures = ['fig5_paths.png', 'yaw_jitter.png']
         payload = {
             'command': ['dhc', 'experiments', args.name, '--runs', str(args.runs), '--seed',
-                        str(args.seed), '--jobs', str(jobs)] + ([] if args.dt is None else
-                                                                 ['--dt', str(args.dt)]),
+                        str(args.seed), '--jobs', str(jobs)]
+                       + ([] if args.dt is None else ['--dt', str(args.dt)])
+                       + ([] if args.fit_method is None else ['--fit-method', args.fit_method]),
             'name': args.name, 'runs': args.runs, 'seed': args.seed, 'jobs': jobs,
             'settings': {**settings.as_dict(), **_settings_doc()},
             'timing': {'simulation_wall_s': sim_wall, 'experiments_wall_s': timing,

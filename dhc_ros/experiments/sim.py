@@ -84,7 +84,7 @@ class SimSettings:
     c1: float = ControllerConfig.c1
     c2: float = ControllerConfig.c2
     limits: Limits = field(default_factory=Limits)
-    fit: FitParams = field(default_factory=lambda: FitParams(method='magsac', reproj_threshold=5.0,
+    fit: FitParams = field(default_factory=lambda: FitParams(method='usac_fast', reproj_threshold=5.0,
                                                               refine=False))
 
     def __post_init__(self):

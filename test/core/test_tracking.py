@@ -83,7 +83,7 @@ def test_fit_recovers_known_homography_from_exact_points():
         assert fit.planar_residual == pytest.approx(planar_motion_residual(fit.H))
 
 
-@pytest.mark.parametrize('method', ['magsac', 'ransac'])
+@pytest.mark.parametrize('method', ['magsac', 'ransac', 'usac_fast'])
 def test_fit_rejects_outliers_and_finds_the_inliers(method):
     sc = Scenario()
     rng = np.random.default_rng(2)

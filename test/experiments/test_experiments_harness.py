@@ -40,7 +40,10 @@ def all_out(tmp_path_factory):
 
 
 def test_names_match_definitions():
+    from dhc_ros.core.tracking import FIT_METHODS
+
     assert cli.NAMES == definitions.NAMES
+    assert cli.FIT_METHOD_NAMES == tuple(FIT_METHODS)
 
 
 def test_command_is_registered():

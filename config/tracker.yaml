@@ -39,15 +39,16 @@ tracker_node:
     min_tracks: 40            # fewest tracks worth a tracking step (or an anchoring)
     max_tracks: 120           # most tracks carried frame to frame, spread over the image: bounds the tracking cost
     anchor_corners: 200       # most goal corners sought when anchoring (more: far from the goal many are lost)
-    anchor_interval: 10       # re-anchor the tracks on the goal image every this many tracked frames
+    anchor_interval: 20       # re-anchor the tracks on the goal image every this many tracked frames
                               # (0: only after detection and when tracking fails)
     anchor_rms_px: 0.5        # px: re-anchor as soon as a tracked fit's RMS exceeds this (drift)
     # --- robust fit of the pixel homography ---------------------------------------------------
-    fit_method: magsac        # magsac (cv2.USAC_MAGSAC, MAGSAC++) or ransac (cv2.RANSAC)
+    fit_method: magsac        # magsac (cv2.USAC_MAGSAC, MAGSAC++), ransac (cv2.RANSAC) or usac_fast (cv2.USAC_FAST)
     fit_reproj_threshold: 2.0 # px: inlier threshold
     fit_max_iters: 2000       # bound on the robust iterations (bounded time per frame)
     fit_confidence: 0.999
-    fit_refine: true          # least-squares (Levenberg-Marquardt) refit on the inliers
+    fit_refine: false         # least-squares (Levenberg-Marquardt) refit on the inliers (helps ransac;
+                              # magsac and usac_fast end with their own least squares)
     fit_seed: 0               # cv2.setRNGSeed before every fit: same images, same H
     # --- quality gates: a frame failing one publishes no homography; the status names it ---------
     min_contrast: 8.0         # grey levels: smallest spread (std) of the image (dark or washed-out frames)

@@ -404,6 +404,8 @@ def _plots(rows: list[dict], out: Path) -> None:
     with_h = [r for r in frames if r['h_error'] != '']
     cmds = [r for r in rows if r['vx'] != '']
     meta = {'Software': None}  # no version string: the same input gives the same bytes
+    # Fast PNG compression: zlib's default level is most of a savefig here, for a few kB less.
+    png = {'compress_level': 1}
 
     # Fixed margins: tight_layout would measure every label first, a third of the plotting time.
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -413,7 +415,7 @@ def _plots(rows: list[dict], out: Path) -> None:
     ax.set_ylabel('||H - I||_F')
     ax.set_title('homography error (tracked frames)')
     ax.grid(True, alpha=0.3)
-    fig.savefig(out / 'h_error.png', dpi=100, metadata=meta)
+    fig.savefig(out / 'h_error.png', dpi=100, metadata=meta, pil_kwargs=png)
     plt.close(fig)
 
     fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
@@ -426,7 +428,7 @@ def _plots(rows: list[dict], out: Path) -> None:
         ax.grid(True, alpha=0.3)
     axes[0].set_title('commands (cmd_vel)')
     axes[-1].set_xlabel('time (s)')
-    fig.savefig(out / 'commands.png', dpi=100, metadata=meta)
+    fig.savefig(out / 'commands.png', dpi=100, metadata=meta, pil_kwargs=png)
     plt.close(fig)
 
     fig, ax = plt.subplots(figsize=(8, 4))
@@ -436,7 +438,7 @@ def _plots(rows: list[dict], out: Path) -> None:
     ax.set_ylabel('inliers')
     ax.set_title('inliers of the homography fit per frame')
     ax.grid(True, alpha=0.3)
-    fig.savefig(out / 'inliers.png', dpi=100, metadata=meta)
+    fig.savefig(out / 'inliers.png', dpi=100, metadata=meta, pil_kwargs=png)
     plt.close(fig)
 
 

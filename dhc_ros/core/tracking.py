@@ -59,7 +59,10 @@ class FitParams:
         max_iters: bound on the robust iterations, so one frame's cost is bounded.
         confidence: the robust estimator's confidence, in ]0, 1[.
         refine: re-fit on the inliers (least squares with Levenberg-Marquardt, OpenCV
-            method 0) and re-classify the inliers with the refined G.
+            method 0) and re-classify the inliers with the refined G. Off by default:
+            MAGSAC++ and USAC_FAST end with a least-squares fit of their own, so it changes
+            their accuracy by nothing measurable (a test shows it) and costs a second fit;
+            with 'ransac' it helps.
         seed: cv2.setRNGSeed value set before every fit, so the fit is a function of its
             input alone.
     """
@@ -68,7 +71,7 @@ class FitParams:
     reproj_threshold: float = 2.0
     max_iters: int = 2000
     confidence: float = 0.999
-    refine: bool = True
+    refine: bool = False
     seed: int = 0
 
     def __post_init__(self):
@@ -306,7 +309,7 @@ class TrackerParams:
     min_tracks: int = 40
     max_tracks: int = 120
     anchor_corners: int = 200
-    anchor_interval: int = 10
+    anchor_interval: int = 20
     anchor_rms_px: float = 0.5
     fit: FitParams = FitParams()  # frozen, so sharing the default instance is safe
     min_contrast: float = 8.0

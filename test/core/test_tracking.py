@@ -68,16 +68,21 @@ def correspondences(g, n, rng, noise=0.0, outliers=0):
     return src, dst, bad
 
 
-def test_fit_recovers_known_homography_from_exact_points():
+@pytest.mark.parametrize('refine, tol_px, tol_g, tol_h',
+                         [(False, 1e-3, 1e-3, 1e-5), (True, 1e-4, 1e-6, 1e-6)])
+def test_fit_recovers_known_homography_from_exact_points(refine, tol_px, tol_g, tol_h):
+    # MAGSAC++'s own final fit is exact to ~1e-4 px; the Levenberg-Marquardt refit to rounding.
     sc = Scenario()
     rng = np.random.default_rng(1)
     for _ in range(5):
         g, h = random_pixel_homography(sc, rng)
         src, dst, _ = correspondences(g, 60, rng)
-        fit = fit_homography(src, dst, sc.camera.K)
-        np.testing.assert_allclose(fit.G, g / g[2, 2], rtol=1e-6, atol=1e-6)
-        np.testing.assert_allclose(fit.H, h, atol=1e-6)
-        assert fit.n_inliers == 60 and fit.inlier_ratio == 1.0 and fit.rms < 1e-4
+        fit = fit_homography(src, dst, sc.camera.K, FitParams(refine=refine))
+        err = np.hypot(*(cv2.perspectiveTransform(src[None], fit.G)[0] - dst).T)
+        assert err.max() < tol_px
+        np.testing.assert_allclose(fit.G, g / g[2, 2], rtol=tol_g, atol=tol_g)
+        np.testing.assert_allclose(fit.H, h, atol=tol_h)
+        assert fit.n_inliers == 60 and fit.inlier_ratio == 1.0 and fit.rms < tol_px
         sv = np.linalg.svd(fit.H, compute_uv=False)
         assert fit.condition == pytest.approx(sv[0] / sv[2])
         assert fit.planar_residual == pytest.approx(planar_motion_residual(fit.H))

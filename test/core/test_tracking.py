@@ -193,7 +193,8 @@ def test_each_fit_gate_names_itself(gate, fit_kw):
 
 def test_tracker_params_are_validated_naming_the_parameter():
     for bad, name in [(dict(detector='surf'), 'detector'), (dict(lk_window=16), 'lk_window'),
-                      (dict(max_tracks=10), 'max_tracks'), (dict(min_inliers=3), 'min_inliers'),
+                      (dict(max_tracks=10), 'max_tracks'), (dict(anchor_corners=10), 'anchor_corners'),
+                      (dict(min_inliers=3), 'min_inliers'),
                       (dict(ratio=0.0), 'ratio'), (dict(matcher='flann'), 'matcher'),
                       (dict(min_contrast=float('nan')), 'min_contrast')]:
         with pytest.raises(ValueError, match=name):

@@ -249,6 +249,19 @@ def test_accuracy_with_sensor_noise(photo):
     assert np.median(errors) <= 0.01 and np.max(errors) <= 0.05, errors
 
 
+def test_anchoring_seeks_anchor_corners_and_tracking_carries_max_tracks():
+    r = renderer('motorcycle_left')
+    sc = r.scenario
+    p = TrackerParams(max_tracks=60, anchor_corners=180)
+    tracker = Tracker(view(r, sc.goal), sc.camera.K, p)
+    s, g = np.array(sc.start), np.array(sc.goal)
+    first = tracker.process(view(r, 0.5 * (s + g)))
+    assert first.path == 'detect' and first.anchored
+    assert p.max_tracks < first.n_points <= p.anchor_corners
+    nxt = tracker.process(view(r, 0.5 * (s + g) + (0.01, 0.0, 0.0)))
+    assert nxt.path == 'track' and not nxt.anchored and nxt.n_points <= p.max_tracks
+
+
 def test_most_frames_take_the_tracking_path_at_camera_rate():
     r = renderer('motorcycle_left')
     sc = r.scenario

@@ -7,7 +7,7 @@ bag (imports, first-call costs), and times process_bag as `dhc bag process` call
 decoding, tracker and controller, results bag, CSV and plots. Wall-clock figures, with the
 process CPU time alongside (robust to other load on the machine); `tracker_ms`
 (`tracker_cpu_ms`) is the time inside Tracker.process per frame, `other_ms` (`other_cpu_ms`)
-everything else per frame.
+everything else per frame, of which `plots_s` is the one-off time of the three PNG plots.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ def run(args: argparse.Namespace) -> dict:
     """Make the bag, process it on one core, return the figures."""
     import cv2
 
+    from dhc_ros.bag import process as bag_process
     from dhc_ros.bag.process import ProcessOptions, process_bag
     from dhc_ros.bag.synth import write_sim_bag
     from dhc_ros.core import tracking
@@ -69,13 +70,25 @@ def run(args: argparse.Namespace) -> dict:
                 spent['cpu'] += time.thread_time() - c0
                 spent['calls'] += 1
 
+        plots = {'wall': 0.0}
+        original_plots = bag_process._plots
+
+        def timed_plots(rows, out):
+            t0 = time.perf_counter()
+            try:
+                return original_plots(rows, out)
+            finally:
+                plots['wall'] += time.perf_counter() - t0
+
         tracking.Tracker.process = timed
+        bag_process._plots = timed_plots
         try:
             c0, t0 = time.process_time(), time.perf_counter()
             result = process_bag(bag['path'], work / 'bench_out', ProcessOptions(storage=args.storage))
             wall, cpu_s = time.perf_counter() - t0, time.process_time() - c0
         finally:
             tracking.Tracker.process = original
+            bag_process._plots = original_plots
         size = sum(f.stat().st_size for f in Path(bag['path']).iterdir())
     frames = result['frames']
     duration = frames / args.rate
@@ -86,6 +99,7 @@ def run(args: argparse.Namespace) -> dict:
         'realtime_factor_cpu': round(duration / cpu_s, 3),
         'tracker_ms': round(spent['wall'] / max(spent['calls'], 1) * 1e3, 3),
         'other_ms': round((wall - spent['wall']) / frames * 1e3, 3),
+        'plots_s': round(plots['wall'], 3),
         'tracker_cpu_ms': round(spent['cpu'] / max(spent['calls'], 1) * 1e3, 3),
         'other_cpu_ms': round((cpu_s - spent['cpu']) / frames * 1e3, 3),
         'frames': frames,

@@ -47,29 +47,47 @@ def proposed_values(node: Node, names, params) -> dict:
 
 
 def run_node(node_class, args=None) -> int:
-    """main() of a node executable: spin until Ctrl-C or shutdown; 1 if it cannot start.
+    """main() of a node executable: spin until Ctrl-C, SIGTERM or shutdown; 1 if it cannot start.
 
     A bad parameter or input file at start (ValueError, OSError, ParameterException from the
     constructor) is printed naming the node and the problem, and the exit status is 1.
+
+    SIGINT and SIGTERM only set a flag that the spin loop checks at least every 0.1 s, and the
+    node is then destroyed and rclpy shut down in this thread, in that order. rclpy's own
+    handlers shut the context down from their signal thread and then raise KeyboardInterrupt
+    wherever the main thread happens to be: a Ctrl-C just after start-up could then kill the
+    process with the signal (the interrupt escaping destroy_node) or crash it (destroying the
+    node while the context went away underneath), about once in ten tries here.
     """
+    import signal
     import sys
 
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
-    rclpy.init(args=args)
+    stop: list[int] = []
+    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
+                for s in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
+    executor = SingleThreadedExecutor()
     try:
         node = node_class()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
+        executor.add_node(node)
+        while not stop and rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except ExternalShutdownException:
         pass
     except (ValueError, OSError, ParameterException) as exc:
         print(f'{node_class.NODE_NAME}: cannot start: {exc}', file=sys.stderr)
         return 1
     finally:
+        executor.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return 0

@@ -60,9 +60,9 @@ class FitParams:
         confidence: the robust estimator's confidence, in ]0, 1[.
         refine: re-fit on the inliers (least squares with Levenberg-Marquardt, OpenCV
             method 0) and re-classify the inliers with the refined G. Off by default:
-            MAGSAC++ and USAC_FAST end with a least-squares fit of their own, so it changes
-            their accuracy by nothing measurable (a test shows it) and costs a second fit;
-            with 'ransac' it helps.
+            MAGSAC++ ends with a weighted least-squares fit of its own, so the refit changes
+            its accuracy little (within 10 % on noisy points, tested; ~1e-4 px on exact
+            ones) and costs a second fit; with 'ransac' it helps.
         seed: cv2.setRNGSeed value set before every fit, so the fit is a function of its
             input alone.
     """

@@ -404,7 +404,7 @@ def _plots(rows: list[dict], out: Path) -> None:
     with_h = [r for r in frames if r['h_error'] != '']
     cmds = [r for r in rows if r['vx'] != '']
     meta = {'Software': None}  # no version string: the same input gives the same bytes
-    # Fast PNG compression: zlib's default level is most of a savefig here, for a few kB less.
+    # zlib level 1: the default level spends about 10 ms more per plot to save a few kB.
     png = {'compress_level': 1}
 
     # Fixed margins: tight_layout would measure every label first, a third of the plotting time.

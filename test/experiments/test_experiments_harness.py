@@ -46,6 +46,16 @@ def test_names_match_definitions():
     assert cli.FIT_METHOD_NAMES == tuple(FIT_METHODS)
 
 
+def test_fit_method_and_dt_come_from_the_command_line():
+    default = cli._settings(_args('alpha'))
+    assert default.fit.method == 'usac_fast' and default.dt == SETTINGS.dt
+    chosen = cli._settings(_args('alpha', '--fit-method', 'magsac', '--dt', '0.25'))
+    assert chosen.fit.method == 'magsac' and chosen.dt == 0.25
+    assert chosen.fit.reproj_threshold == default.fit.reproj_threshold
+    with pytest.raises(SystemExit):
+        _args('alpha', '--fit-method', 'lmeds')
+
+
 def test_command_is_registered():
     from dhc_ros.cli import COMMANDS
     assert COMMANDS['experiments'][0] == 'dhc_ros.experiments.cli'

@@ -27,6 +27,8 @@ NODES = ('sim_node', 'tracker_node', 'controller_node')
 RUN_TOPICS = ('/cmd_vel', '/homography', '/tracker/status', '/controller/status', '/goal_reached',
               '/odom', '/goal_pose', '/camera/camera_info', '/camera/goal_image')
 IMAGE_TOPIC = '/camera/image_raw'
+# Published once (transient local) at start: recorded whenever they arrive.
+LATCHED_TOPICS = ('/goal_pose', '/camera/goal_image')
 
 
 @dataclass
@@ -43,8 +45,11 @@ class LoopOptions:
 class ClosedLoop:
     """Three node processes and a monitor in this process, on a private DDS domain."""
 
-    def __init__(self, opts: LoopOptions, log_dir: str | os.PathLike | None = None):
+    def __init__(self, opts: LoopOptions, log_dir: str | os.PathLike | None = None,
+                 bag_path: str | os.PathLike | None = None):
         self.opts = opts
+        self._bag_path = None if bag_path is None else Path(bag_path)
+        self.recorder: RunRecorder | None = None
         self.env = dict(os.environ)
         self.domain_id = isolate_dds(self.env)
         # This process joins the same domain as its children (rclpy reads the environment).
@@ -79,6 +84,10 @@ class ClosedLoop:
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.monitor)
         try:
+            if self._bag_path is not None:
+                # Before the nodes: the recorder then knows the graph when their publishers
+                # appear, and subscribes before the first homography and command.
+                self.recorder = RunRecorder(self, self._bag_path)
             for name in NODES:
                 self.start(name)
         except BaseException:
@@ -97,6 +106,8 @@ class ClosedLoop:
         import rclpy
 
         self.exit_codes = self.procs.stop_all()
+        if self.recorder is not None:
+            self.recorder.close()  # idempotent: the bag is complete under its name, or absent
         if self.executor is not None:
             self.executor.shutdown()
         if self.monitor is not None:
@@ -145,6 +156,35 @@ class ClosedLoop:
     def dead(self) -> list[str]:
         """Names of started processes that have exited."""
         return [n for n in self.procs.procs if not self.procs.alive(n)]
+
+    def restart(self, timeout: float = 10.0) -> None:
+        """Put the vehicle back at its start pose and start the run's clock and record again.
+
+        Uses sim_node's reset service; the ground-truth poses, commands and tracker history
+        collected so far are dropped.
+
+        Raises:
+            TimeoutError: if the service is not there or does not answer within timeout.
+            RuntimeError: if it refuses.
+        """
+        from std_srvs.srv import Trigger
+
+        client = self.monitor.create_client(Trigger, 'reset')
+        try:
+            if not self.spin_until(client.service_is_ready, timeout):
+                raise TimeoutError('sim_node reset service not available')
+            future = client.call_async(Trigger.Request())
+            if not self.spin_until(future.done, timeout):
+                raise TimeoutError('sim_node reset did not answer')
+            if not future.result().success:
+                raise RuntimeError(f'sim_node refused the reset: {future.result().message}')
+        finally:
+            self.monitor.destroy_client(client)
+        rec = self.monitor.rec
+        rec.poses.clear()
+        rec.cmds.clear()
+        rec.tracker_history.clear()
+        self.t_start = self.monitor.now()
 
     def run_to_goal(self, on_tick: Callable[[ClosedLoop], None] | None = None,
                     tick: float = 1.0) -> bool:
@@ -224,6 +264,9 @@ class RunRecorder:
 
     Built on dhc_ros.bag (the same writer and recorder as `dhc bag record`); its nodes join
     the loop's executor. The bag appears under its final name only when close() completes.
+    Until arm() it keeps only the latched topics (LATCHED_TOPICS, published once): DDS
+    discovery can take seconds, so the run is started over (ClosedLoop.restart) once ready()
+    says every topic is matched, and the bag holds the run from there.
     """
 
     def __init__(self, loop: ClosedLoop, path: str | os.PathLike, image_rate: float = 2.0):
@@ -235,20 +278,36 @@ class RunRecorder:
 
         self.path = Path(path)
         self._writer = BagWriter(self.path, 'mcap')
-        self._recorder = Recorder(self._writer, RUN_TOPICS, context=loop.context,
+        self.armed = False
+        self._recorder = Recorder(_ArmedWriter(self._writer, self), RUN_TOPICS, context=loop.context,
                                   node_name='dhc_demo_recorder')
         self._writer.add_topic(IMAGE_TOPIC, 'sensor_msgs/msg/Image',
                                [qos_from_rclpy(qos_profile_sensor_data)])
         self._period_ns = int(1e9 / image_rate)
         self._next_ns = 0
-        self._recorder.create_subscription(Image, IMAGE_TOPIC, self._on_image, qos_profile_sensor_data,
-                                           raw=True)
+        self._image_sub = self._recorder.create_subscription(
+            Image, IMAGE_TOPIC, self._on_image, qos_profile_sensor_data, raw=True)
         self._executor = loop.executor
         self._executor.add_node(self._recorder)
 
+    def missing(self) -> list[str]:
+        """Topics not yet subscribed and matched with a publisher."""
+        out = [t for t in RUN_TOPICS if self._recorder.publisher_count(t) == 0]
+        if self._image_sub.get_publisher_count() == 0:
+            out.append(IMAGE_TOPIC)
+        return out
+
+    def ready(self) -> bool:
+        """Whether every topic of the run is subscribed and matched."""
+        return not self.missing()
+
+    def arm(self) -> None:
+        """Record everything from now on."""
+        self.armed = True
+
     def _on_image(self, data: bytes) -> None:
         now = self._recorder.get_clock().now().nanoseconds
-        if now >= self._next_ns:
+        if self.armed and now >= self._next_ns:
             self._next_ns = now + self._period_ns
             self._writer.write(IMAGE_TOPIC, now, data)
 
@@ -264,3 +323,18 @@ class RunRecorder:
             self._recorder.destroy_node()
             self._writer.close()
         return self.path
+
+
+class _ArmedWriter:
+    """The BagWriter as RunRecorder's Recorder sees it: drops messages until the run is armed."""
+
+    def __init__(self, writer, owner: RunRecorder):
+        self._writer = writer
+        self._owner = owner
+
+    def add_topic(self, *args, **kwargs):
+        return self._writer.add_topic(*args, **kwargs)
+
+    def write(self, topic: str, t_ns: int, data: bytes) -> None:
+        if self._owner.armed or topic in LATCHED_TOPICS:
+            self._writer.write(topic, t_ns, data)

@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_closed_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from dhc_ros.closed_loop import ClosedLoop, LoopOptions, RunRecorder, progress_line, run_dir
+    from dhc_ros.closed_loop import ClosedLoop, LoopOptions, progress_line, run_dir
     from dhc_ros.core.scenario import paper_scenario
     from dhc_ros.plots import plot_run
 
@@ -97,14 +97,20 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
     print(f'dhc demo: run folder {out}')
     reached = False
     interrupted = False
-    loop = ClosedLoop(opts, log_dir=out / 'logs')
-    recorder = None
+    loop = ClosedLoop(opts, log_dir=out / 'logs', bag_path=None if args.no_bag else out / 'bag')
     with loop:
+        recorder = loop.recorder
         print(f'started sim_node, tracker_node, controller_node (ROS_DOMAIN_ID={loop.domain_id}, '
               f'localhost only); start {tuple(round(v, 3) for v in start)}, goal {sc.goal}')
-        if not args.no_bag:
-            recorder = RunRecorder(loop, out / 'bag')
         try:
+            if recorder is not None:
+                # DDS discovery can take seconds: the run starts over from the start pose once
+                # the bag hears every topic, so that it holds the whole run.
+                if not loop.spin_until(recorder.ready, 30.0):
+                    print(f'warning: the bag does not hear {recorder.missing()}', file=sys.stderr)
+                loop.restart()
+                recorder.arm()
+                print('recorder ready: the run starts again at the start pose', flush=True)
             reached = loop.run_to_goal(on_tick=lambda lp: print(progress_line(lp), flush=True))
         except KeyboardInterrupt:
             interrupted = True

@@ -120,6 +120,11 @@ class Recorder(Node):
         """Topics subscribed so far."""
         return sorted(self._subs)
 
+    def publisher_count(self, name: str) -> int:
+        """Publishers matched with the subscription of topic `name` (0 if not subscribed yet)."""
+        sub = self._subs.get(normalize_topic(name))
+        return 0 if sub is None else sub.get_publisher_count()
+
     @property
     def skipped_topics(self) -> dict[str, str]:
         """Topics that cannot be recorded, with the reason."""

@@ -5,11 +5,7 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
-import subprocess
-import sys
 import time
-
-from dhc_ros.launch import stop_child
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,47 +53,31 @@ def _render_ms(frames: int, repeats: int) -> dict:
 
 def _node_cpu(seconds: float, camera_rate: float, encoding: str) -> dict:
     import psutil
-
-    from dhc_ros.domain import isolate_dds
-
-    # The node and this process share a fresh domain on localhost only.
-    env = dict(os.environ)
-    isolate_dds(env)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
-    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
-    import rclpy
     from geometry_msgs.msg import Twist
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import Image
 
-    cmd = [sys.executable, '-m', 'dhc_ros.nodes.sim_node', '--ros-args', '-p', f'camera_rate:={camera_rate}',
-           '-p', f'encoding:={encoding}', '--log-level', 'warn']
-    child = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('bench_sim_peer', context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    stamps = []
-    # A subscriber, as the tracker would be: the node then really serialises and sends frames.
-    node.create_subscription(Image, 'camera/image_raw', lambda m: stamps.append(time.monotonic()),
-                             qos_profile_sensor_data)
-    cmd_pub = node.create_publisher(Twist, 'cmd_vel', 10)
-    twist = Twist()
-    twist.linear.x, twist.angular.z = 0.05, 0.01
+    from dhc_ros.bench.peer import node_with_peer
 
-    def spin(duration: float) -> None:
-        end = time.monotonic() + duration
-        next_cmd = time.monotonic()
-        while time.monotonic() < end:
-            if time.monotonic() >= next_cmd:
-                cmd_pub.publish(twist)  # a controller's stream at 20 Hz keeps the vehicle moving
-                next_cmd += 0.05
-            executor.spin_once(timeout_sec=0.01)
+    args = ['-p', f'camera_rate:={camera_rate}', '-p', f'encoding:={encoding}']
+    with node_with_peer('dhc_ros.nodes.sim_node', args, 'bench_sim_peer') as (child, node, executor):
+        stamps = []
+        # A subscriber, as the tracker would be: the node then really serialises and sends frames.
+        node.create_subscription(Image, 'camera/image_raw', lambda m: stamps.append(time.monotonic()),
+                                 qos_profile_sensor_data)
+        cmd_pub = node.create_publisher(Twist, 'cmd_vel', 10)
+        twist = Twist()
+        twist.linear.x, twist.angular.z = 0.05, 0.01
 
-    try:
+        def spin(duration: float) -> None:
+            end = time.monotonic() + duration
+            next_cmd = time.monotonic()
+            while time.monotonic() < end:
+                if time.monotonic() >= next_cmd:
+                    cmd_pub.publish(twist)  # a controller's stream at 20 Hz keeps the vehicle moving
+                    next_cmd += 0.05
+                executor.spin_once(timeout_sec=0.01)
+
         deadline = time.monotonic() + 30.0
         while not stamps and time.monotonic() < deadline and child.poll() is None:
             executor.spin_once(timeout_sec=0.05)
@@ -109,11 +89,6 @@ def _node_cpu(seconds: float, camera_rate: float, encoding: str) -> dict:
         c0, w0, n0 = proc.cpu_times(), time.monotonic(), len(stamps)
         spin(seconds)
         c1, w1, n1 = proc.cpu_times(), time.monotonic(), len(stamps)
-    finally:
-        stop_child(child)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
     cpu = (c1.user + c1.system) - (c0.user + c0.system)
     wall = w1 - w0
     return {'cpu_percent': round(100.0 * cpu / wall, 2), 'seconds': round(wall, 2),

@@ -13,13 +13,8 @@ child process fed the same images over DDS at the camera rate.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
-import subprocess
-import sys
 import time
-
-from dhc_ros.launch import stop_child
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -118,48 +113,32 @@ def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int) -> dict:
 
 
 def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
-    from dhc_ros.domain import isolate_dds
-
-    # The node and this process share a fresh domain on localhost only.
-    env = dict(os.environ)
-    isolate_dds(env)
-    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
-    os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
-    import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import qos_profile_sensor_data
     from sensor_msgs.msg import CameraInfo, Image
 
+    from dhc_ros.bench.peer import node_with_peer
     from dhc_ros.conversions import image_to_msg
     from dhc_ros.nodes.tracker_node import LATCHED
 
-    cmd = [sys.executable, '-m', 'dhc_ros.nodes.tracker_node', '--ros-args', '--log-level', 'warn']
-    child = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('bench_tracker_peer', context=ctx)
-    executor = SingleThreadedExecutor(context=ctx)
-    executor.add_node(node)
-    status = []
-    node.create_subscription(DiagnosticArray, 'tracker/status', status.append, 10)
-    img_pub = node.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
-    info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
-    goal_pub = node.create_publisher(Image, 'camera/goal_image', LATCHED)
     info = CameraInfo(width=sc.camera.width, height=sc.camera.height, distortion_model='plumb_bob')
     info.k = sc.camera.K.reshape(-1).tolist()
     msgs = [image_to_msg(f, 'bgr8', frame_id='camera_optical_frame') for f in frames]
     peak_kb = 0
+    status = []
+    with node_with_peer('dhc_ros.nodes.tracker_node', [], 'bench_tracker_peer') as (child, node, executor):
+        node.create_subscription(DiagnosticArray, 'tracker/status', status.append, 10)
+        img_pub = node.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
+        info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+        goal_pub = node.create_publisher(Image, 'camera/goal_image', LATCHED)
 
-    def hwm() -> int:
-        with open(f'/proc/{child.pid}/status') as f:
-            for line in f:
-                if line.startswith('VmHWM:'):
-                    return int(line.split()[1])
-        return 0
+        def hwm() -> int:
+            with open(f'/proc/{child.pid}/status') as f:
+                for line in f:
+                    if line.startswith('VmHWM:'):
+                        return int(line.split()[1])
+            return 0
 
-    try:
         goal_pub.publish(image_to_msg(goal_bgr, 'bgr8', frame_id='camera_optical_frame'))
         deadline = time.monotonic() + 30.0
         while img_pub.get_subscription_count() == 0 and time.monotonic() < deadline:
@@ -184,11 +163,6 @@ def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
         while time.monotonic() < end:
             executor.spin_once(timeout_sec=0.05)
         peak_kb = max(peak_kb, hwm())
-    finally:
-        stop_child(child)
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
     values = [{kv.key: kv.value for kv in s.status[0].values} for s in status if s.status]
     processed = [v for v in values if v.get('state') in ('tracking', 'lost')]
     # The node's own counters: frames it processed (a best-effort image the node was too busy

@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.storage import (
     BagError,
     BagReader,
@@ -546,10 +547,12 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                         emit_cmd(tw, cmd, reached, row)
                         rows.append(row)
 
-                for topic, msgtype, t_ns, data in bag.messages(topics):
+                # Views of the bag's bytes: an image is read once, by msg_to_gray, in place.
+                for topic, msgtype, t_ns, data in bag.messages(topics, views=True):
                     watchdog_until(t_ns)
                     try:
-                        msg = ts.deserialize_cdr(data, msgtype)
+                        msg = (image_from_cdr(data) if msgtype == IMAGE_TYPE
+                               else ts.deserialize_cdr(bytes(data), msgtype))
                     except Exception as exc:  # a message that does not decode is corrupt data
                         raise BagError(f'{bag.path}: a {msgtype} message on {topic} at '
                                        f'{(t_ns - t0) * 1e-9:.3f} s does not decode: {exc}') from exc

@@ -210,6 +210,7 @@ class BagReader:
             raise BagError(f'{p}: cannot read the bag: {exc} (truncated or corrupt file?)') from exc
         self.storage = self._storage_id()
         self._connections = conns
+        self._view = None  # the McapView once messages() needs it; False: none can be used
         topics: dict[str, TopicRecord] = {}
         for c in conns:
             ext = c.ext
@@ -263,13 +264,16 @@ class BagReader:
 
     # -- messages ---------------------------------------------------------------------------
     def messages(self, topics: Iterable[str] | None = None, start_ns: int | None = None,
-                 stop_ns: int | None = None) -> Iterator[tuple[str, str, int, bytes]]:
+                 stop_ns: int | None = None, views: bool = False) -> Iterator[tuple[str, str, int, bytes]]:
         """(topic, msgtype, receive time ns, serialized CDR bytes) in time order.
 
         Args:
             topics: only these topics (fully qualified); None for all.
             start_ns: only messages at or after this time.
             stop_ns: only messages before this time.
+            views: hand out the payloads of an MCAP bag as read-only memoryviews of the mapped
+                file (no copy; valid while the bag is open) instead of bytes. Other bags give
+                bytes either way.
 
         Raises:
             BagError: naming the topic, if a topic is not in the bag; naming the bag, if its
@@ -277,34 +281,57 @@ class BagReader:
                 index promises (a truncated file).
         """
         if topics is None:
-            conns = self._connections
+            wanted = set(self.topics)
         else:
             wanted = set(topics)
             if missing := sorted(wanted - set(self.topics)):
                 raise BagError(f'{self.path}: no topic {", ".join(missing)} in the bag '
                                f'(it has {", ".join(sorted(self.topics)) or "no topics"})')
-            conns = [c for c in self._connections if c.topic in wanted]
-        if not conns:
+        if not wanted:
             return
-        full = start_ns is None and stop_ns is None
-        seen = {c.id: 0 for c in conns}
+        seen = dict.fromkeys(wanted, 0)
         try:
-            for conn, t, data in self._reader.messages(conns, start=start_ns, stop=stop_ns):
-                seen[conn.id] += 1
-                yield conn.topic, conn.msgtype, int(t), data if isinstance(data, bytes) else bytes(data)
+            view = self._mcap_view()
+            if view is not None:
+                for topic, t, data in view.messages(wanted, start_ns, stop_ns):
+                    seen[topic] += 1
+                    yield topic, self.topics[topic].msgtype, t, data if views else bytes(data)
+            else:
+                conns = [c for c in self._connections if c.topic in wanted]
+                for conn, t, data in self._reader.messages(conns, start=start_ns, stop=stop_ns):
+                    seen[conn.topic] += 1
+                    yield conn.topic, conn.msgtype, int(t), data if isinstance(data, bytes) else bytes(data)
         except BagError:
             raise
         except Exception as exc:  # corrupt data makes rosbags fail in many different ways
             raise BagError(f'{self.path}: cannot read the messages: {exc} (truncated or corrupt file?)') \
                 from exc
-        if full:
-            for c in conns:
-                if seen[c.id] != c.msgcount:
-                    raise BagError(f'{self.path}: topic {c.topic} has {seen[c.id]} readable messages '
-                                   f'but the bag lists {c.msgcount} (truncated or corrupt file?)')
+        if start_ns is None and stop_ns is None:
+            for topic in sorted(wanted):
+                if seen[topic] != self.topics[topic].count:
+                    raise BagError(f'{self.path}: topic {topic} has {seen[topic]} readable messages but '
+                                   f'the bag lists {self.topics[topic].count} (truncated or corrupt file?)')
+
+    def _mcap_view(self):
+        """The zero-copy reader of a single-file MCAP bag with uncompressed chunks, else None."""
+        if self._view is None:
+            self._view = False
+            files = self.files() if self.storage == 'mcap' else []
+            if len(files) == 1:
+                from dhc_ros.bag.mcapview import McapView
+
+                view = McapView(files[0])  # McapViewError: corrupt framing, caught by messages()
+                if view.supported:
+                    self._view = view
+                else:
+                    view.close()
+        return self._view or None
 
     def close(self) -> None:
         """Close the bag."""
+        view, self._view = getattr(self, '_view', None), None
+        if view:
+            view.close()
         reader, self._reader = getattr(self, '_reader', None), None
         if reader is not None and reader.is_open:
             reader.close()

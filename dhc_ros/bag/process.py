@@ -408,13 +408,15 @@ def _plots(rows: list[dict], out: Path) -> None:
     # zlib level 1: the default level spends about 10 ms more per plot to save a few kB.
     png = {'compress_level': 1}
 
-    # Fixed margins: tight_layout would measure every label first, a third of the plotting time.
+    # Fixed margins, and titles at a fixed height (y=1: where matplotlib puts them when nothing
+    # is drawn above the axes): tight_layout and the automatic title position would measure
+    # every tick label first, which is most of the plotting time.
     fig, ax = plt.subplots(figsize=(8, 4))
     fig.subplots_adjust(left=0.1, right=0.97, bottom=0.13, top=0.9)
     ax.plot([float(r['time_s']) for r in with_h], [float(r['h_error']) for r in with_h], '.-', ms=3)
     ax.set_xlabel('time (s)')
     ax.set_ylabel('||H - I||_F')
-    ax.set_title('homography error (tracked frames)')
+    ax.set_title('homography error (tracked frames)', y=1.0)
     ax.grid(True, alpha=0.3)
     fig.savefig(out / 'h_error.png', dpi=100, metadata=meta, pil_kwargs=png)
     plt.close(fig)
@@ -427,7 +429,7 @@ def _plots(rows: list[dict], out: Path) -> None:
         ax.step(t, [float(r[key]) for r in cmds], where='post')
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
-    axes[0].set_title('commands (cmd_vel)')
+    axes[0].set_title('commands (cmd_vel)', y=1.0)
     axes[-1].set_xlabel('time (s)')
     fig.savefig(out / 'commands.png', dpi=100, metadata=meta, pil_kwargs=png)
     plt.close(fig)
@@ -437,7 +439,7 @@ def _plots(rows: list[dict], out: Path) -> None:
     ax.plot([float(r['time_s']) for r in frames], [int(r['inliers'] or 0) for r in frames], '.-', ms=3)
     ax.set_xlabel('time (s)')
     ax.set_ylabel('inliers')
-    ax.set_title('inliers of the homography fit per frame')
+    ax.set_title('inliers of the homography fit per frame', y=1.0)
     ax.grid(True, alpha=0.3)
     fig.savefig(out / 'inliers.png', dpi=100, metadata=meta, pil_kwargs=png)
     plt.close(fig)

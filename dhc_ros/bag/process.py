@@ -19,7 +19,7 @@ Outputs (in DIR, which appears only when complete):
   stamped with the receive time of the image (or of the watchdog tick) they answer;
 - results.csv: one row per frame and per watchdog tick with the tracker's figures, H, and
   the command;
-- h_error.png, commands.png, inliers.png (matplotlib, Agg);
+- plots.png: ||H - I||_F, the commands and the inlier count over time (matplotlib, Agg);
 - summary.json: counts and the parameters used.
 Everything is a function of the bag and the parameters: no wall-clock time goes into the
 outputs, and the robust fit is seeded per frame.
@@ -27,6 +27,7 @@ outputs, and the robust fit is seeded per frame.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -52,6 +53,7 @@ __all__ = ['ControllerReplay', 'ProcessOptions', 'load_parameter_files', 'node_p
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
 CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
 TRACKER_NODE = 'tracker_node'
+PLOT_FILE = 'plots.png'
 CONTROLLER_NODE = 'controller_node'
 
 
@@ -405,43 +407,29 @@ def _plots(rows: list[dict], out: Path) -> None:
     with_h = [r for r in frames if r['h_error'] != '']
     cmds = [r for r in rows if r['vx'] != '']
     meta = {'Software': None}  # no version string: the same input gives the same bytes
-    # zlib level 1: the default level spends about 10 ms more per plot to save a few kB.
+    # zlib level 1: the default level spends about 10 ms more to save a few kB.
     png = {'compress_level': 1}
 
-    # Fixed margins, and titles at a fixed height (y=1: where matplotlib puts them when nothing
-    # is drawn above the axes): tight_layout and the automatic title position would measure
-    # every tick label first, which is most of the plotting time.
-    fig, ax = plt.subplots(figsize=(8, 4))
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.13, top=0.9)
-    ax.plot([float(r['time_s']) for r in with_h], [float(r['h_error']) for r in with_h], '.-', ms=3)
-    ax.set_xlabel('time (s)')
-    ax.set_ylabel('||H - I||_F')
-    ax.set_title('homography error (tracked frames)', y=1.0)
-    ax.grid(True, alpha=0.3)
-    fig.savefig(out / 'h_error.png', dpi=100, metadata=meta, pil_kwargs=png)
-    plt.close(fig)
-
-    fig, axes = plt.subplots(3, 1, figsize=(8, 7), sharex=True)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.08, top=0.95, hspace=0.12)
+    # One figure, its five panels on one time axis: a drop in inliers lines up with the error
+    # and the commands it caused. Fixed margins and a title at a fixed height (y=1: where
+    # matplotlib puts it when nothing is drawn above the axes), because tight_layout and the
+    # automatic title position measure every tick label first, most of the plotting time.
+    fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.05, top=0.96, hspace=0.12)
+    axes[0].plot([float(r['time_s']) for r in with_h], [float(r['h_error']) for r in with_h], '.-', ms=3)
+    axes[0].set_ylabel('||H - I||_F')
+    axes[0].set_title('homography error (tracked frames), commands (cmd_vel), inliers per frame', y=1.0)
     t = [float(r['time_s']) for r in cmds]
-    for ax, key, label in zip(axes, ('vx', 'vy', 'wz'), ('vx (m/s)', 'vy (m/s)', 'wz (rad/s)'),
+    for ax, key, label in zip(axes[1:4], ('vx', 'vy', 'wz'), ('vx (m/s)', 'vy (m/s)', 'wz (rad/s)'),
                               strict=True):
         ax.step(t, [float(r[key]) for r in cmds], where='post')
         ax.set_ylabel(label)
+    axes[4].plot([float(r['time_s']) for r in frames], [int(r['inliers'] or 0) for r in frames], '.-', ms=3)
+    axes[4].set_ylabel('inliers')
+    axes[4].set_xlabel('time (s)')
+    for ax in axes:
         ax.grid(True, alpha=0.3)
-    axes[0].set_title('commands (cmd_vel)', y=1.0)
-    axes[-1].set_xlabel('time (s)')
-    fig.savefig(out / 'commands.png', dpi=100, metadata=meta, pil_kwargs=png)
-    plt.close(fig)
-
-    fig, ax = plt.subplots(figsize=(8, 4))
-    fig.subplots_adjust(left=0.1, right=0.97, bottom=0.13, top=0.9)
-    ax.plot([float(r['time_s']) for r in frames], [int(r['inliers'] or 0) for r in frames], '.-', ms=3)
-    ax.set_xlabel('time (s)')
-    ax.set_ylabel('inliers')
-    ax.set_title('inliers of the homography fit per frame', y=1.0)
-    ax.grid(True, alpha=0.3)
-    fig.savefig(out / 'inliers.png', dpi=100, metadata=meta, pil_kwargs=png)
+    fig.savefig(out / PLOT_FILE, dpi=100, metadata=meta, pil_kwargs=png)
     plt.close(fig)
 
 
@@ -486,7 +474,8 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
     cmd_frame = str(cparams['cmd_frame_id'])
 
     t_start = time.perf_counter()
-    with BagReader(bag_path) as bag:
+    # The node's OpenCV thread count too (one by default, the fastest here), for this call only.
+    with _opencv_threads(tset.opencv_threads), BagReader(bag_path) as bag:
         image_topic = _pick_image_topic(bag, opts)
         info_topic = normalize_topic(opts.camera_info_topic)
         goal_topic = normalize_topic(opts.goal_topic)
@@ -656,6 +645,17 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                 _plots(rows, tmp)
     seconds = time.perf_counter() - t_start
     return {**summary, 'seconds': seconds, 'fps': frames / seconds if seconds > 0 else math.inf}
+
+
+@contextlib.contextmanager
+def _opencv_threads(n: int):
+    from dhc_ros.core.tracking import set_opencv_threads
+
+    previous = set_opencv_threads(n)
+    try:
+        yield
+    finally:
+        set_opencv_threads(previous)
 
 
 @dataclass(frozen=True)

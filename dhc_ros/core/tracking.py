@@ -35,8 +35,24 @@ __all__ = [
     'draw_debug',
     'fit_homography',
     'gate_failure',
+    'set_opencv_threads',
     'spread_indices',
 ]
+
+def set_opencv_threads(n: int) -> int:
+    """OpenCV's worker threads for this process: n >= 1, or 0 for OpenCV's default (all cores).
+
+    cv2.setNumThreads(0) itself means no worker threads (sequential), and a negative count the
+    default; the tracker's `opencv_threads` parameter keeps 0 for the default. On 640x480
+    images one thread is the fastest on a 2-core machine: the per-call cost of OpenCV's thread
+    pool is larger than the work it splits. Returns the previous count.
+    """
+    if n < 0:
+        raise ValueError(f'opencv_threads must be >= 0, got {n}')
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(n if n > 0 else -1)
+    return previous
+
 
 # name -> OpenCV robust method flag.
 FIT_METHODS = {

@@ -53,6 +53,7 @@ from dhc_ros.core.tracking import (
     TrackerParams,
     TrackResult,
     draw_debug,
+    set_opencv_threads,
 )
 from dhc_ros.nodes.params import declare, proposed_values, run_node, values
 
@@ -142,7 +143,7 @@ class TrackerNode(Node):
         self._declare_parameters()
         self._settings = TrackerSettings.from_parameters(values(self, self._param_names))
         s = self._settings
-        cv2.setNumThreads(s.opencv_threads)
+        set_opencv_threads(s.opencv_threads)
         self._info: _CameraInfo | None = None
         self.tracker = Tracker(None, intrinsics_matrix(*s.intrinsics), s.tracker)
         self._goal_origin = 'none'
@@ -273,7 +274,7 @@ class TrackerNode(Node):
     def _on_parameters_set(self, params) -> None:
         old = self._settings
         self._settings = s = TrackerSettings.from_parameters(values(self, self._param_names))
-        cv2.setNumThreads(s.opencv_threads)
+        set_opencv_threads(s.opencv_threads)
         if s.tracker != old.tracker:
             goal = self.tracker.goal_image
             self.tracker = Tracker(goal, self.tracker.K, s.tracker)

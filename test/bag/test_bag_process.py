@@ -49,11 +49,10 @@ def test_outputs_and_determinism(cam_bag, processed, tmp_path):
     assert a['frames'] == b['frames'] == 30 and a['tracked'] == 30
     fa, fb = _files(out_a), _files(tmp_path / 'b')
     assert set(fa) == {'results/metadata.yaml', 'results/results.mcap', 'results.csv', 'summary.json',
-                       'h_error.png', 'commands.png', 'inliers.png'}
+                       'plots.png'}
     for name in fa:
         assert fa[name] == fb[name], f'{name} differs between two runs'
-    for png in ('h_error.png', 'commands.png', 'inliers.png'):
-        assert cv2.imdecode(np.frombuffer(fa[png], np.uint8), cv2.IMREAD_COLOR).shape[2] == 3
+    assert cv2.imdecode(np.frombuffer(fa['plots.png'], np.uint8), cv2.IMREAD_COLOR).shape == (1000, 800, 3)
     with BagReader(out_a / 'results') as r:
         counts = {t: r.topics[t].count for t in r.topics}
     rows = _rows(out_a, None)
@@ -102,6 +101,27 @@ def test_parameter_files_change_the_run(cam_bag, processed, tmp_path, capsys):
     assert r['tracked'] == 0
     assert {row['gate'] for row in _rows(tmp_path / 'strict')} == {'min_inliers'}
     assert all(float(row['vx']) == 0 for row in _rows(tmp_path / 'strict', 'watchdog'))
+
+
+def test_opencv_threads_as_the_node_sets_them_for_the_run_only(cam_bag, tmp_path, monkeypatch):
+    from dhc_ros.core import tracking
+
+    seen = []
+    original = tracking.Tracker.process
+
+    def process(self, gray):
+        seen.append(cv2.getNumThreads())
+        return original(self, gray)
+
+    monkeypatch.setattr(tracking.Tracker, 'process', process)
+    before = cv2.getNumThreads()
+    process_bag(cam_bag, tmp_path / 'one', ProcessOptions(plots=False))  # the node's default: 1
+    assert set(seen) == {1} and cv2.getNumThreads() == before
+    params = tmp_path / 'threads.yaml'
+    params.write_text(yaml.safe_dump({'tracker_node': {'ros__parameters': {'opencv_threads': 2}}}))
+    seen.clear()
+    process_bag(cam_bag, tmp_path / 'two', ProcessOptions(params_files=(str(params),), plots=False))
+    assert set(seen) == {2} and cv2.getNumThreads() == before
 
 
 @pytest.mark.parametrize('body, message', [

@@ -419,3 +419,18 @@ def test_debug_drawing(near):
     assert np.count_nonzero((img[..., 1] > 150) & (img[..., 2] < 60) & (img[..., 0] < 60)) > 200
     lost = Tracker(view(r, r.scenario.goal), r.scenario.camera.K).process(np.zeros_like(frame))
     assert draw_debug(None, frame, lost).shape == (480, 1280, 3)
+
+
+def test_set_opencv_threads_zero_is_the_default_not_sequential():
+    from dhc_ros.core.tracking import set_opencv_threads
+
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(-1)
+        default = cv2.getNumThreads()
+        assert set_opencv_threads(1) == default and cv2.getNumThreads() == 1
+        assert set_opencv_threads(0) == 1 and cv2.getNumThreads() == default
+        with pytest.raises(ValueError, match='opencv_threads must be >= 0'):
+            set_opencv_threads(-2)
+    finally:
+        cv2.setNumThreads(before)

@@ -7,6 +7,8 @@ stride 9), cols (size 3, stride 3)] and data_offset 0.
 
 from __future__ import annotations
 
+import array
+
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -98,7 +100,11 @@ def image_to_msg(img, encoding: str = 'bgr8', stamp=None, frame_id: str = ''):
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = int(a.shape[1] * channels)
-    msg.data = a.tobytes()
+    # One memcpy into the array.array rclpy keeps: given bytes, the generated setter would
+    # build the array element by element (0.2 ms per 640x480 mono8 image, 1 ms per bgr8).
+    data = array.array('B')
+    data.frombytes(memoryview(a).cast('B'))
+    msg.data = data
     return msg
 
 

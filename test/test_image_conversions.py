@@ -61,6 +61,16 @@ def test_round_trip_through_image_to_msg_and_serialization(enc):
     assert back.header.frame_id == 'cam'
 
 
+def test_image_to_msg_of_a_non_contiguous_view_keeps_the_pixels():
+    frame = np.dstack([GRAY, GRAY // 2, GRAY // 3])
+    view = frame[::-1, ::2]  # flipped and subsampled: strides that are not a plain row order
+    msg = image_to_msg(view, 'bgr8')
+    assert (msg.height, msg.width, msg.step) == (view.shape[0], view.shape[1], 3 * view.shape[1])
+    assert bytes(msg.data) == np.ascontiguousarray(view).tobytes()
+    frame[:] = 0  # the message owns its pixels
+    assert bytes(msg.data) != np.ascontiguousarray(view).tobytes()
+
+
 def test_data_as_bytes_list_or_array_is_read_alike():
     msg = raw_msg(GRAY, 'mono8', 2)
     ref = msg_to_gray(msg)

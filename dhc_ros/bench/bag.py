@@ -7,7 +7,7 @@ bag (imports, first-call costs), and times process_bag as `dhc bag process` call
 decoding, tracker and controller, results bag, CSV and plots. Wall-clock figures, with the
 process CPU time alongside (robust to other load on the machine); `tracker_ms`
 (`tracker_cpu_ms`) is the time inside Tracker.process per frame, `other_ms` (`other_cpu_ms`)
-everything else per frame, of which `plots_s` is the one-off time of the three PNG plots.
+everything else per frame, of which `plots_s` is the one-off time of the PNG plot.
 """
 
 from __future__ import annotations

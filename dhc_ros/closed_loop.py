@@ -123,6 +123,29 @@ class ClosedLoop:
         while time.monotonic() < end:
             self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
 
+    def drain(self, max_seconds: float = 2.0) -> bool:
+        """Run every callback that is due now: the messages received so far, in all nodes.
+
+        One executor serves the monitor and the recorder one callback at a time, so at any
+        moment one of them may still have messages queued that the other has taken. Draining
+        before the run's clock starts and before its figures are taken makes both see the same
+        messages. Returns False if messages kept coming for max_seconds.
+        """
+        from rclpy.executors import ShutdownException, TimeoutException
+
+        end = time.monotonic() + max_seconds
+        while time.monotonic() < end:
+            try:
+                handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
+            except TimeoutException:
+                return True
+            except ShutdownException:
+                return False
+            handler()
+            if (exc := handler.exception()) is not None:
+                raise exc
+        return False
+
     def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Process callbacks until predicate() or timeout; returns predicate()."""
         end = time.monotonic() + timeout
@@ -180,6 +203,7 @@ class ClosedLoop:
                 raise RuntimeError(f'sim_node refused the reset: {future.result().message}')
         finally:
             self.monitor.destroy_client(client)
+        self.drain()  # what came before the reset goes to both the monitor and the recorder
         rec = self.monitor.rec
         rec.poses.clear()
         rec.cmds.clear()

@@ -115,6 +115,8 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
         except KeyboardInterrupt:
             interrupted = True
             print('interrupted: stopping the nodes', file=sys.stderr)
+        if recorder is not None:
+            loop.drain()  # the monitor's figures and the bag end with the same messages
         summary = loop.summary(reached)
         if recorder is not None:
             recorder.close()

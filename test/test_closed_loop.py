@@ -156,10 +156,11 @@ def test_demo_converges_through_installed_executables_and_writes_its_run_folder(
     counts = summary['bag']['messages']
     for topic in ('/cmd_vel', '/homography', '/odom', '/tracker/status', '/camera/image_raw'):
         assert counts.get(topic, 0) > 0, (topic, counts)
-    # The bag holds the whole run: as many odometry messages and commands as the demo's own
-    # monitor saw from the (re)start on, give or take those in flight at either end.
-    assert abs(counts['/odom'] - summary['odom_messages']) <= 3, (counts, summary['odom_messages'])
-    assert abs(counts['/cmd_vel'] - summary['commands']) <= 3, (counts, summary['commands'])
+    # The bag holds the whole run: the odometry messages and commands the demo's own monitor
+    # saw from the (re)start on (both drained at either end), give or take one message that
+    # reached one subscriber and not yet the other at each end.
+    assert abs(counts['/odom'] - summary['odom_messages']) <= 2, (counts, summary['odom_messages'])
+    assert abs(counts['/cmd_vel'] - summary['commands']) <= 2, (counts, summary['commands'])
     assert (run / 'bag' / 'metadata.yaml').is_file()
     assert not math.isnan(summary['time_s'])
     assert 'GOAL REACHED' in proc.stdout

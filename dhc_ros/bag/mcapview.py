@@ -94,11 +94,19 @@ class McapView:
             yield op, body, length
             pos = body + length
 
-    def _channel(self, body: int) -> None:
+    def _channel(self, body: int, length: int) -> None:
         buf = self._buf
         (cid,) = _U16.unpack_from(buf, body)
         (n,) = _U32.unpack_from(buf, body + 4)
-        self.channels[cid] = bytes(buf[body + 8:body + 8 + n]).decode()
+        if 8 + n > length:
+            raise McapViewError(f'{self.path}: the channel record at byte {body - 9} is cut off')
+        self.channels[cid] = bytes(buf[body + 8:body + 8 + n]).decode(errors='replace')
+
+    def _message(self, body: int, length: int, chunk: int) -> tuple[int, int, int, int, int]:
+        if length < _MESSAGE_HEAD.size:
+            raise McapViewError(f'{self.path}: the message record at byte {body - 9} is cut off')
+        cid, _seq, log_time, _pub = _MESSAGE_HEAD.unpack_from(self._buf, body)
+        return log_time, body + _MESSAGE_HEAD.size, length - _MESSAGE_HEAD.size, cid, chunk
 
     def _scan(self) -> np.ndarray:
         buf = self._buf
@@ -107,8 +115,10 @@ class McapView:
             if op == _OP_DATA_END:
                 break
             if op == _OP_CHANNEL:
-                self._channel(body)
+                self._channel(body, length)
             elif op == _OP_CHUNK:
+                if length < 40:
+                    raise McapViewError(f'{self.path}: the chunk record at byte {body - 9} is cut off')
                 _t0, _t1, usize, crc = _CHUNK_HEAD.unpack_from(buf, body)
                 (clen,) = _U32.unpack_from(buf, body + 28)
                 if clen:  # compressed: rosbags decompresses it
@@ -123,13 +133,11 @@ class McapView:
                 self._chunks.append((start, rlen, crc))
                 for iop, ibody, ilen in self._records(start, start + rlen):
                     if iop == _OP_MESSAGE:
-                        cid, _seq, log_time, _pub = _MESSAGE_HEAD.unpack_from(buf, ibody)
-                        rows.append((log_time, ibody + 22, ilen - 22, cid, chunk))
+                        rows.append(self._message(ibody, ilen, chunk))
                     elif iop == _OP_CHANNEL:
-                        self._channel(ibody)
+                        self._channel(ibody, ilen)
             elif op == _OP_MESSAGE:  # unchunked file
-                cid, _seq, log_time, _pub = _MESSAGE_HEAD.unpack_from(buf, body)
-                rows.append((log_time, body + 22, length - 22, cid, -1))
+                rows.append(self._message(body, length, -1))
         index = np.array(rows, dtype=np.int64).reshape(-1, 5)
         # Log time, then file position: a stable time order, as rosbags merges its chunks.
         return index[np.lexsort((index[:, 1], index[:, 0]))]

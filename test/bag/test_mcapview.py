@@ -139,3 +139,20 @@ def test_compressed_chunks_are_read_by_rosbags(tmp_path):
     view.close()
     with BagReader(tmp_path / 'z') as b:
         assert [bytes(d) for *_x, d in b.messages(views=True)] == payloads
+
+
+def test_a_cut_off_message_record_is_an_error(tmp_path):
+    bag = string_bag(tmp_path / 's', n=3)
+    path = _mcap(bag)
+    data = bytearray(path.read_bytes())
+    chunk_records = _first_chunk_crc_offset(path) + 4 + 4 + 8  # crc, empty compression, length
+    pos = chunk_records
+    while data[pos] != 0x05:  # the first message record of the chunk
+        pos += 9 + struct.unpack_from('<Q', data, pos + 1)[0]
+    old = struct.unpack_from('<Q', data, pos + 1)[0]
+    struct.pack_into('<Q', data, pos + 1, 5)  # shorter than a message header (22 bytes)
+    bad = tmp_path / 'cut.mcap'
+    bad.write_bytes(data)
+    with pytest.raises(McapViewError, match='message record .* is cut off') as err:
+        McapView(bad)
+    assert old > 22 and str(bad) in str(err.value)

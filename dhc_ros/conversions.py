@@ -100,8 +100,9 @@ def image_to_msg(img, encoding: str = 'bgr8', stamp=None, frame_id: str = ''):
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = int(a.shape[1] * channels)
-    # One memcpy into the array.array rclpy keeps: given bytes, the generated setter would
-    # build the array element by element (0.2 ms per 640x480 mono8 image, 1 ms per bgr8).
+    # One copy, straight into the array.array rclpy keeps; given bytes (a.tobytes()), the
+    # setter would copy them once more into a second fresh buffer: 0.18 ms against 0.02 ms
+    # per 640x480 mono8 image here.
     data = array.array('B')
     data.frombytes(memoryview(a).cast('B'))
     msg.data = data

@@ -53,8 +53,8 @@ __all__ = ['ControllerReplay', 'ProcessOptions', 'load_parameter_files', 'node_p
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
 CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
 TRACKER_NODE = 'tracker_node'
-PLOT_FILE = 'plots.png'
 CONTROLLER_NODE = 'controller_node'
+PLOT_FILE = 'plots.png'
 
 
 @dataclass(frozen=True)

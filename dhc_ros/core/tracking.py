@@ -39,6 +39,7 @@ __all__ = [
     'spread_indices',
 ]
 
+
 def set_opencv_threads(n: int) -> int:
     """OpenCV's worker threads for this process: n >= 1, or 0 for OpenCV's default (all cores).
 

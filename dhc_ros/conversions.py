@@ -7,8 +7,6 @@ stride 9), cols (size 3, stride 3)] and data_offset 0.
 
 from __future__ import annotations
 
-import array
-
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -100,12 +98,7 @@ def image_to_msg(img, encoding: str = 'bgr8', stamp=None, frame_id: str = ''):
     msg.encoding = encoding
     msg.is_bigendian = 0
     msg.step = int(a.shape[1] * channels)
-    # One copy, straight into the array.array rclpy keeps; given bytes (a.tobytes()), the
-    # setter would copy them once more into a second fresh buffer: 0.18 ms against 0.02 ms
-    # per 640x480 mono8 image here.
-    data = array.array('B')
-    data.frombytes(memoryview(a).cast('B'))
-    msg.data = data
+    msg.data = a.tobytes()
     return msg
 
 

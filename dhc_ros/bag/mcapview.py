@@ -2,7 +2,7 @@
 
 rosbags hands each message over through three copies (file to chunk, chunk to record, record
 to payload). For 640x480 bgr8 images at 30 Hz those copies, and the cache they flush, cost
-`dhc bag process` about half a millisecond per frame: a sixth of the budget of ten times real
+`dhc bag process` 0.5-1 ms per frame: a sixth to a third of the budget of ten times real
 time. A chunk stored without compression (rosbag2's default, and rosbags') holds its
 records verbatim, so its messages can be handed out as memoryviews of the mapped file.
 
@@ -64,12 +64,13 @@ class McapView:
         if hasattr(self._mm, 'madvise'):
             self._mm.madvise(mmap.MADV_SEQUENTIAL)
         self._buf = memoryview(self._mm)
-        # Per message: log time, file position of the payload, its length, channel id, chunk.
         self._chunks: list[tuple[int, int, int]] = []  # records start, length, crc
-        self._checked: set[int] = set()
+        self._checked: set[int] = set()  # chunks whose CRC passed
         try:
             if self._buf[:len(_MAGIC)] != _MAGIC:
                 raise McapViewError(f'{self.path}: no MCAP magic at the start')
+            # One row per message: log time, file position of the payload, its length,
+            # channel id, chunk (-1 outside chunks); in time order.
             self._index = self._scan()
         except (struct.error, IndexError) as exc:
             self.close()

@@ -7,12 +7,15 @@ bag (imports, first-call costs), and times process_bag as `dhc bag process` call
 decoding, tracker and controller, results bag, CSV and plots. Wall-clock figures, with the
 process CPU time alongside (robust to other load on the machine); `tracker_ms`
 (`tracker_cpu_ms`) is the time inside Tracker.process per frame, `other_ms` (`other_cpu_ms`)
-everything else per frame, of which `plots_s` is the one-off time of the PNG plot.
+everything else per frame, of which `plots_s`, `open_s` and `close_s` are one-off times: the
+PNG plot, opening the bag and closing the results bag.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import os
 import tempfile
 import time
@@ -25,6 +28,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--rate', type=float, default=30.0, help='camera rate of the bag (default 30 Hz)')
     parser.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='bag storage')
     parser.add_argument('--keep', metavar='DIR', help='keep the bag and the results in DIR')
+
+
+@contextlib.contextmanager
+def _timed(owner, name: str, store: dict, key: str):
+    """owner.name replaced, for the block, by a wrapper adding its wall time to store[key]."""
+    original = getattr(owner, name)
+
+    @functools.wraps(original)
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            store[key] += time.perf_counter() - t0
+
+    setattr(owner, name, wrapper)
+    try:
+        yield
+    finally:
+        setattr(owner, name, original)
 
 
 def _pin_one_core() -> int | None:
@@ -41,6 +64,7 @@ def run(args: argparse.Namespace) -> dict:
     import cv2
 
     from dhc_ros.bag import process as bag_process
+    from dhc_ros.bag import storage
     from dhc_ros.bag.process import ProcessOptions, process_bag
     from dhc_ros.bag.synth import write_sim_bag
     from dhc_ros.core import tracking
@@ -70,25 +94,18 @@ def run(args: argparse.Namespace) -> dict:
                 spent['cpu'] += time.thread_time() - c0
                 spent['calls'] += 1
 
-        plots = {'wall': 0.0}
-        original_plots = bag_process._plots
-
-        def timed_plots(rows, out):
-            t0 = time.perf_counter()
-            try:
-                return original_plots(rows, out)
-            finally:
-                plots['wall'] += time.perf_counter() - t0
-
-        tracking.Tracker.process = timed
-        bag_process._plots = timed_plots
-        try:
+        # The one-off costs: the plot, opening the bag (rosbags parses metadata.yaml), closing
+        # the results bag (rosbags writes its metadata).
+        once = {'plots': 0.0, 'open': 0.0, 'close': 0.0}
+        with contextlib.ExitStack() as stack:
+            tracking.Tracker.process = timed
+            stack.callback(setattr, tracking.Tracker, 'process', original)
+            stack.enter_context(_timed(bag_process, '_plots', once, 'plots'))
+            stack.enter_context(_timed(storage.BagReader, '__init__', once, 'open'))
+            stack.enter_context(_timed(storage.BagWriter, 'close', once, 'close'))
             c0, t0 = time.process_time(), time.perf_counter()
             result = process_bag(bag['path'], work / 'bench_out', ProcessOptions(storage=args.storage))
             wall, cpu_s = time.perf_counter() - t0, time.process_time() - c0
-        finally:
-            tracking.Tracker.process = original
-            bag_process._plots = original_plots
         size = sum(f.stat().st_size for f in Path(bag['path']).iterdir())
     frames = result['frames']
     duration = frames / args.rate
@@ -99,7 +116,9 @@ def run(args: argparse.Namespace) -> dict:
         'realtime_factor_cpu': round(duration / cpu_s, 3),
         'tracker_ms': round(spent['wall'] / max(spent['calls'], 1) * 1e3, 3),
         'other_ms': round((wall - spent['wall']) / frames * 1e3, 3),
-        'plots_s': round(plots['wall'], 3),
+        'plots_s': round(once['plots'], 3),
+        'open_s': round(once['open'], 3),
+        'close_s': round(once['close'], 3),
         'tracker_cpu_ms': round(spent['cpu'] / max(spent['calls'], 1) * 1e3, 3),
         'other_cpu_ms': round((cpu_s - spent['cpu']) / frames * 1e3, 3),
         'frames': frames,

@@ -1,0 +1,68 @@
+"""`dhc bench NAME --json FILE`: each benchmark runs (shortened) and writes the figures it documents.
+
+Times are not checked here (they are the benchmarks' own output, and this machine's speed
+varies); what is checked is that each command completes, writes its JSON atomically where it
+was told, and that the figures are consistent with what was run. Each runs as a child process:
+the benchmarks pin themselves to one core and set OpenCV's thread count for their process.
+"""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def bench(tmp_path, *args, timeout=180):
+    out = tmp_path / 'figures' / f'{args[0]}.json'  # a folder that does not exist yet
+    proc = subprocess.run([sys.executable, '-m', 'dhc_ros.cli', 'bench', *args, '--json', str(out)],
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    figures = json.loads(out.read_text())
+    assert figures == json.loads(proc.stdout)  # printed and written alike
+    assert not [p for p in out.parent.iterdir() if p.name.startswith('.bench-')]
+    assert figures['machine']['cpus'] >= 1
+    return figures
+
+
+def test_bag(tmp_path):
+    f = bench(tmp_path, 'bag', '--seconds', '0.3')
+    assert f['frames'] == f['tracked'] == 9 and f['bag_seconds'] == pytest.approx(0.3)
+    assert f['process_fps'] == pytest.approx(f['frames'] / f['wall_s'], rel=0.01)
+    assert f['realtime_factor'] == pytest.approx(f['process_fps'] / 30.0, rel=0.01)
+    assert f['opencv_threads'] == 1 and f['target_realtime_factor'] == 10.0
+    for key in ('tracker_ms', 'other_ms', 'plots_s', 'open_s', 'close_s'):
+        assert f[key] > 0, key
+    # The parts add up to the whole: tracker per frame, everything else per frame.
+    assert (f['tracker_ms'] + f['other_ms']) * f['frames'] / 1e3 == pytest.approx(f['wall_s'], rel=0.02)
+    assert f['plots_s'] + f['open_s'] + f['close_s'] < f['wall_s']
+
+
+def test_controller(tmp_path):
+    f = bench(tmp_path, 'controller', '--homographies', '50', '--repeats', '3')
+    assert f['homographies'] == 50 and f['direct_us'] > 0 and f['decomposition_us'] > 0
+    assert f['ratio'] == pytest.approx(f['decomposition_us'] / f['direct_us'], rel=0.01)
+
+
+def test_tracker(tmp_path):
+    f = bench(tmp_path, 'tracker', '--frames', '40', '--detections', '4', '--repeats', '1',
+              '--node-frames', '20')
+    assert f['lost_frames'] == 0 and f['detection_frames'] == 4 and f['image_size'] == '640x480'
+    assert 0 < f['tracking_ms'] < f['detection_ms']
+    assert f['ratio'] == pytest.approx(f['detection_ms'] / f['tracking_ms'], rel=0.01)
+    assert f['node_frames_sent'] == 20 and f['node_frames_processed'] > 0 and f['peak_rss_mb'] > 0
+
+
+def test_sim(tmp_path):
+    f = bench(tmp_path, 'sim', '--frames', '10', '--repeats', '1', '--seconds', '1')
+    assert f['render_frames'] == 10 and f['render_ms'] > 0 and f['render_ms_mono8'] > 0
+    assert f['cpu_percent_30hz'] == f['node_mono8']['cpu_percent'] > 0
+    assert f['node_mono8']['frames_received_hz'] > 0
+
+
+def test_loop(tmp_path):
+    f = bench(tmp_path, 'loop', '--frames', '300', '--warmup', '1', timeout=240)
+    assert f['frames'] == 300 and f['frames_with_command'] > 0.9 * f['frames']
+    assert 0 < f['latency_ms_p50'] <= f['latency_ms_p99'] <= f['latency_ms_max']
+    assert set(f['cpu_percent']) == {'sim_node', 'tracker_node', 'controller_node'}
+    assert f['cpu_percent_total'] == pytest.approx(sum(f['cpu_percent'].values()), abs=0.2)

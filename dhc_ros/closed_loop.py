@@ -63,22 +63,30 @@ class ClosedLoop:
         self.exit_codes: dict[str, int | None] = {}
         self._param_clients: dict = {}
         self._old_handlers: dict = {}
+        self._signal = None
 
     def __enter__(self) -> ClosedLoop:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
+        from rclpy.signals import SignalHandlerOptions
 
         from dhc_ros.nodes.monitor import RunMonitor
 
         # SIGTERM (and SIGHUP) must unwind like Ctrl-C, or the node processes, which live in
-        # their own sessions, would outlive this one.
+        # their own sessions, would outlive this one. The handlers only note the signal; the
+        # spin loops raise KeyboardInterrupt between callbacks (_spin_once). Raised from the
+        # handler itself it would land anywhere, for example inside rclpy's conversion of a
+        # message, which turns it into a RuntimeError (the demo once exited 1 so on SIGTERM).
         self._old_handlers = {}
+        self._signal = None
         if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGTERM, signal.SIGHUP):
-                self._old_handlers[sig] = signal.signal(sig, _raise_keyboard_interrupt)
+            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+                self._old_handlers[sig] = signal.signal(sig, self._on_signal)
         self.context = Context()
-        rclpy.init(context=self.context, domain_id=self.domain_id)
+        # No rclpy signal handlers for this context: the ones above are the process's.
+        rclpy.init(context=self.context, domain_id=self.domain_id,
+                   signal_handler_options=SignalHandlerOptions.NO)
         stamped = bool(self.opts.controller.get('use_stamped_cmd_vel', False))
         self.monitor = RunMonitor(stamped_cmd=stamped, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
@@ -117,11 +125,21 @@ class ClosedLoop:
         for sig, handler in self._old_handlers.items():
             signal.signal(sig, handler)
 
+    def _on_signal(self, signum, frame) -> None:
+        self._signal = signum
+
+    def _spin_once(self, timeout: float) -> None:
+        """One callback (or timeout); then KeyboardInterrupt if a signal came meanwhile."""
+        self.executor.spin_once(timeout_sec=timeout)
+        if self._signal is not None:
+            signum, self._signal = self._signal, None
+            raise KeyboardInterrupt(f'signal {signum}')
+
     def spin(self, seconds: float) -> None:
         """Process callbacks for this long."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=min(0.02, max(0.0, end - time.monotonic())))
+            self._spin_once(min(0.02, max(0.0, end - time.monotonic())))
 
     def drain(self, max_seconds: float = 2.0) -> bool:
         """Run every callback that is due now: the messages received so far, in all nodes.
@@ -152,7 +170,7 @@ class ClosedLoop:
         while time.monotonic() < end:
             if predicate():
                 return True
-            self.executor.spin_once(timeout_sec=0.02)
+            self._spin_once(0.02)
         return bool(predicate())
 
     def set_parameters(self, node: str, values: dict, timeout: float = 5.0) -> None:
@@ -220,7 +238,7 @@ class ClosedLoop:
                 return True
             if self.dead():
                 return False
-            self.executor.spin_once(timeout_sec=0.02)
+            self._spin_once(0.02)
             if on_tick is not None and time.monotonic() >= next_tick:
                 on_tick(self)
                 next_tick += tick
@@ -250,10 +268,6 @@ class ClosedLoop:
             'domain_id': self.domain_id,
             'dead_processes': self.dead(),
         }
-
-
-def _raise_keyboard_interrupt(signum, frame):
-    raise KeyboardInterrupt(f'signal {signum}')
 
 
 def progress_line(loop: ClosedLoop) -> str:

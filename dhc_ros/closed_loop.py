@@ -20,7 +20,7 @@ import numpy as np
 
 from dhc_ros.core.loop import L_E
 from dhc_ros.domain import isolate_dds
-from dhc_ros.launch import NodeProcesses, config_file
+from dhc_ros.launch import NodeProcesses, catch_stop_signals, config_file, restore_signals
 
 NODES = ('sim_node', 'tracker_node', 'controller_node')
 # Everything of a run but the camera stream, which goes into the bag at a reduced rate.
@@ -63,7 +63,7 @@ class ClosedLoop:
         self.exit_codes: dict[str, int | None] = {}
         self._param_clients: dict = {}
         self._old_handlers: dict = {}
-        self._signal = None
+        self._stop = threading.Event()  # set by SIGINT, SIGTERM, SIGHUP
 
     def __enter__(self) -> ClosedLoop:
         import rclpy
@@ -75,14 +75,9 @@ class ClosedLoop:
 
         # SIGTERM (and SIGHUP) must unwind like Ctrl-C, or the node processes, which live in
         # their own sessions, would outlive this one. The handlers only note the signal; the
-        # spin loops raise KeyboardInterrupt between callbacks (_spin_once). Raised from the
-        # handler itself it would land anywhere, for example inside rclpy's conversion of a
-        # message, which turns it into a RuntimeError (the demo once exited 1 so on SIGTERM).
-        self._old_handlers = {}
-        self._signal = None
-        if threading.current_thread() is threading.main_thread():
-            for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-                self._old_handlers[sig] = signal.signal(sig, self._on_signal)
+        # spin loops raise KeyboardInterrupt between callbacks (_spin_once).
+        self._stop.clear()
+        self._old_handlers = catch_stop_signals(self._stop, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
         self.context = Context()
         # No rclpy signal handlers for this context: the ones above are the process's.
         rclpy.init(context=self.context, domain_id=self.domain_id,
@@ -122,18 +117,14 @@ class ClosedLoop:
             self.monitor.destroy_node()
         if self.context is not None:
             rclpy.try_shutdown(context=self.context)
-        for sig, handler in self._old_handlers.items():
-            signal.signal(sig, handler)
-
-    def _on_signal(self, signum, frame) -> None:
-        self._signal = signum
+        restore_signals(self._old_handlers)
 
     def _spin_once(self, timeout: float) -> None:
-        """One callback (or timeout); then KeyboardInterrupt if a signal came meanwhile."""
+        """One callback (or timeout); then KeyboardInterrupt if a stop signal came meanwhile."""
         self.executor.spin_once(timeout_sec=timeout)
-        if self._signal is not None:
-            signum, self._signal = self._signal, None
-            raise KeyboardInterrupt(f'signal {signum}')
+        if self._stop.is_set():
+            self._stop.clear()
+            raise KeyboardInterrupt('stop signal')
 
     def spin(self, seconds: float) -> None:
         """Process callbacks for this long."""

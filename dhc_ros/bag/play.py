@@ -22,8 +22,8 @@ from collections.abc import Sequence
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from dhc_ros.bag.record import catch_stop_signals, restore_signals
 from dhc_ros.bag.storage import BagError, BagReader, TopicRecord, normalize_topic
+from dhc_ros.launch import catch_stop_signals, restore_signals
 
 __all__ = ['Player', 'message_class', 'play', 'playback_qos']
 

@@ -11,7 +11,6 @@ with their receive time; the publishers' offered QoS profiles go into the bag's 
 
 from __future__ import annotations
 
-import signal
 import threading
 import time
 from collections.abc import Sequence
@@ -20,30 +19,12 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dhc_ros.bag.storage import DEFAULT_EXCLUDED, BagError, BagWriter, ensure_type, is_hidden, normalize_topic
+from dhc_ros.launch import catch_stop_signals, restore_signals
 
-__all__ = ['Recorder', 'catch_stop_signals', 'qos_from_rclpy', 'record', 'request_qos', 'restore_signals']
+__all__ = ['Recorder', 'qos_from_rclpy', 'record', 'request_qos']
 
 # Messages a subscription buffers while the recorder is busy writing (images: ~1 MB each).
 DEPTH = 100
-
-
-def catch_stop_signals(stop: threading.Event) -> dict:
-    """Make SIGINT and SIGTERM set `stop` (main thread only); returns the old handlers.
-
-    The bag commands finish their bag on either signal, so rclpy's own handlers (which would
-    abort the spin first) are not used.
-    """
-    old = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            old[sig] = signal.signal(sig, lambda *_: stop.set())
-    return old
-
-
-def restore_signals(old: dict) -> None:
-    """Put back the handlers catch_stop_signals replaced."""
-    for sig, handler in old.items():
-        signal.signal(sig, handler)
 
 
 def _qos_time(ns: int):

@@ -59,24 +59,25 @@ def run_node(node_class, args=None) -> int:
     process with the signal (the interrupt escaping destroy_node) or crash it (destroying the
     node while the context went away underneath), about once in ten tries here.
     """
-    import signal
     import sys
+    import threading
 
     import rclpy
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    stop: list[int] = []
-    previous = {s: signal.signal(s, lambda signum, _frame: stop.append(signum))
-                for s in (signal.SIGINT, signal.SIGTERM)}
+    from dhc_ros.launch import catch_stop_signals, restore_signals
+
+    stop = threading.Event()
+    previous = catch_stop_signals(stop)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
     executor = SingleThreadedExecutor()
     try:
         node = node_class()
         executor.add_node(node)
-        while not stop and rclpy.ok():
+        while not stop.is_set() and rclpy.ok():
             executor.spin_once(timeout_sec=0.1)
     except ExternalShutdownException:
         pass
@@ -88,6 +89,5 @@ def run_node(node_class, args=None) -> int:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for s, handler in previous.items():
-            signal.signal(s, handler)
+        restore_signals(previous)
     return 0

@@ -3,7 +3,9 @@
 There is no ROS 2 `launch` on PyPI, so the demo, the benchmarks and the integration tests use
 this small process group instead: each node is its installed executable with its
 config/*.yaml, in its own process group, with DDS isolated (domain.py); stopping sends SIGINT
-(rclpy shuts down cleanly), then SIGTERM, then SIGKILL.
+(rclpy shuts down cleanly), then SIGTERM, then SIGKILL. The receiving side of those signals
+is here too: catch_stop_signals, shared by the node executables, the closed loop and the bag
+commands.
 """
 
 from __future__ import annotations

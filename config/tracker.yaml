@@ -19,7 +19,8 @@ tracker_node:
     warn_period: 5.0          # s: throttle of the warnings about dropped images
     debug_max_lines: 80       # most correspondence lines in tracker/debug_image
     # OpenCV worker threads. 1 (default): the figures of `dhc bench tracker` are for one core, and
-    # the node leaves the other cores to the simulator and the controller. 0: OpenCV's default.
+    # the node leaves the other cores to the simulator and the controller. 0: OpenCV's default
+    # (all cores). `dhc bag process` applies it too.
     opencv_threads: 1
     # --- keypoints: find the goal in any view -------------------------------------------
     detector: orb             # orb, sift or akaze (where the OpenCV build has it; slower)

@@ -50,7 +50,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument('--camera-info-topic', default='/camera/camera_info', metavar='T', help='calibration')
     p.add_argument('--goal-topic', default='/camera/goal_image', metavar='T', help='goal image')
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='results bag storage')
-    p.add_argument('--no-plots', action='store_true', help='skip the PNG plots')
+    p.add_argument('--no-plots', action='store_true', help='skip the PNG plot (plots.png)')
     p.set_defaults(_bag=_process)
 
     p = sub.add_parser('info', help='topics, types, counts and duration of a bag',

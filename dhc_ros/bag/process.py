@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.storage import (
     BagError,
     BagReader,
@@ -46,6 +45,7 @@ from dhc_ros.bag.storage import (
     normalize_topic,
     typestore,
 )
+from dhc_ros.cdr import image_from_cdr
 
 __all__ = ['ControllerReplay', 'ProcessOptions', 'load_parameter_files', 'node_parameters',
            'process_bag']

@@ -1,4 +1,4 @@
-"""Message <-> array conversions: with cdr.py (the serialized Image), where message layouts live.
+"""Message <-> array conversions, the only place that knows message layouts.
 
 Homography layout (topic `homography`, std_msgs/Float64MultiArray): the 3x3 Euclidean H,
 goal -> current, row-major in `data` (9 values), with layout.dim = [rows (size 3,
@@ -10,10 +10,8 @@ from __future__ import annotations
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from dhc_ros.cdr import image_to_cdr as image_to_cdr_bytes
-
-__all__ = ['IMAGE_ENCODINGS', 'ImageError', 'homography_to_msg', 'image_to_cdr', 'image_to_msg',
-           'msg_to_gray', 'msg_to_homography']
+__all__ = ['IMAGE_ENCODINGS', 'ImageError', 'homography_to_msg', 'image_to_msg', 'msg_to_gray',
+           'msg_to_homography']
 
 
 def homography_to_msg(h) -> Float64MultiArray:
@@ -76,8 +74,13 @@ class ImageError(ValueError):
         self.kind = kind
 
 
-def _image_layout(img, encoding: str) -> tuple[np.ndarray, int]:
-    """The C-contiguous uint8 array of img and its row step in `encoding`; ValueError if unfit."""
+def image_to_msg(img, encoding: str = 'bgr8', stamp=None, frame_id: str = ''):
+    """sensor_msgs/Image from an 8-bit array (H, W) for mono8 or (H, W, 3) for bgr8/rgb8.
+
+    The array is taken as already being in `encoding`'s channel order.
+    """
+    from sensor_msgs.msg import Image
+
     a = np.ascontiguousarray(img)
     if a.dtype != np.uint8:
         raise ValueError(f'image must be uint8, got {a.dtype}')
@@ -87,17 +90,6 @@ def _image_layout(img, encoding: str) -> tuple[np.ndarray, int]:
     expected = (a.shape[0], a.shape[1]) if channels == 1 else (a.shape[0], a.shape[1], channels)
     if a.ndim not in (2, 3) or a.shape != expected:
         raise ValueError(f'array of shape {a.shape} does not fit encoding {encoding!r}')
-    return a, int(a.shape[1] * channels)
-
-
-def image_to_msg(img, encoding: str = 'bgr8', stamp=None, frame_id: str = ''):
-    """sensor_msgs/Image from an 8-bit array (H, W) for mono8 or (H, W, C) for the others.
-
-    The array is taken as already being in `encoding`'s channel order.
-    """
-    from sensor_msgs.msg import Image
-
-    a, step = _image_layout(img, encoding)
     msg = Image()
     if stamp is not None:
         msg.header.stamp = stamp
@@ -105,21 +97,9 @@ def image_to_msg(img, encoding: str = 'bgr8', stamp=None, frame_id: str = ''):
     msg.height, msg.width = int(a.shape[0]), int(a.shape[1])
     msg.encoding = encoding
     msg.is_bigendian = 0
-    msg.step = step
+    msg.step = int(a.shape[1] * channels)
     msg.data = a.tobytes()
     return msg
-
-
-def image_to_cdr(img, encoding: str = 'bgr8', stamp=None, frame_id: str = '') -> bytes:
-    """The serialized sensor_msgs/Image of image_to_msg(img, encoding, stamp, frame_id).
-
-    For a publisher's publish(), which sends bytes as they are: the pixels are copied once,
-    where building the message object and serializing it copies them three times (cdr.py).
-    `stamp` is anything with `sec` and `nanosec` (builtin_interfaces/Time), or None for 0.
-    """
-    a, step = _image_layout(img, encoding)
-    sec, nanosec = (0, 0) if stamp is None else (int(stamp.sec), int(stamp.nanosec))
-    return image_to_cdr_bytes(a, a.shape[0], a.shape[1], encoding, step, sec, nanosec, frame_id)
 
 
 def msg_to_gray(msg) -> np.ndarray:

@@ -37,6 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.storage import (
     BagError,
     BagReader,
@@ -45,7 +46,6 @@ from dhc_ros.bag.storage import (
     normalize_topic,
     typestore,
 )
-from dhc_ros.cdr import image_from_cdr
 
 __all__ = ['ControllerReplay', 'ProcessOptions', 'load_parameter_files', 'node_parameters',
            'process_bag']

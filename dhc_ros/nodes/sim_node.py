@@ -28,7 +28,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
-from dhc_ros.conversions import image_to_cdr, image_to_msg
+from dhc_ros.conversions import image_to_msg
 from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 from dhc_ros.core.sim import SimConfig, Simulator
@@ -269,8 +269,7 @@ class SimNode(Node):
         if frame is None:
             return
         stamp = _stamp(ns)
-        # Serialized here, not by rclpy: the message object would copy the pixels three times.
-        self._image_pub.publish(image_to_cdr(frame.image, self._settings.encoding, stamp,
+        self._image_pub.publish(image_to_msg(frame.image, self._settings.encoding, stamp,
                                              self._settings.camera_frame))
         self._camera_info.header.stamp = stamp
         self._info_pub.publish(self._camera_info)

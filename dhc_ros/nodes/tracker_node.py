@@ -31,7 +31,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
@@ -42,7 +41,6 @@ from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
-from dhc_ros.cdr import image_from_cdr
 from dhc_ros.conversions import ImageError, homography_to_msg, image_to_msg, msg_to_gray
 from dhc_ros.core.homography import intrinsics_matrix
 from dhc_ros.core.scenario import CAMERAS
@@ -62,10 +60,9 @@ from dhc_ros.nodes.params import declare, proposed_values, run_node, values
 __all__ = ['DROP_KINDS', 'GOAL_SOURCES', 'TrackerNode', 'TrackerSettings', 'main']
 
 GOAL_SOURCES = ('topic', 'file', 'capture')
-# Why an image was dropped: serialized bytes that are no Image (cdr.image_from_cdr), the
-# decoding checks of conversions.msg_to_gray, a size that does not match the CameraInfo or the
-# goal image, and a failure inside the tracker.
-DROP_KINDS = ('serialization',) + ImageError.KINDS + ('size', 'processing')
+# Why an image was dropped: the decoding checks of conversions.msg_to_gray, a size that does
+# not match the CameraInfo or the goal image, and a failure inside the tracker.
+DROP_KINDS = ImageError.KINDS + ('size', 'processing')
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _LEVEL = {'tracking': DiagnosticStatus.OK, 'lost': DiagnosticStatus.WARN, 'no_goal': DiagnosticStatus.WARN}
@@ -171,10 +168,7 @@ class TrackerNode(Node):
         # Reliable, depth 1: matches both best-effort and reliable subscribers (image viewers
         # ask for reliable by default; a best-effort publisher would not serve them).
         self._debug_pub = self.create_publisher(Image, 'tracker/debug_image', 1)
-        # Raw: the callback gets the serialized bytes and reads the pixels in place (cdr.py),
-        # where rclpy would copy them twice into a message object first.
-        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data,
-                                 raw=True)
+        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                  qos_profile_sensor_data)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)
@@ -387,14 +381,9 @@ class TrackerNode(Node):
                                f'{sum(self.dropped.values())}',
                                throttle_duration_sec=self._settings.warn_period)
 
-    def _on_image(self, data: bytes) -> None:
+    def _on_image(self, msg: Image) -> None:
         t0 = time.perf_counter()
         self._last_image_time = time.monotonic()
-        try:
-            msg = image_from_cdr(data)
-        except ValueError as exc:
-            self._drop('serialization', f'not a serialized sensor_msgs/Image: {exc}')
-            return
         try:
             gray = msg_to_gray(msg)
         except ImageError as exc:
@@ -423,12 +412,11 @@ class TrackerNode(Node):
             self._h_pub.publish(homography_to_msg(result.H))
         self._result = result
         elapsed = (time.perf_counter() - t0) * 1e3
-        stamp = Time(sec=msg.header.stamp.sec, nanosec=msg.header.stamp.nanosec)
-        self._publish_status(Header(stamp=stamp, frame_id=msg.header.frame_id), result, elapsed)
+        self._publish_status(msg.header, result, elapsed)
         self._last_status_time = time.monotonic()
         if self._debug_pub.get_subscription_count() > 0:
             canvas = draw_debug(goal, gray, result, self._settings.debug_max_lines)
-            self._debug_pub.publish(image_to_msg(canvas, 'bgr8', stamp, msg.header.frame_id))
+            self._debug_pub.publish(image_to_msg(canvas, 'bgr8', msg.header.stamp, msg.header.frame_id))
 
     # -- status -------------------------------------------------------------------------
     def _publish_status(self, header, result: TrackResult | None, processing_ms: float,

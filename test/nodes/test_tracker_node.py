@@ -10,7 +10,6 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
-from rclpy.serialization import serialize_message
 from rclpy_harness import Harness
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray
@@ -180,14 +179,8 @@ def test_capture_goal_takes_the_next_frame_and_refuses_a_featureless_one(rig):
     assert np.linalg.norm(msg_to_homography(rig.homographies[-1]) - np.eye(3)) < 1e-3
 
 
-MALFORMED = ('serialization', 'encoding', 'zero_size', 'step', 'data_length', 'size')
-
-
-def malformed(kind: str) -> Image | bytes:
+def malformed(kind: str) -> Image:
     good = bgr_msg(frame(0))
-    if kind == 'serialization':
-        # Published as they are (a raw publish): an Image cut off inside header.frame_id.
-        return serialize_message(good)[:14]
     if kind == 'encoding':
         good.encoding = '16UC1'
     elif kind == 'zero_size':
@@ -205,19 +198,15 @@ def test_each_malformed_image_is_dropped_counted_and_the_node_keeps_serving(rig)
     rig.goal_pub.publish(bgr_msg(frame(-1)))
     assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
     rig.send_info()
-    for kind in MALFORMED:
+    for kind in ('encoding', 'zero_size', 'step', 'data_length', 'size'):
         before = rig.dropped(kind)
-        bad = malformed(kind)
-        if isinstance(bad, bytes):
-            rig.image_pub.publish(bad)
-        else:
-            rig.send(bad, wait=False)
+        rig.send(malformed(kind), wait=False)
         assert rig.h.spin_until(lambda k=kind, b=before: rig.dropped(k) > b, 3.0), kind
     st = rig.send(bgr_msg(frame(0)))
     assert st['state'] == 'tracking'
-    for kind in MALFORMED:
+    for kind in ('encoding', 'zero_size', 'step', 'data_length', 'size'):
         assert int(st[f'dropped_{kind}']) >= 1, kind
-    assert int(st['dropped']) == rig.dropped() >= len(MALFORMED)
+    assert int(st['dropped']) == rig.dropped() >= 5
     assert set(DROP_KINDS) <= {k[len('dropped_'):] for k in st if k.startswith('dropped_')}
     assert rig.homographies
 

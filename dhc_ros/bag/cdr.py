@@ -1,16 +1,11 @@
-"""sensor_msgs/Image to and from its CDR bytes, without a message object in between.
+"""sensor_msgs/Image read straight from its CDR bytes, the pixels left in place.
 
-An image is about 1 MB; every conversion between a Python message, rclpy's C message and the
-serialized bytes copies it. The camera path avoids them: sim_node publishes the bytes that
-image_to_cdr writes (one copy of the pixels), and tracker_node and `dhc bag process` read the
-serialized bytes with image_from_cdr, whose ImageView leaves the pixels in place for the one
-pass that reads them (conversions.msg_to_gray). On a 640x480 bgr8 image that takes about a
-millisecond off each of the two ends of the camera topic.
-
-The layout is fixed by the message definition and the CDR (XCDR1) rules ROS 2 uses: a 4-byte
-encapsulation header (byte 1: 0 big-endian, 1 little-endian), then the fields in order, each
-aligned to its size counted from the end of the header; strings are a u32 length that
-includes the terminating NUL, then the bytes. ROS-free: plain bytes in and out.
+rosbags' deserializer copies the pixel array out of the message; `dhc bag process` only needs
+to read it once (conversions.msg_to_gray), so ImageView keeps a view of the serialized bytes
+instead. The layout is fixed by the message definition and the CDR (XCDR1) rules ROS 2 uses:
+a 4-byte encapsulation header (byte 1: 0 big-endian, 1 little-endian), then the fields in
+order, each aligned to its size counted from the end of the header; strings are a u32 length
+that includes the terminating NUL, then the bytes.
 """
 
 from __future__ import annotations
@@ -18,7 +13,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-__all__ = ['ImageView', 'image_from_cdr', 'image_to_cdr']
+__all__ = ['ImageView', 'image_from_cdr']
 
 
 @dataclass(frozen=True)
@@ -114,45 +109,3 @@ def image_from_cdr(data) -> ImageView:
     n = c.u32('the length of data')
     pixels = c.raw(n, 'data')
     return ImageView(Header(stamp, frame_id), height, width, encoding, is_bigendian, step, pixels)
-
-
-def image_to_cdr(pixels, height: int, width: int, encoding: str, step: int, sec: int = 0,
-                 nanosec: int = 0, frame_id: str = '') -> bytes:
-    """The little-endian CDR bytes of a sensor_msgs/Image, as rclpy would serialize it.
-
-    Args:
-        pixels: the image data, a C-contiguous buffer of height * step bytes (a numpy array
-            is copied once, into the result).
-        height, width, encoding, step: the message's fields.
-        sec, nanosec: header.stamp.
-        frame_id: header.frame_id.
-
-    Alignment padding is zero (rclpy leaves it uninitialized), so equal images give equal
-    bytes.
-
-    Raises:
-        ValueError: if the data length is not height * step, or a field is out of range.
-    """
-    data = memoryview(pixels).cast('B')
-    if data.nbytes != height * step:
-        raise ValueError(f'data length {data.nbytes} does not match height {height} x step {step}')
-    if not -(1 << 31) <= sec < 1 << 31 or not 0 <= nanosec < 1 << 32:
-        raise ValueError(f'stamp {sec}.{nanosec} does not fit builtin_interfaces/Time')
-    for name, v in (('height', height), ('width', width), ('step', step)):
-        if not 0 <= v < 1 << 32:
-            raise ValueError(f'{name} {v} does not fit a uint32')
-    frame = frame_id.encode() + b'\0'
-    enc = encoding.encode() + b'\0'
-    head = bytearray(b'\x00\x01\x00\x00')
-
-    def pad(n: int) -> None:
-        head.extend(bytes(-(len(head) - 4) % n))
-
-    head += struct.pack('<iII', sec, nanosec, len(frame)) + frame
-    pad(4)
-    head += struct.pack('<III', height, width, len(enc)) + enc
-    head += b'\0'  # is_bigendian
-    pad(4)
-    head += struct.pack('<II', step, data.nbytes)
-    # bytes + buffer: the pixels are copied once, straight into the result.
-    return bytes(head) + data

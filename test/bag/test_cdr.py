@@ -1,16 +1,12 @@
-"""cdr: sensor_msgs/Image to and from its CDR bytes, against rclpy's and rosbags' serializers."""
+"""bag.cdr: sensor_msgs/Image read in place from its CDR bytes, as rclpy and rosbags write them."""
 
 import numpy as np
 import pytest
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import Image
+from rclpy.serialization import serialize_message
 
+from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.storage import typestore
-from dhc_ros.cdr import image_from_cdr
-from dhc_ros.cdr import image_to_cdr as encode_image
-from dhc_ros.conversions import image_to_cdr, image_to_msg, msg_to_gray
-
-IMAGE = 'sensor_msgs/msg/Image'
+from dhc_ros.conversions import image_to_msg, msg_to_gray
 
 
 def _fields(m):
@@ -70,39 +66,3 @@ def test_malformed_strings():
     bad_header[0] = 7
     with pytest.raises(ValueError, match='encapsulation'):
         image_from_cdr(bad_header)
-
-
-@pytest.mark.parametrize('frame_id', ['', 'c', 'cam', 'camera_optical', 'kamera_ß'])
-@pytest.mark.parametrize('encoding', ['mono8', 'bgr8', 'rgba8'])
-def test_encoder_writes_the_bytes_of_the_serializers(frame_id, encoding):
-    """The same bytes as rosbags (zero padding); rclpy reads them back to the same message."""
-    rng = np.random.default_rng(len(frame_id))
-    channels = {'mono8': 1, 'bgr8': 3, 'rgba8': 4}[encoding]
-    img = rng.integers(0, 256, (5, 7, channels), dtype=np.uint8).squeeze()
-    msg = image_to_msg(img, encoding, frame_id=frame_id)
-    msg.header.stamp.sec, msg.header.stamp.nanosec = -3, 999_999_999
-    data = image_to_cdr(img, encoding, msg.header.stamp, frame_id)
-    ts = typestore()
-    assert data == bytes(ts.serialize_cdr(ts.deserialize_cdr(serialize_message(msg), IMAGE), IMAGE))
-    assert _fields(deserialize_message(data, Image)) == _fields(msg)
-    assert _fields(image_from_cdr(data)) == _fields(msg)
-
-
-def test_encoder_takes_a_strided_array_and_copies_it():
-    big = np.arange(6 * 10, dtype=np.uint8).reshape(6, 10)
-    view = big[1:5, 2:9]  # not contiguous
-    expected = view.copy()
-    data = image_to_cdr(view, 'mono8')
-    big[:] = 0  # the bytes do not alias the array
-    assert np.array_equal(msg_to_gray(image_from_cdr(data)), expected)
-
-
-def test_encoder_refuses_what_no_image_is():
-    with pytest.raises(ValueError, match='does not fit encoding'):
-        image_to_cdr(np.zeros((4, 4, 3), np.uint8), 'mono8')
-    with pytest.raises(ValueError, match='uint8'):
-        image_to_cdr(np.zeros((4, 4), np.float32), 'mono8')
-    with pytest.raises(ValueError, match='data length 15 does not match height 4 x step 4'):
-        encode_image(bytes(15), 4, 4, 'mono8', 4)
-    with pytest.raises(ValueError, match='does not fit builtin_interfaces/Time'):
-        encode_image(bytes(16), 4, 4, 'mono8', 4, sec=1 << 31)

@@ -19,8 +19,8 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ['NodeProcesses', 'catch_stop_signals', 'config_file', 'executable', 'restore_signals',
-           'stop_child']
+__all__ = ['LARGE_IMAGES_PROFILE', 'NodeProcesses', 'catch_stop_signals', 'config_file', 'executable',
+           'restore_signals', 'stop_child']
 
 PACKAGE = 'dhc_ros'
 
@@ -57,6 +57,10 @@ def _share_dir() -> Path | None:
         return Path(get_package_share_directory(PACKAGE))
     except PackageNotFoundError:
         return None
+
+
+# config/ file of the Fast DDS profile for processes that publish colour images (see the file).
+LARGE_IMAGES_PROFILE = 'fastdds_large_images.xml'
 
 
 def config_file(name: str) -> Path:

@@ -11,18 +11,19 @@ from dhc_ros.launch import stop_child
 
 
 @contextmanager
-def node_with_peer(module: str, ros_args: list[str], peer_name: str):
+def node_with_peer(module: str, ros_args: list[str], peer_name: str, child_env: dict | None = None):
     """Run `python -m module --ros-args ROS_ARGS --log-level warn` and a peer node beside it.
 
     Both share a fresh ROS domain on localhost only (this process joins it too). Yields
     (child, node, executor): the child's Popen (stderr piped), the peer node and its executor,
     in a context of their own. On exit the child is stopped (SIGINT, then SIGKILL) and the
-    peer torn down.
+    peer torn down. `child_env` adds variables to the child's environment only.
     """
     from dhc_ros.domain import isolate_dds
 
     env = dict(os.environ)
     isolate_dds(env)
+    env.update(child_env or {})
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = env['ROS_AUTOMATIC_DISCOVERY_RANGE']
     os.environ['ROS_DOMAIN_ID'] = env['ROS_DOMAIN_ID']
     import rclpy

@@ -51,7 +51,7 @@ def _render_ms(frames: int, repeats: int) -> dict:
     return out
 
 
-def _node_cpu(seconds: float, camera_rate: float, encoding: str) -> dict:
+def _node_cpu(seconds: float, camera_rate: float, encoding: str, child_env: dict | None = None) -> dict:
     import psutil
     from geometry_msgs.msg import Twist
     from rclpy.qos import qos_profile_sensor_data
@@ -60,7 +60,8 @@ def _node_cpu(seconds: float, camera_rate: float, encoding: str) -> dict:
     from dhc_ros.bench.peer import node_with_peer
 
     args = ['-p', f'camera_rate:={camera_rate}', '-p', f'encoding:={encoding}']
-    with node_with_peer('dhc_ros.nodes.sim_node', args, 'bench_sim_peer') as (child, node, executor):
+    peer = node_with_peer('dhc_ros.nodes.sim_node', args, 'bench_sim_peer', child_env)
+    with peer as (child, node, executor):
         stamps = []
         # A subscriber, as the tracker would be: the node then really serialises and sends frames.
         node.create_subscription(Image, 'camera/image_raw', lambda m: stamps.append(time.monotonic()),
@@ -97,6 +98,8 @@ def _node_cpu(seconds: float, camera_rate: float, encoding: str) -> dict:
 
 def run(args: argparse.Namespace) -> dict:
     """Time the renderer in this process, then measure sim_node as a child process."""
+    from dhc_ros.launch import LARGE_IMAGES_PROFILE, config_file
+
     if args.frames < 1 or args.repeats < 1 or args.seconds <= 0 or args.camera_rate <= 0:
         raise ValueError('--frames, --repeats, --seconds and --camera-rate must be positive')
     figures = _render_ms(args.frames, args.repeats)
@@ -104,6 +107,8 @@ def run(args: argparse.Namespace) -> dict:
     for encoding in ('mono8', 'bgr8'):
         node = _node_cpu(args.seconds, args.camera_rate, encoding)
         figures['node_' + encoding] = node
+    profile = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(config_file(LARGE_IMAGES_PROFILE))}
+    figures['node_bgr8_large_images_profile'] = _node_cpu(args.seconds, args.camera_rate, 'bgr8', profile)
     # The default encoding (mono8) is the headline figure.
     figures['cpu_percent_30hz'] = figures['node_mono8']['cpu_percent']
     figures['load_average_1min'] = round(os.getloadavg()[0], 2)
@@ -111,6 +116,7 @@ def run(args: argparse.Namespace) -> dict:
                        "the paper's start to its goal (_mono8: grey); cpu_percent_30hz: user+system "
                        'CPU of the sim_node process (default parameters, mono8) over the measured '
                        'seconds, in % of one core, with one image subscriber and a 20 Hz cmd_vel '
-                       'stream; node_bgr8: the same with bgr8 images')
+                       'stream; node_bgr8: the same with bgr8 images; node_bgr8_large_images_profile: '
+                       'bgr8 with config/fastdds_large_images.xml given to sim_node')
     figures['targets'] = {'render_ms': 3.0, 'cpu_percent_30hz': 20.0}
     return figures

@@ -237,7 +237,8 @@ class SimNode(Node):
             self.get_logger().warn(
                 f'{enc} frames of {size // 1024} KiB exceed the {_SHM_SEGMENT // 1024} KiB default '
                 'shared-memory segment of Fast DDS and travel over UDP, where best-effort '
-                'subscribers may lose frames; mono8 fits (see docs/simulator.md)')
+                'subscribers may lose frames; mono8 fits, or run sim_node with '
+                'FASTRTPS_DEFAULT_PROFILES_FILE set to config/fastdds_large_images.xml')
 
     # -- time ---------------------------------------------------------------------------
     def _now(self) -> tuple[int, float]:

@@ -57,7 +57,8 @@ def test_sim(tmp_path):
     f = bench(tmp_path, 'sim', '--frames', '10', '--repeats', '1', '--seconds', '1')
     assert f['render_frames'] == 10 and f['render_ms'] > 0 and f['render_ms_mono8'] > 0
     assert f['cpu_percent_30hz'] == f['node_mono8']['cpu_percent'] > 0
-    assert f['node_mono8']['frames_received_hz'] > 0
+    for node in ('node_mono8', 'node_bgr8', 'node_bgr8_large_images_profile'):
+        assert f[node]['frames_received_hz'] > 0 and f[node]['cpu_percent'] > 0, node
 
 
 def test_loop(tmp_path):

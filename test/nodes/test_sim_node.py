@@ -1,4 +1,5 @@
 import math
+import os
 
 import numpy as np
 import pytest
@@ -214,3 +215,34 @@ def test_odom_rate_of_its_own(rig):
     stamps = [stamp_s(m.header) for m in got['odom']]
     # Stamped with the physics time of the pose: never backwards (equal within one step).
     assert all(b >= a for a, b in zip(stamps, stamps[1:], strict=False))
+
+
+def test_bgr8_frames_all_arrive_with_the_large_images_profile(monkeypatch):
+    """config/fastdds_large_images.xml on sim_node alone: a best-effort subscriber in another
+    process gets every 900 KiB bgr8 frame (with Fast DDS's defaults most of them are lost)."""
+    import time
+
+    from dhc_ros.bench.peer import node_with_peer
+    from dhc_ros.launch import LARGE_IMAGES_PROFILE, config_file
+
+    for var in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
+        monkeypatch.setenv(var, os.environ[var])  # node_with_peer moves this process to its domain
+    profile = {'FASTRTPS_DEFAULT_PROFILES_FILE': str(config_file(LARGE_IMAGES_PROFILE))}
+    args = ['-p', 'encoding:=bgr8', '-p', 'camera_rate:=30.0']
+    with node_with_peer('dhc_ros.nodes.sim_node', args, 'profile_peer', profile) as (child, node, executor):
+        stamps = []
+        node.create_subscription(Image, 'camera/image_raw', lambda m: stamps.append(m.header.stamp),
+                                 qos_profile_sensor_data)
+        deadline = time.monotonic() + 30.0
+        while len(stamps) < 5 and time.monotonic() < deadline and child.poll() is None:
+            executor.spin_once(timeout_sec=0.05)
+        assert len(stamps) >= 5, 'sim_node sent no bgr8 image'
+        first = len(stamps)
+        end = time.monotonic() + 3.0
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+        got = stamps[first - 1:]
+    # Frames published in the window, from their stamps (30 Hz): all of them arrived.
+    span = (got[-1].sec - got[0].sec) + (got[-1].nanosec - got[0].nanosec) * 1e-9
+    published = round(span * 30.0) + 1
+    assert len(got) >= 0.95 * published and published >= 80, (len(got), published)

@@ -19,8 +19,8 @@ import threading
 import time
 from pathlib import Path
 
-__all__ = ['LARGE_IMAGES_PROFILE', 'NodeProcesses', 'catch_stop_signals', 'config_file', 'executable',
-           'restore_signals', 'stop_child']
+__all__ = ['FASTDDS_DEFAULT_SHM_SEGMENT', 'LARGE_IMAGES_PROFILE', 'NodeProcesses', 'catch_stop_signals',
+           'config_file', 'executable', 'large_sample_warning', 'restore_signals', 'stop_child']
 
 PACKAGE = 'dhc_ros'
 
@@ -61,6 +61,23 @@ def _share_dir() -> Path | None:
 
 # config/ file of the Fast DDS profile for processes that publish colour images (see the file).
 LARGE_IMAGES_PROFILE = 'fastdds_large_images.xml'
+# Fast DDS's default shared-memory segment (bytes): a larger sample goes over UDP in fragments,
+# and best effort loses it whole if one fragment is lost.
+FASTDDS_DEFAULT_SHM_SEGMENT = 512 * 1024
+
+
+def large_sample_warning(what: str, size: int, environ=os.environ) -> str | None:
+    """Why best-effort samples of `size` bytes may be lost between processes, or None.
+
+    None when they fit Fast DDS's default shared-memory segment, or when a Fast DDS profile is
+    set (FASTRTPS_DEFAULT_PROFILES_FILE): the user has configured the transport.
+    """
+    if size <= FASTDDS_DEFAULT_SHM_SEGMENT or environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
+        return None
+    return (f'{what} of {size // 1024} KiB exceed the {FASTDDS_DEFAULT_SHM_SEGMENT // 1024} KiB '
+            'default shared-memory segment of Fast DDS and travel over UDP in fragments, where '
+            'best-effort subscribers lose many of them; set FASTRTPS_DEFAULT_PROFILES_FILE to '
+            f'{config_file(LARGE_IMAGES_PROFILE)} for this process (see that file)')
 
 
 def config_file(name: str) -> Path:

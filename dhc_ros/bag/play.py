@@ -23,7 +23,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dhc_ros.bag.storage import BagError, BagReader, TopicRecord, normalize_topic
-from dhc_ros.launch import catch_stop_signals, restore_signals
+from dhc_ros.launch import catch_stop_signals, large_sample_warning, restore_signals
 
 __all__ = ['Player', 'message_class', 'play', 'playback_qos']
 
@@ -92,6 +92,22 @@ class Player(Node):
         self.qos = {t: playback_qos(bag.topics[t]) for t in names}
         self.publishers_by_topic = {t: self.create_publisher(classes[t], t, self.qos[t]) for t in names}
         self.counts = dict.fromkeys(names, 0)
+
+    def transport_warnings(self) -> list[str]:
+        """Warnings for best-effort topics whose messages do not fit Fast DDS's default segment.
+
+        Judged by each topic's first message (launch.large_sample_warning): colour images, typically.
+        """
+        out = []
+        for t, qos in self.qos.items():
+            if qos.reliability != ReliabilityPolicy.BEST_EFFORT:
+                continue
+            messages = self.bag.messages([t])
+            first = next(iter(messages), None)
+            getattr(messages, 'close', lambda: None)()
+            if first is not None and (why := large_sample_warning(f'messages on {t}', len(first[3]))):
+                out.append(why)
+        return out
 
     def wait_for_subscribers(self, timeout: float, stop: threading.Event) -> list[str]:
         """Wait until every topic has a matched subscriber; returns those still without one."""
@@ -187,6 +203,8 @@ def play(path, rate: float = 1.0, loop: bool = False, topics: Sequence[str] | No
         player = None
         try:
             player = Player(bag, topics, context=ctx)
+            for why in player.transport_warnings():
+                log(f'warning: {why}')
             if wait_for_subscribers > 0:
                 lonely = player.wait_for_subscribers(wait_for_subscribers, stop)
                 if lonely:

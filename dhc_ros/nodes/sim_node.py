@@ -33,11 +33,10 @@ from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 from dhc_ros.core.sim import SimConfig, Simulator
 from dhc_ros.core.vehicle import Limits
+from dhc_ros.launch import large_sample_warning
 from dhc_ros.nodes.params import declare, proposed_values, run_node, values
 
 ENCODINGS = ('mono8', 'bgr8')
-# Fast DDS's default shared-memory segment (bytes); larger samples go over UDP.
-_SHM_SEGMENT = 512 * 1024
 CAMERA_CHOICES = tuple(CAMERAS) + ('custom',)
 # Latched like /tf_static: a late subscriber still gets the goal image and goal pose.
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
@@ -232,13 +231,9 @@ class SimNode(Node):
     def _warn_frame_size(self) -> None:
         cam, enc = self._settings.scenario.camera, self._settings.encoding
         size = cam.width * cam.height * (3 if enc == 'bgr8' else 1)
-        if size > _SHM_SEGMENT:
-            # Measured here: best-effort subscribers then lose about half of the frames.
-            self.get_logger().warn(
-                f'{enc} frames of {size // 1024} KiB exceed the {_SHM_SEGMENT // 1024} KiB default '
-                'shared-memory segment of Fast DDS and travel over UDP, where best-effort '
-                'subscribers may lose frames; mono8 fits, or run sim_node with '
-                'FASTRTPS_DEFAULT_PROFILES_FILE set to config/fastdds_large_images.xml')
+        # Measured: a subscriber then gets 21-22 of 30 bgr8 frames per second (docs/simulator.md).
+        if (why := large_sample_warning(f'{enc} frames', size)) is not None:
+            self.get_logger().warn(why + '; or use mono8')
 
     # -- time ---------------------------------------------------------------------------
     def _now(self) -> tuple[int, float]:

@@ -219,3 +219,25 @@ def test_record_with_duration_gets_latched_messages_published_before(harness, tm
     assert result['topics'] == {'/goal_text': 1}
     assert [m.data for m in decoded(tmp_path / 'dur', '/goal_text')] == ['the goal']
     assert summary(tmp_path / 'dur')['storage'] == 'sqlite3'
+
+
+def test_player_warns_of_best_effort_images_too_big_for_shared_memory(harness, tmp_path, monkeypatch):
+    from dhc_ros.bag.synth import write_sim_bag
+
+    colour = write_sim_bag(tmp_path / 'bgr8', 0.2, 30.0)['path']  # 900 KiB frames, best effort
+    grey = write_sim_bag(tmp_path / 'mono8', 0.2, 30.0, encoding='mono8')['path']  # 300 KiB
+
+    def warnings(path):
+        with BagReader(path) as bag:
+            player = Player(bag, context=harness.context)
+            try:
+                return player.transport_warnings()
+            finally:
+                player.destroy_node()
+
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE', raising=False)
+    (why,) = warnings(colour)  # the camera topic; the goal image is reliable, so it arrives
+    assert 'messages on /camera/image_raw of 900 KiB' in why and 'fastdds_large_images.xml' in why
+    assert warnings(grey) == []
+    monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', '/some/profile.xml')
+    assert warnings(colour) == []

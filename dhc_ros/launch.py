@@ -74,10 +74,14 @@ def large_sample_warning(what: str, size: int, environ=os.environ) -> str | None
     """
     if size <= FASTDDS_DEFAULT_SHM_SEGMENT or environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
         return None
+    try:
+        profile = str(config_file(LARGE_IMAGES_PROFILE))
+    except FileNotFoundError:  # a warning must not fail: name the file as the sources have it
+        profile = f'config/{LARGE_IMAGES_PROFILE}'
     return (f'{what} of {size // 1024} KiB exceed the {FASTDDS_DEFAULT_SHM_SEGMENT // 1024} KiB '
             'default shared-memory segment of Fast DDS and travel over UDP in fragments, where '
             'best-effort subscribers lose many of them; set FASTRTPS_DEFAULT_PROFILES_FILE to '
-            f'{config_file(LARGE_IMAGES_PROFILE)} for this process (see that file)')
+            f'{profile} for this process (see that file)')
 
 
 def config_file(name: str) -> Path:

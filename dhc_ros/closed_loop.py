@@ -42,6 +42,36 @@ class LoopOptions:
     controller: dict = field(default_factory=dict)
 
 
+def drain_executor(executor, max_seconds: float = 2.0) -> bool:
+    """Run the executor's callbacks until none is ready; False if they kept coming for max_seconds.
+
+    rclpy's wait_for_ready_callbacks(timeout_sec=0) yields one round, one callback per ready
+    entity (so one message per subscription), and then raises TimeoutException even if
+    messages are still queued: a subscription with a backlog needs as many rounds as it has
+    messages. So rounds go on until one finds nothing ready.
+    """
+    from rclpy.executors import ShutdownException, TimeoutException
+
+    end = time.monotonic() + max_seconds
+    handled = True
+    while handled:
+        handled = False
+        while True:  # one round
+            if time.monotonic() >= end:
+                return False
+            try:
+                handler, _entity, _node = executor.wait_for_ready_callbacks(timeout_sec=0.0)
+            except TimeoutException:
+                break
+            except ShutdownException:
+                return False
+            handler()
+            if (exc := handler.exception()) is not None:
+                raise exc
+            handled = True
+    return True
+
+
 class ClosedLoop:
     """Three node processes and a monitor in this process, on a private DDS domain."""
 
@@ -133,27 +163,14 @@ class ClosedLoop:
             self._spin_once(min(0.02, max(0.0, end - time.monotonic())))
 
     def drain(self, max_seconds: float = 2.0) -> bool:
-        """Run every callback that is due now: the messages received so far, in all nodes.
+        """Run callbacks until none is ready: the messages received so far, in all nodes.
 
         One executor serves the monitor and the recorder one callback at a time, so at any
         moment one of them may still have messages queued that the other has taken. Draining
         before the run's clock starts and before its figures are taken makes both see the same
         messages. Returns False if messages kept coming for max_seconds.
         """
-        from rclpy.executors import ShutdownException, TimeoutException
-
-        end = time.monotonic() + max_seconds
-        while time.monotonic() < end:
-            try:
-                handler, _entity, _node = self.executor.wait_for_ready_callbacks(timeout_sec=0.0)
-            except TimeoutException:
-                return True
-            except ShutdownException:
-                return False
-            handler()
-            if (exc := handler.exception()) is not None:
-                raise exc
-        return False
+        return drain_executor(self.executor, max_seconds)
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Process callbacks until predicate() or timeout; returns predicate()."""

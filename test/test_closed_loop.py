@@ -194,3 +194,29 @@ def test_demo_interrupted_leaves_no_process_behind(tmp_path, sig):
     assert not alive, [p.cmdline() for p in alive]
     summary = json.loads(next(tmp_path.iterdir()).joinpath('summary.json').read_text())
     assert summary['interrupted'] and not summary['reached']
+
+
+def test_drain_takes_every_queued_message_not_one_per_subscription():
+    """rclpy yields one message per subscription per round: a backlog needs many rounds."""
+    import time
+
+    from std_msgs.msg import Int32
+
+    from dhc_ros.closed_loop import drain_executor
+
+    h = Harness()
+    try:
+        got = {'a': [], 'b': []}
+        node = h.node('drain_test')
+        for name in got:
+            node.create_subscription(Int32, name, lambda m, n=name: got[n].append(m.data), 100)
+        pubs = {name: node.create_publisher(Int32, name, 100) for name in got}
+        assert h.spin_until(lambda: all(p.get_subscription_count() for p in pubs.values()), 5.0)
+        for i in range(20):
+            for p in pubs.values():
+                p.publish(Int32(data=i))
+        time.sleep(0.5)  # delivered to the readers, not yet taken
+        assert drain_executor(h.executor)
+        assert got == {'a': list(range(20)), 'b': list(range(20))}
+    finally:
+        h.close()

@@ -102,9 +102,9 @@ class Player(Node):
         for t, qos in self.qos.items():
             if qos.reliability != ReliabilityPolicy.BEST_EFFORT:
                 continue
-            messages = self.bag.messages([t])
-            first = next(iter(messages), None)
-            getattr(messages, 'close', lambda: None)()
+            messages = self.bag.messages([t])  # a generator: closed after its first message
+            first = next(messages, None)
+            messages.close()
             if first is not None and (why := large_sample_warning(f'messages on {t}', len(first[3]))):
                 out.append(why)
         return out

@@ -32,7 +32,8 @@ sim_node:
     image_size: [640, 480]                    # width, height (px), only for camera: custom
     # (run time) mono8 or bgr8, for camera/image_raw and camera/goal_image. mono8 by default: a 640x480
     # bgr8 frame (921 KB) exceeds Fast DDS's default 512 KB shared-memory segment and goes over UDP,
-    # where best-effort subscribers lose about half the frames (docs/simulator.md).
+    # where a best-effort subscriber got 21-22 of 30 frames/s (`dhc bench sim`); run sim_node with
+    # FASTRTPS_DEFAULT_PROFILES_FILE=config/fastdds_large_images.xml for all 30 (docs/simulator.md).
     encoding: mono8
     noise_std: 0.0          # (run time) Gaussian pixel noise, standard deviation in grey levels; 0 = off
     drop_probability: 0.0   # (run time) probability that a frame is not published; 0 = off

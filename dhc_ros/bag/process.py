@@ -239,12 +239,11 @@ class ControllerReplay:
         try:
             h = msg_to_homography(msg)
         except ValueError as exc:
-            return None, self._sup.on_invalid(str(exc))
-        res = self._sup.on_homography(h, t_ns)
-        if isinstance(res, str):
-            return None, res
-        cmd, reached, _resumed = res
-        return (t_ns, cmd, reached, 'homography'), None
+            return None, self._sup.on_invalid(str(exc)).dropped
+        up = self._sup.on_homography(h, t_ns)
+        if up.command is None:
+            return None, up.dropped
+        return (t_ns, up.command, up.goal_reached, 'homography'), None
 
 
 def _read_goal_file(path: str) -> np.ndarray:

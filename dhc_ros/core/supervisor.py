@@ -23,7 +23,24 @@ from dhc_ros.core.control import (
 )
 from dhc_ros.core.vehicle import Limits
 
-__all__ = ['CommandSupervisor', 'NodeSettings']
+__all__ = ['CommandSupervisor', 'NodeSettings', 'Update']
+
+
+@dataclass(frozen=True)
+class Update:
+    """What one homography gave: a command to publish, or the reason it was dropped.
+
+    Attributes:
+        command: the command to publish; None when H was dropped (publish nothing).
+        goal_reached: the image-space goal test after this H (False when dropped).
+        resumed: True on the first valid H after a timeout (or at start).
+        dropped: why H did not reach the law; None when it did.
+    """
+
+    command: Command | None
+    goal_reached: bool = False
+    resumed: bool = False
+    dropped: str | None = None
 
 
 @dataclass(frozen=True)
@@ -91,23 +108,18 @@ class CommandSupervisor:
         self.drop_reasons[key] = self.drop_reasons.get(key, 0) + 1
         return reason
 
-    def on_invalid(self, reason: str) -> str:
+    def on_invalid(self, reason: str) -> Update:
         """A message that could not even be read as a homography."""
         self.counts['received'] += 1
-        return self.drop(reason)
+        return Update(None, dropped=self.drop(reason))
 
-    def on_homography(self, h: np.ndarray, t_ns: int) -> tuple[Command, bool, bool] | str:
-        """One homography received at t_ns.
-
-        Returns:
-            (command, goal_reached, resumed) to publish, resumed True on the first valid input
-            after a timeout; or the reason why H was dropped (nothing to publish).
-        """
+    def on_homography(self, h: np.ndarray, t_ns: int) -> Update:
+        """One homography received at t_ns: the command to publish, or why H was dropped."""
         self.counts['received'] += 1
         s = self.settings
         reason = check_homography(h, s.max_condition, s.max_planar_residual)
         if reason is not None:
-            return self.drop(reason)
+            return Update(None, dropped=self.drop(reason))
         self.counts['accepted'] += 1
         self._last_valid_ns = int(t_ns)
         resumed, self.timed_out = self.timed_out, False
@@ -115,7 +127,7 @@ class CommandSupervisor:
         reached = self.goal.update(h)
         cmd = ZERO if (reached and s.stop_at_goal) else direct_command(h, s.law)
         self.last_cmd = cmd
-        return cmd, reached, resumed
+        return Update(cmd, reached, resumed)
 
     def on_tick(self, t_ns: int) -> tuple[Command, bool] | None:
         """Watchdog tick at t_ns: (ZERO, newly_timed_out) while input is stale, else None."""

@@ -116,17 +116,16 @@ class ControllerNode(Node):
         try:
             h = msg_to_homography(msg)
         except ValueError as exc:
-            self._warn_drop(self._sup.on_invalid(str(exc)))
+            update = self._sup.on_invalid(str(exc))
+        else:
+            update = self._sup.on_homography(h, self.get_clock().now().nanoseconds)
+        if update.command is None:
+            self._warn_drop(update.dropped)
             return
-        out = self._sup.on_homography(h, self.get_clock().now().nanoseconds)
-        if isinstance(out, str):
-            self._warn_drop(out)
-            return
-        cmd, reached, resumed = out
-        if resumed:
+        if update.resumed:
             self.get_logger().info('valid homographies: control running')
-        self._publish(cmd)
-        self._goal_pub.publish(Bool(data=reached))
+        self._publish(update.command)
+        self._goal_pub.publish(Bool(data=update.goal_reached))
 
     def _on_timer(self) -> None:
         out = self._sup.on_tick(self.get_clock().now().nanoseconds)

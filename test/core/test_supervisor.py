@@ -20,8 +20,8 @@ S = 1_000_000_000
 def test_watchdog_on_an_explicit_clock():
     sup = CommandSupervisor(NodeSettings.from_parameters(PARAMS))
     assert sup.on_tick(0) == (ZERO, False)  # nothing valid yet: zero from the start
-    cmd, reached, resumed = sup.on_homography(H, 1 * S)
-    assert resumed and not reached and cmd != ZERO
+    up = sup.on_homography(H, 1 * S)
+    assert up.resumed and not up.goal_reached and up.command != ZERO and up.dropped is None
     assert sup.on_tick(int(1.4 * S)) is None  # fresh
     assert sup.on_tick(int(1.6 * S)) == (ZERO, True)  # stale: newly timed out
     assert sup.on_tick(int(1.7 * S)) == (ZERO, False)
@@ -32,8 +32,10 @@ def test_drops_are_counted_by_reason_and_never_give_a_command():
     sup = CommandSupervisor(NodeSettings.from_parameters(PARAMS))
     bad = np.eye(3)
     bad[1, 1] = math.nan
-    assert 'NaN' in sup.on_homography(bad, 0)
-    assert '9 values' in sup.on_invalid('homography needs 9 values after data_offset 0, got 8')
+    up = sup.on_homography(bad, 0)
+    assert up.command is None and 'NaN' in up.dropped
+    up = sup.on_invalid('homography needs 9 values after data_offset 0, got 8')
+    assert up.command is None and '9 values' in up.dropped
     assert sup.counts['dropped'] == 2 and sup.counts['accepted'] == 0
     assert sup.timed_out
 
@@ -41,8 +43,8 @@ def test_drops_are_counted_by_reason_and_never_give_a_command():
 def test_stop_at_goal_after_consecutive_identity():
     sup = CommandSupervisor(NodeSettings.from_parameters(PARAMS))
     outs = [sup.on_homography(np.eye(3), k * S // 30) for k in range(3)]
-    assert [o[1] for o in outs] == [False, False, True]
-    assert outs[-1][0] == ZERO
+    assert [o.goal_reached for o in outs] == [False, False, True]
+    assert outs[-1].command == ZERO
 
 
 @pytest.mark.parametrize('name, value, word', [('timeout', 0.0, 'timeout'), ('n', [1.0, 0.0], '3 elements'),

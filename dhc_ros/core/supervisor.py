@@ -8,6 +8,7 @@ nanoseconds on whatever clock the caller uses.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,8 +23,9 @@ from dhc_ros.core.control import (
     homography_error,
 )
 from dhc_ros.core.vehicle import Limits
+from dhc_ros.params.controller_node import TABLE
 
-__all__ = ['CommandSupervisor', 'NodeSettings', 'Update']
+__all__ = ['CommandSupervisor', 'ControllerSettings', 'Update']
 
 
 @dataclass(frozen=True)
@@ -44,8 +46,8 @@ class Update:
 
 
 @dataclass(frozen=True)
-class NodeSettings:
-    """Everything controller_node reads from its parameters, validated as a whole."""
+class ControllerSettings:
+    """Everything controller_node reads from its parameters (params/controller_node.py)."""
 
     law: ControllerConfig
     goal_tolerance: float
@@ -55,26 +57,20 @@ class NodeSettings:
     rate: float
     max_condition: float
     max_planar_residual: float
+    use_stamped_cmd_vel: bool = False
+    cmd_frame_id: str = 'base_link'
 
     @classmethod
-    def from_parameters(cls, p: dict) -> NodeSettings:
-        """Build from a name -> value mapping; ValueError names the offending parameter."""
-        n = tuple(float(v) for v in p['n'])
-        if len(n) != 3:
-            raise ValueError(f'n must have 3 elements (n1, n2, n3), got {len(n)}')
-        for name in ('vx_max', 'vy_max', 'wz_max', 'timeout', 'rate', 'goal_tolerance',
-                     'max_condition', 'max_planar_residual'):
-            v = p[name]
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f'{name} must be finite and > 0, got {v}')
-        if p['goal_consecutive'] < 1:
-            raise ValueError(f'goal_consecutive must be >= 1, got {p["goal_consecutive"]}')
+    def from_parameters(cls, p: Mapping) -> ControllerSettings:
+        """Build from a complete name -> value mapping; ValueError names the offending parameter."""
+        p = TABLE.validate(p)
         law = ControllerConfig(
-            c1=p['c1'], c2=p['c2'], n=n, d=p['d'], alpha_mode=p['alpha_mode'], policy=p['policy'],
-            limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
+            c1=p['c1'], c2=p['c2'], n=tuple(p['n']), d=p['d'], alpha_mode=p['alpha_mode'],
+            policy=p['policy'], limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
             keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
         return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
-                   p['rate'], p['max_condition'], p['max_planar_residual'])
+                   p['rate'], p['max_condition'], p['max_planar_residual'], p['use_stamped_cmd_vel'],
+                   p['cmd_frame_id'])
 
 
 class CommandSupervisor:
@@ -87,7 +83,7 @@ class CommandSupervisor:
         last_cmd, last_error: the last command and ||H - I||_F of the last valid H.
     """
 
-    def __init__(self, settings: NodeSettings):
+    def __init__(self, settings: ControllerSettings):
         self.counts = {'received': 0, 'accepted': 0, 'dropped': 0, 'timeouts': 0}
         self.drop_reasons: dict[str, int] = {}
         self.timed_out = True
@@ -96,7 +92,7 @@ class CommandSupervisor:
         self._last_valid_ns: int | None = None
         self.configure(settings)
 
-    def configure(self, settings: NodeSettings) -> None:
+    def configure(self, settings: ControllerSettings) -> None:
         """Take new settings (the goal streak starts again)."""
         self.settings = settings
         self.goal = GoalDetector(settings.goal_tolerance, settings.goal_consecutive)

@@ -3,6 +3,7 @@ import time
 
 import numpy as np
 import pytest
+from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.parameter import Parameter
 from rclpy_harness import Harness
@@ -129,7 +130,7 @@ def test_twist_stamped_mode(rig):
 @pytest.mark.parametrize('name, value, word', [
     ('c1', 0.3, 'c1'),
     ('c2', 0.0, 'c2'),
-    ('d', 0.0, 'd must be > 0'),
+    ('d', 0.0, 'Parameter d out of range'),
     ('n', [0.0, 0.0, 0.0], 'zero vector'),
     ('n', [0.5, 0.0, -0.5], r'n\[2\]'),
     ('n', [0.0, 1.0], '3 elements'),
@@ -159,7 +160,7 @@ def test_good_parameter_update_takes_effect(rig):
 def test_bad_parameter_at_start_is_refused():
     h = Harness()
     try:
-        with pytest.raises(ValueError, match='c2'):
+        with pytest.raises((ValueError, ParameterException), match='c2'):
             ControllerNode(context=h.context, parameter_overrides=[Parameter('c2', value=-0.0)])
     finally:
         h.close()

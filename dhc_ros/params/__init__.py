@@ -1,0 +1,1 @@
+"""The nodes' parameters, defined once per node and read without ROS (see table.py)."""

@@ -1,0 +1,44 @@
+"""controller_node's parameters: the one definition (docs/controller.md is generated from it)."""
+
+from __future__ import annotations
+
+from dhc_ros.core.control import ALPHA_MODES, POLICIES, ControllerConfig
+from dhc_ros.params.table import Param, ParamTable
+
+__all__ = ['TABLE']
+
+_LAW = ControllerConfig()
+
+TABLE = ParamTable('controller_node', (
+    Param('c1', _LAW.c1, 'translation gain (1/s); < 0 (Theorem 1 with the corrected Eq. 8)', -100.0, -1e-6),
+    Param('c2', _LAW.c2, 'rotation gain (1/s); < 0 (Theorem 1, Eq. 15)', -100.0, -1e-6),
+    Param('n', _LAW.n, 'plane normal (n1, n2, n3) in the goal camera optical frame, pointing toward '
+          'the plane; n3 > 0; need not be unit length', length=3),
+    Param('d', _LAW.d, 'distance goal camera -> plane (m); 1.0 if unknown (the law then works up to '
+          'scale)', 1e-6, 1e6),
+    Param('alpha_mode', _LAW.alpha_mode, 'alpha_s in Eq. (10): zero (the paper) or estimated from H and n',
+          choices=ALPHA_MODES),
+    Param('policy', _LAW.policy, 'solution of Eq. (10): auto (III/IV, Theorem 1), fused (mean of the '
+          'usable ones) or one of I..IV', choices=POLICIES),
+    Param('min_denominator', _LAW.min_denominator, 'a solution whose Eq. (10) denominators fall below '
+          'this (in |n|) is not used', 0.001, 0.99),
+    Param('vx_max', _LAW.limits.vx_max, 'saturation of the forward speed (m/s)', 0.001, 100.0),
+    Param('vy_max', _LAW.limits.vy_max, 'saturation of the lateral speed (m/s)', 0.001, 100.0),
+    Param('wz_max', _LAW.limits.wz_max, 'saturation of the yaw rate (rad/s)', 0.001, 100.0),
+    Param('keep_direction', _LAW.keep_direction, 'saturate vx and vy together (the translation keeps '
+          'its direction)'),
+    Param('goal_tolerance', 0.005, 'the goal is reached when ||H - I||_F stays below this ...', 1e-6, 10.0),
+    Param('goal_consecutive', 5, '... for this many consecutive valid homographies', 1, 10000),
+    Param('stop_at_goal', True, 'publish zero while the goal counts as reached'),
+    Param('timeout', 0.5, 'zero velocity after this long without a valid homography (s)', 0.001, 60.0),
+    Param('rate', 20.0, 'watchdog rate (Hz): zero commands are repeated at this rate while timed out',
+          0.1, 1000.0),
+    Param('max_condition', 1e4, 'drop homographies with a larger condition number', 1.0, 1e12),
+    Param('max_planar_residual', 0.2, "drop H whose middle row is farther than this from [0, 1, 0]",
+          1e-6, 10.0),
+    Param('use_stamped_cmd_vel', False, 'publish geometry_msgs/TwistStamped instead of Twist (as Nav2 '
+          'in Jazzy)', read_only=True),
+    Param('cmd_frame_id', 'base_link', 'frame_id of TwistStamped commands', read_only=True),
+), rules=(
+    lambda p: None if p['cmd_frame_id'] else 'parameter cmd_frame_id must not be empty',
+))

@@ -3,12 +3,15 @@
 Homography layout (topic `homography`, std_msgs/Float64MultiArray): the 3x3 Euclidean H,
 goal -> current, row-major in `data` (9 values), with layout.dim = [rows (size 3,
 stride 9), cols (size 3, stride 3)] and data_offset 0.
+
+Reading a message needs only its fields (rclpy's messages, rosbags' and the raw CDR views of
+bag/cdr.py all have them), so this module imports no ROS package at load time: the ROS-free
+drivers (`dhc bag process`) use the same decoding as the nodes.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 __all__ = ['IMAGE_ENCODINGS', 'ImageError', 'homography_to_msg', 'image_to_msg', 'msg_to_gray',
            'msg_to_homography']
@@ -19,6 +22,8 @@ def homography_to_msg(h) -> Float64MultiArray:
     a = np.asarray(h, dtype=float)
     if a.shape != (3, 3):
         raise ValueError(f'homography must have shape (3, 3), got {a.shape}')
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
     msg = Float64MultiArray()
     msg.layout.dim = [
         MultiArrayDimension(label='rows', size=3, stride=9),

@@ -107,7 +107,7 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     topics = ['/camera/image_raw', '/camera/camera_info', '/camera/goal_image', '/homography', '/cmd_vel',
               '/tracker/status']
     rec = h.add(Recorder(writer, topics, context=h.context))
-    assert h.spin_until(lambda: set(topics) <= set(rec.recorded_topics) and tracker.tracker.has_goal
+    assert h.spin_until(lambda: set(topics) <= set(rec.recorded_topics) and tracker.pipeline.tracker.has_goal
                         and writer.counts['/camera/goal_image'] == 1, 10.0)
     h.executor.add_node(sim)
     h.spin_for(2.5)

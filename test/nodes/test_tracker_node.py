@@ -6,7 +6,6 @@ import os
 import cv2
 import numpy as np
 import pytest
-import yaml
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
@@ -20,7 +19,8 @@ from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.nodes import tracker_node as tn
-from dhc_ros.nodes.tracker_node import DROP_KINDS, LATCHED, TrackerNode
+from dhc_ros.core.tracker_pipeline import DROP_KINDS
+from dhc_ros.nodes.tracker_node import LATCHED, TrackerNode
 
 SC = paper_scenario()
 POSES = [np.array(SC.goal) + d for d in ([-0.6, -0.5, 0.08], [-0.4, -0.3, 0.05], [-0.2, -0.2, 0.03])]
@@ -113,7 +113,7 @@ def bgr_msg(img, enc='bgr8'):
 
 def test_images_in_homographies_and_stamped_status_out(rig):
     rig.goal_pub.publish(bgr_msg(frame(-1)))
-    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
     rig.send_info()
     for i, pose in enumerate(POSES):
         n_before = len(rig.homographies)
@@ -138,7 +138,7 @@ def test_no_goal_then_lost_publish_status_but_no_homography(rig):
     assert st['state'] == 'no_goal' and st['_level'] == DiagnosticStatus.WARN
     assert st['intrinsics'] == 'parameters'
     rig.goal_pub.publish(bgr_msg(frame(-1)))
-    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
     st = rig.send(bgr_msg(np.zeros((480, 640, 3), np.uint8)))
     assert st['state'] == 'lost' and st['gate'] == 'min_contrast' and st['_message'].startswith('lost')
     rig.h.spin_for(0.2)
@@ -151,7 +151,7 @@ def test_capture_goal_takes_the_next_frame_and_refuses_a_featureless_one(rig):
     # The simulator's goal topic is ignored with goal_source capture.
     rig.goal_pub.publish(bgr_msg(frame(-1)))
     rig.h.spin_for(0.3)
-    assert not rig.node.tracker.has_goal
+    assert not rig.node.pipeline.tracker.has_goal
     assert rig.capture.wait_for_service(timeout_sec=5.0)
 
     # No camera image: the request fails after capture_timeout.
@@ -165,7 +165,7 @@ def test_capture_goal_takes_the_next_frame_and_refuses_a_featureless_one(rig):
     rig.send(bgr_msg(np.full((480, 640, 3), 90, np.uint8)))
     assert rig.h.spin_until(fut.done, 5.0)
     assert not fut.result().success and 'fewer than min_goal_features' in fut.result().message
-    assert not rig.node.tracker.has_goal
+    assert not rig.node.pipeline.tracker.has_goal
 
     fut = rig.capture.call_async(Trigger.Request())
     rig.h.spin_for(0.1)
@@ -196,7 +196,7 @@ def malformed(kind: str) -> Image:
 
 def test_each_malformed_image_is_dropped_counted_and_the_node_keeps_serving(rig):
     rig.goal_pub.publish(bgr_msg(frame(-1)))
-    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
     rig.send_info()
     for kind in ('encoding', 'zero_size', 'step', 'data_length', 'size'):
         before = rig.dropped(kind)
@@ -223,12 +223,12 @@ def test_heartbeat_reports_a_camera_whose_images_are_all_dropped(rig):
 
 def test_a_failure_inside_the_tracker_is_dropped_not_fatal(rig, monkeypatch):
     rig.goal_pub.publish(bgr_msg(frame(-1)))
-    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
 
     def boom(gray):
         raise cv2.error('simulated OpenCV failure')
 
-    monkeypatch.setattr(rig.node.tracker, 'process', boom)
+    monkeypatch.setattr(rig.node.pipeline.tracker, 'process', boom)
     rig.send(bgr_msg(frame(0)), wait=False)
     assert rig.h.spin_until(lambda: rig.dropped('processing') == 1, 3.0)
     monkeypatch.undo()
@@ -239,12 +239,12 @@ def test_camera_info_sets_intrinsics_and_bad_ones_are_ignored(rig):
     bad = camera_info()
     bad.k = [0.0] * 9
     rig.send_info(bad)
-    assert rig.node._info is None
+    assert rig.node.pipeline.camera is None
     info = camera_info()
     info.k = [600.0, 0.0, 320.0, 0.0, 600.0, 240.0, 0.0, 0.0, 1.0]
     rig.send_info(info)
-    assert rig.h.spin_until(lambda: rig.node._info is not None, 2.0)
-    np.testing.assert_allclose(rig.node.tracker.K, np.reshape(info.k, (3, 3)))
+    assert rig.h.spin_until(lambda: rig.node.pipeline.camera is not None, 2.0)
+    np.testing.assert_allclose(rig.node.pipeline.tracker.K, np.reshape(info.k, (3, 3)))
 
 
 def test_debug_image_is_computed_only_while_subscribed(rig, monkeypatch):
@@ -252,7 +252,7 @@ def test_debug_image_is_computed_only_while_subscribed(rig, monkeypatch):
     real = tn.draw_debug
     monkeypatch.setattr(tn, 'draw_debug', lambda *a: calls.append(1) or real(*a))
     rig.goal_pub.publish(bgr_msg(frame(-1)))
-    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
     rig.send(bgr_msg(frame(0)))
     assert not calls
     got = []
@@ -272,7 +272,7 @@ def test_parameters_are_validated_and_applied(rig):
     res = rig.node.set_parameters([Parameter('max_tracks', value=10)])
     assert not res[0].successful and 'max_tracks' in res[0].reason
     rig.goal_pub.publish(bgr_msg(frame(-1)))
-    assert rig.h.spin_until(lambda: rig.node.tracker.has_goal, 5.0)
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
     # A change that would refuse the current goal is itself refused.
     res = rig.node.set_parameters([Parameter('min_goal_features', value=50000),
                                    Parameter('goal_corners', value=50000)])
@@ -280,7 +280,7 @@ def test_parameters_are_validated_and_applied(rig):
     assert rig.node.set_parameters([Parameter('min_inliers', value=10000)])[0].successful
     st = rig.send(bgr_msg(frame(0)))
     assert st['state'] == 'lost' and st['gate'] == 'min_inliers'
-    assert rig.node.tracker.has_goal
+    assert rig.node.pipeline.tracker.has_goal
 
 
 def test_goal_file_problems_stop_the_node_naming_the_file(tmp_path, capsys):
@@ -301,24 +301,9 @@ def test_goal_file_problems_stop_the_node_naming_the_file(tmp_path, capsys):
         cv2.imwrite(str(good), frame(-1))
         node = h.add(TrackerNode(context=h.context, parameter_overrides=[
             Parameter('goal_source', value='file'), Parameter('goal_image_file', value=str(good))]))
-        assert node.tracker.has_goal
+        assert node.pipeline.tracker.has_goal
     finally:
         h.close()
     # The executable: exit status 1 and the file named on stderr.
     assert tn.main(['--ros-args', '-p', 'goal_source:=file', '-p', f'goal_image_file:={missing}']) == 1
     assert str(missing) in capsys.readouterr().err
-
-
-def test_config_file_lists_every_parameter_and_loads(tmp_path):
-    path = os.path.join(os.path.dirname(__file__), '..', '..', 'config', 'tracker.yaml')
-    with open(path) as f:
-        params = yaml.safe_load(f)['tracker_node']['ros__parameters']
-    h = Harness()
-    try:
-        node = h.add(TrackerNode(context=h.context, parameter_overrides=[
-            Parameter(k, value=v) for k, v in params.items()]))
-        assert set(params) == set(node._param_names)
-        for name, value in params.items():
-            assert node.get_parameter(name).value == value, name
-    finally:
-        h.close()

@@ -1,0 +1,105 @@
+"""tracker_node's parameters: the one definition (docs/tracker.md is generated from it).
+
+The fit's parameters carry a fit_ prefix (FitParams fields); the others are TrackerParams
+fields or the node's own (goal source, intrinsics until a camera_info arrives, warnings).
+"""
+
+from __future__ import annotations
+
+from dhc_ros.core.scenario import CAMERAS
+from dhc_ros.core.tracking import DETECTORS, FIT_METHODS, MATCHERS, FitParams, TrackerParams
+from dhc_ros.params.table import Param, ParamTable
+
+__all__ = ['FIT_FIELDS', 'GOAL_SOURCES', 'TABLE', 'TRACKER_FIELDS']
+
+GOAL_SOURCES = ('topic', 'file', 'capture')
+_T, _F = TrackerParams(), FitParams()
+_CAM = CAMERAS['tum_freiburg1']
+_MANY = 100_000
+
+
+def _goal_file_rule(p) -> str | None:
+    if p['goal_source'] == 'file' and not p['goal_image_file']:
+        return 'goal_source is file but goal_image_file is empty'
+    return None
+
+
+def _intrinsics_rule(p) -> str | None:
+    fx, fy = p['intrinsics'][0], p['intrinsics'][1]
+    if fx <= 0 or fy <= 0:
+        return f'intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got {list(p["intrinsics"])}'
+    return None
+
+
+TABLE = ParamTable('tracker_node', (
+    # the goal image
+    Param('goal_source', 'topic', 'where the goal image comes from: topic (camera/goal_image, latched), '
+          'file (goal_image_file, read at start) or capture (the capture_goal service only, which works '
+          'with every source)', choices=GOAL_SOURCES, read_only=True),
+    Param('goal_image_file', '', 'goal image file (any format OpenCV reads), for goal_source file',
+          read_only=True),
+    Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)', 1e-3, 3600.0),
+    # camera
+    Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), used until a '
+          'camera_info arrives', length=4),
+    Param('warn_period', 5.0, 'throttle period of the warnings about dropped images (s)', 1e-3, 3600.0),
+    Param('debug_max_lines', 80, 'most correspondence lines drawn in tracker/debug_image', 0, _MANY),
+    Param('opencv_threads', 1, 'OpenCV worker threads (0: OpenCV default, all cores); also applied by '
+          'dhc bag process', 0, 256),
+    # keypoints: find the goal in any view
+    Param('detector', _T.detector, 'keypoint detector (sift and akaze where the OpenCV build has them)',
+          choices=DETECTORS),
+    Param('n_features', _T.n_features, 'most keypoints per camera image', 10, _MANY),
+    Param('goal_features', _T.goal_features, 'most keypoints of the goal image (matching costs '
+          'n_features x goal_features)', 10, _MANY),
+    Param('matcher', _T.matcher, "ratio (Lowe's ratio test) or cross (mutual nearest neighbours)",
+          choices=MATCHERS),
+    Param('ratio', _T.ratio, 'ratio test threshold', 0.01, 1.0),
+    Param('min_goal_features', _T.min_goal_features, 'a goal image with fewer keypoints or corners is '
+          'refused', 4, _MANY),
+    Param('goal_corners', _T.goal_corners, 'most sub-pixel corners of the goal (the goal points of the '
+          'tracks); >= min_goal_features', 4, _MANY),
+    # optical flow
+    Param('lk_window', _T.lk_window, 'Lucas-Kanade window side (px, odd)', 5, 101, step=2),
+    Param('lk_levels', _T.lk_levels, 'Lucas-Kanade pyramid levels above the image', 0, 8),
+    Param('lk_max_iters', _T.lk_max_iters, 'Lucas-Kanade iterations per level', 1, 1000),
+    Param('lk_epsilon', _T.lk_epsilon, 'Lucas-Kanade stop criterion (px)', 1e-6, 10.0),
+    Param('fb_max_error', _T.fb_max_error, 'forward-backward check when anchoring on the goal (px; 0: off)',
+          0.0, 100.0),
+    Param('track_fb_check', _T.track_fb_check, 'the same check on the frame-to-frame flow (costs a second '
+          'flow)'),
+    Param('min_tracks', _T.min_tracks, 'fewest tracks worth a tracking step or an anchoring', 4, _MANY),
+    Param('max_tracks', _T.max_tracks, 'most tracks carried frame to frame (bounds the tracking cost); '
+          '>= min_tracks', 4, _MANY),
+    Param('anchor_corners', _T.anchor_corners, 'most goal corners sought when anchoring; >= min_tracks',
+          4, _MANY),
+    Param('anchor_interval', _T.anchor_interval, 're-anchor the tracks on the goal every this many tracked '
+          'frames (0: only after detection and when tracking fails)', 0, _MANY),
+    Param('anchor_rms_px', _T.anchor_rms_px, 're-anchor as soon as a tracked fit has a larger RMS (px)',
+          1e-6, 100.0),
+    # robust fit of the pixel homography
+    Param('fit_method', _F.method, 'robust fit: magsac (MAGSAC++), ransac or usac_fast',
+          choices=tuple(FIT_METHODS)),
+    Param('fit_reproj_threshold', _F.reproj_threshold, 'inlier threshold of the robust fit (px)', 1e-6, 100.0),
+    Param('fit_max_iters', _F.max_iters, 'bound on the robust iterations (bounded time per frame)',
+          1, 1_000_000),
+    Param('fit_confidence', _F.confidence, 'confidence of the robust fit', 0.01, 0.9999),
+    Param('fit_refine', _F.refine, 'least-squares refit on the inliers (helps ransac; magsac and usac_fast '
+          'end with their own)'),
+    Param('fit_seed', _F.seed, 'RNG seed set before every fit: the same images give the same H',
+          0, 2**31 - 1),
+    # quality gates: a frame failing one publishes no homography; the status names it
+    Param('min_contrast', _T.min_contrast, 'gate: smallest grey-level spread (std) of the image', 0.0, 255.0),
+    Param('min_match_inliers', _T.min_match_inliers, 'gate: fewest inliers of the coarse keypoint fit '
+          '(detection path)', 4, _MANY),
+    Param('min_inliers', _T.min_inliers, 'gate: fewest inliers of the published fit', 4, _MANY),
+    Param('min_inlier_ratio', _T.min_inlier_ratio, 'gate: smallest inliers / correspondences', 0.0, 1.0),
+    Param('max_rms_px', _T.max_rms_px, 'gate: largest inlier reprojection RMS (px)', 1e-6, 100.0),
+    Param('max_condition', _T.max_condition, 'gate: largest condition number of H', 1.0, 1e9),
+    Param('max_planar_residual', _T.max_planar_residual, "gate: largest distance of H's middle row from "
+          '[0, 1, 0] (planar motion, Eq. 7)', 1e-9, 100.0),
+), rules=(_goal_file_rule, _intrinsics_rule))
+
+# ROS parameter name -> TrackerParams field (the fit's fields carry a fit_ prefix).
+TRACKER_FIELDS = tuple(f for f in TrackerParams.__dataclass_fields__ if f != 'fit')
+FIT_FIELDS = tuple(FitParams.__dataclass_fields__)

@@ -8,24 +8,24 @@ nanoseconds on whatever clock the caller uses.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from dhc_ros.core.control import (
     ZERO,
     Command,
-    ControllerConfig,
     GoalDetector,
     check_homography,
     direct_command,
     homography_error,
 )
-from dhc_ros.core.vehicle import Limits
-from dhc_ros.params.controller_node import TABLE
 
-__all__ = ['CommandSupervisor', 'ControllerSettings', 'Update']
+if TYPE_CHECKING:
+    from dhc_ros.params.controller_node import ControllerSettings
+
+__all__ = ['CommandSupervisor', 'Update']
 
 
 @dataclass(frozen=True)
@@ -43,34 +43,6 @@ class Update:
     goal_reached: bool = False
     resumed: bool = False
     dropped: str | None = None
-
-
-@dataclass(frozen=True)
-class ControllerSettings:
-    """Everything controller_node reads from its parameters (params/controller_node.py)."""
-
-    law: ControllerConfig
-    goal_tolerance: float
-    goal_consecutive: int
-    stop_at_goal: bool
-    timeout: float
-    rate: float
-    max_condition: float
-    max_planar_residual: float
-    use_stamped_cmd_vel: bool = False
-    cmd_frame_id: str = 'base_link'
-
-    @classmethod
-    def from_parameters(cls, p: Mapping) -> ControllerSettings:
-        """Build from a complete name -> value mapping; ValueError names the offending parameter."""
-        p = TABLE.validate(p)
-        law = ControllerConfig(
-            c1=p['c1'], c2=p['c2'], n=tuple(p['n']), d=p['d'], alpha_mode=p['alpha_mode'],
-            policy=p['policy'], limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
-            keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
-        return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
-                   p['rate'], p['max_condition'], p['max_planar_residual'], p['use_stamped_cmd_vel'],
-                   p['cmd_frame_id'])
 
 
 class CommandSupervisor:

@@ -14,44 +14,22 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from dhc_ros.conversions import ImageError, msg_to_gray
 from dhc_ros.core.homography import intrinsics_matrix
-from dhc_ros.core.tracking import FitParams, Tracker, TrackerParams, TrackResult
-from dhc_ros.params.tracker_node import FIT_FIELDS, TABLE, TRACKER_FIELDS
+from dhc_ros.core.tracking import Tracker, TrackResult
 
-__all__ = ['DROP_KINDS', 'CameraIntrinsics', 'FrameOutcome', 'Status', 'TrackerPipeline',
-           'TrackerSettings']
+if TYPE_CHECKING:
+    from dhc_ros.params.tracker_node import TrackerSettings
+
+__all__ = ['DROP_KINDS', 'CameraIntrinsics', 'FrameOutcome', 'Status', 'TrackerPipeline']
 
 DROP_KINDS = ImageError.KINDS + ('size', 'processing')
-
-
-@dataclass(frozen=True)
-class TrackerSettings:
-    """Everything tracker_node reads from its parameters (params/tracker_node.py)."""
-
-    tracker: TrackerParams
-    goal_source: str
-    goal_image_file: str
-    intrinsics: tuple[float, float, float, float]
-    capture_timeout: float
-    warn_period: float
-    debug_max_lines: int
-    opencv_threads: int
-
-    @classmethod
-    def from_parameters(cls, p: Mapping) -> TrackerSettings:
-        """Build from a complete name -> value mapping; ValueError names the offending parameter."""
-        p = TABLE.validate(p)
-        fit = FitParams(**{f: p['fit_' + f] for f in FIT_FIELDS})
-        tracker = TrackerParams(fit=fit, **{f: p[f] for f in TRACKER_FIELDS})
-        return cls(tracker, p['goal_source'], p['goal_image_file'], tuple(float(v) for v in p['intrinsics']),
-                   p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'])
 
 
 @dataclass(frozen=True)
@@ -82,7 +60,8 @@ class CameraIntrinsics:
     def size_problem(self, gray: np.ndarray, what: str) -> str | None:
         """Why an image (H, W) does not belong to this camera, or None."""
         if self.width and gray.shape != (self.height, self.width):
-            return f'{what} is {gray.shape[1]}x{gray.shape[0]} but camera_info says {self.width}x{self.height}'
+            return (f'{what} is {gray.shape[1]}x{gray.shape[0]} but camera_info says '
+                    f'{self.width}x{self.height}')
         return None
 
 

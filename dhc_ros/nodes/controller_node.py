@@ -21,9 +21,9 @@ from std_msgs.msg import Bool, Float64MultiArray
 
 from dhc_ros.conversions import msg_to_homography
 from dhc_ros.core.control import Command
-from dhc_ros.core.supervisor import CommandSupervisor, ControllerSettings
+from dhc_ros.core.supervisor import CommandSupervisor
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
-from dhc_ros.params.controller_node import TABLE
+from dhc_ros.params.controller_node import TABLE, ControllerSettings
 
 __all__ = ['ControllerNode', 'main']
 

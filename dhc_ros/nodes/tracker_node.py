@@ -38,10 +38,10 @@ from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import homography_to_msg, image_to_msg
-from dhc_ros.core.tracker_pipeline import TrackerPipeline, TrackerSettings
+from dhc_ros.core.tracker_pipeline import TrackerPipeline
 from dhc_ros.core.tracking import draw_debug, set_opencv_threads
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
-from dhc_ros.params.tracker_node import TABLE
+from dhc_ros.params.tracker_node import TABLE, TrackerSettings
 
 __all__ = ['LATCHED', 'TrackerNode', 'main']
 

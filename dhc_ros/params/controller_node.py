@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+
 from dhc_ros.core.control import ALPHA_MODES, POLICIES, ControllerConfig
+from dhc_ros.core.vehicle import Limits
 from dhc_ros.params.table import Param, ParamTable
 
-__all__ = ['TABLE']
+__all__ = ['TABLE', 'ControllerSettings']
 
 _LAW = ControllerConfig()
 
@@ -42,3 +46,31 @@ TABLE = ParamTable('controller_node', (
 ), rules=(
     lambda p: None if p['cmd_frame_id'] else 'parameter cmd_frame_id must not be empty',
 ))
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Everything controller_node reads from its parameters (params/controller_node.py)."""
+
+    law: ControllerConfig
+    goal_tolerance: float
+    goal_consecutive: int
+    stop_at_goal: bool
+    timeout: float
+    rate: float
+    max_condition: float
+    max_planar_residual: float
+    use_stamped_cmd_vel: bool = False
+    cmd_frame_id: str = 'base_link'
+
+    @classmethod
+    def from_parameters(cls, p: Mapping) -> ControllerSettings:
+        """Build from a complete name -> value mapping; ValueError names the offending parameter."""
+        p = TABLE.validate(p)
+        law = ControllerConfig(
+            c1=p['c1'], c2=p['c2'], n=tuple(p['n']), d=p['d'], alpha_mode=p['alpha_mode'],
+            policy=p['policy'], limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
+            keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
+        return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
+                   p['rate'], p['max_condition'], p['max_planar_residual'], p['use_stamped_cmd_vel'],
+                   p['cmd_frame_id'])

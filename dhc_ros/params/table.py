@@ -133,7 +133,8 @@ class Param:
             return f'parameter {self.name} must be one of {", ".join(self.choices)}, got {value!r}'
         if self.is_array:
             if self.length is not None and len(value) != self.length:
-                return f'parameter {self.name} must have {self.length} elements, got {len(value)}: {list(value)}'
+                return (f'parameter {self.name} must have {self.length} elements, '
+                        f'got {len(value)}: {list(value)}')
             bad = [v for v in value if isinstance(v, (int, float)) and not self._in_range(v)]
             if bad:
                 return f'parameter {self.name}: elements must be in {self.range_text()}, got {list(value)}'

@@ -6,11 +6,14 @@ fields or the node's own (goal source, intrinsics until a camera_info arrives, w
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from dataclasses import dataclass
+
 from dhc_ros.core.scenario import CAMERAS
 from dhc_ros.core.tracking import DETECTORS, FIT_METHODS, MATCHERS, FitParams, TrackerParams
 from dhc_ros.params.table import Param, ParamTable
 
-__all__ = ['FIT_FIELDS', 'GOAL_SOURCES', 'TABLE', 'TRACKER_FIELDS']
+__all__ = ['GOAL_SOURCES', 'TABLE', 'TrackerSettings']
 
 GOAL_SOURCES = ('topic', 'file', 'capture')
 _T, _F = TrackerParams(), FitParams()
@@ -38,7 +41,8 @@ TABLE = ParamTable('tracker_node', (
           'with every source)', choices=GOAL_SOURCES, read_only=True),
     Param('goal_image_file', '', 'goal image file (any format OpenCV reads), for goal_source file',
           read_only=True),
-    Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)', 1e-3, 3600.0),
+    Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)',
+          1e-3, 3600.0),
     # camera
     Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), used until a '
           'camera_info arrives', length=4),
@@ -80,7 +84,8 @@ TABLE = ParamTable('tracker_node', (
     # robust fit of the pixel homography
     Param('fit_method', _F.method, 'robust fit: magsac (MAGSAC++), ransac or usac_fast',
           choices=tuple(FIT_METHODS)),
-    Param('fit_reproj_threshold', _F.reproj_threshold, 'inlier threshold of the robust fit (px)', 1e-6, 100.0),
+    Param('fit_reproj_threshold', _F.reproj_threshold, 'inlier threshold of the robust fit (px)',
+          1e-6, 100.0),
     Param('fit_max_iters', _F.max_iters, 'bound on the robust iterations (bounded time per frame)',
           1, 1_000_000),
     Param('fit_confidence', _F.confidence, 'confidence of the robust fit', 0.01, 0.9999),
@@ -103,3 +108,26 @@ TABLE = ParamTable('tracker_node', (
 # ROS parameter name -> TrackerParams field (the fit's fields carry a fit_ prefix).
 TRACKER_FIELDS = tuple(f for f in TrackerParams.__dataclass_fields__ if f != 'fit')
 FIT_FIELDS = tuple(FitParams.__dataclass_fields__)
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """Everything tracker_node reads from its parameters (params/tracker_node.py)."""
+
+    tracker: TrackerParams
+    goal_source: str
+    goal_image_file: str
+    intrinsics: tuple[float, float, float, float]
+    capture_timeout: float
+    warn_period: float
+    debug_max_lines: int
+    opencv_threads: int
+
+    @classmethod
+    def from_parameters(cls, p: Mapping) -> TrackerSettings:
+        """Build from a complete name -> value mapping; ValueError names the offending parameter."""
+        p = TABLE.validate(p)
+        fit = FitParams(**{f: p['fit_' + f] for f in FIT_FIELDS})
+        tracker = TrackerParams(fit=fit, **{f: p[f] for f in TRACKER_FIELDS})
+        return cls(tracker, p['goal_source'], p['goal_image_file'], tuple(float(v) for v in p['intrinsics']),
+                   p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'])

@@ -6,8 +6,8 @@ import pytest
 from dhc_ros.core.control import ZERO
 from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.core.supervisor import CommandSupervisor, ControllerSettings
-from dhc_ros.params.controller_node import TABLE
+from dhc_ros.core.supervisor import CommandSupervisor
+from dhc_ros.params.controller_node import TABLE, ControllerSettings
 
 SC = paper_scenario()
 H = euclidean_homography(SC.goal, (0.0, 1.0, 0.2), SC.plane)

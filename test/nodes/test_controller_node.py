@@ -3,8 +3,8 @@ import time
 
 import numpy as np
 import pytest
-from rclpy.exceptions import ParameterException
 from geometry_msgs.msg import Twist, TwistStamped
+from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 from rclpy_harness import Harness
 from std_msgs.msg import Bool, Float64MultiArray

@@ -1,7 +1,6 @@
 """tracker_node with real rclpy in one process: images in, homography and status out."""
 
 import functools
-import os
 
 import cv2
 import numpy as np
@@ -18,8 +17,8 @@ from dhc_ros.conversions import image_to_msg, msg_to_homography
 from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.nodes import tracker_node as tn
 from dhc_ros.core.tracker_pipeline import DROP_KINDS
+from dhc_ros.nodes import tracker_node as tn
 from dhc_ros.nodes.tracker_node import LATCHED, TrackerNode
 
 SC = paper_scenario()

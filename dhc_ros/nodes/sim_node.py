@@ -16,94 +16,26 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import image_to_msg
-from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
-from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
-from dhc_ros.core.sim import SimConfig, Simulator
-from dhc_ros.core.vehicle import Limits
+from dhc_ros.core.render import load_texture
+from dhc_ros.core.sim import Simulator
 from dhc_ros.launch import large_sample_warning
-from dhc_ros.nodes.params import declare, proposed_values, run_node, values
+from dhc_ros.nodes.ros_params import NodeParameters, run_node
+from dhc_ros.params.sim_node import TABLE, SimNodeSettings
 
-ENCODINGS = ('mono8', 'bgr8')
-CAMERA_CHOICES = tuple(CAMERAS) + ('custom',)
 # Latched like /tf_static: a late subscriber still gets the goal image and goal pose.
 LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
-
-def _floats(value, n: int, name: str) -> tuple[float, ...]:
-    v = tuple(float(x) for x in value)
-    if len(v) != n or not all(math.isfinite(x) for x in v):
-        raise ValueError(f'{name} must be {n} finite numbers, got {list(value)}')
-    return v
-
-
-@dataclass(frozen=True)
-class SimSettings:
-    """Everything the node reads from its parameters, validated as a whole."""
-
-    scenario: Scenario
-    sim: SimConfig
-    start: tuple[float, float, float]
-    camera_rate: float
-    odom_rate: float
-    encoding: str
-    texture: str
-    background: int
-    odom_frame: str
-    base_frame: str
-    camera_frame: str
-
-    @classmethod
-    def from_parameters(cls, p: dict) -> SimSettings:
-        """Build from a name -> value mapping; ValueError names the offending parameter."""
-        for name in ('physics_rate', 'camera_rate', 'odom_rate', 'cmd_timeout', 'vx_max', 'vy_max', 'wz_max'):
-            if not (math.isfinite(p[name]) and p[name] > 0):
-                raise ValueError(f'{name} must be finite and > 0, got {p[name]}')
-        if p['encoding'] not in ENCODINGS:
-            raise ValueError(f'encoding must be one of {ENCODINGS}, got {p["encoding"]!r}')
-        if p['camera'] not in CAMERA_CHOICES:
-            raise ValueError(f'camera must be one of {CAMERA_CHOICES}, got {p["camera"]!r}')
-        if p['camera'] == 'custom':
-            fx, fy, cx, cy = _floats(p['intrinsics'], 4, 'intrinsics')
-            size = tuple(int(v) for v in p['image_size'])
-            if len(size) != 2 or min(size) < 2:
-                raise ValueError(f'image_size must be [width, height] >= 2, got {list(p["image_size"])}')
-            camera = CameraModel(fx, fy, cx, cy, size[0], size[1], 'custom')
-            camera.K  # noqa: B018 (validates fx, fy > 0)
-        else:
-            camera = CAMERAS[p['camera']]
-        for name in ('odom_frame', 'base_frame', 'camera_frame'):
-            if not p[name]:
-                raise ValueError(f'{name} must not be empty')
-        if not p['texture']:
-            raise ValueError('texture must be a photo name or an image file path')
-        scenario = Scenario(
-            goal=_floats(p['goal_pose'], 3, 'goal_pose'),
-            start=_floats(p['start_pose'], 3, 'start_pose'),
-            plane_coefficients=_floats(p['plane'], 3, 'plane'),
-            wall_center=_floats(p['wall_center'], 3, 'wall_center'),
-            wall_size=_floats(p['wall_size'], 2, 'wall_size'),
-            camera=camera)
-        scenario.plane  # noqa: B018 (validates the coefficients)
-        sim = SimConfig(physics_rate=p['physics_rate'], cmd_timeout=p['cmd_timeout'],
-                        limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
-                        noise_std=p['noise_std'], drop_probability=p['drop_probability'],
-                        occlude_target=p['occlude_target'], seed=p['seed'])
-        return cls(scenario, sim, scenario.start, p['camera_rate'], p['odom_rate'], p['encoding'],
-                   p['texture'], p['background'], p['odom_frame'], p['base_frame'], p['camera_frame'])
 
 
 def _stamp(ns: int) -> TimeMsg:
@@ -119,17 +51,15 @@ def _yaw_quaternion(msg_orientation, psi: float) -> None:
 class SimNode(Node):
     """The kinematic simulator with a camera, as a ROS 2 node."""
 
-    NODE_NAME = 'sim_node'
+    NODE_NAME = TABLE.node
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self._declare_parameters()
-        self._settings = SimSettings.from_parameters(values(self, self._param_names))
-        s = self._settings
-        self._stamped = self.get_parameter('use_stamped_cmd_vel').value
+        self._params = NodeParameters(self, TABLE, SimNodeSettings.from_parameters,
+                                      on_change=self._on_settings)
+        s = self._settings = self._params.settings
+        self._stamped = s.use_stamped_cmd_vel
         self.sim = Simulator(s.scenario, load_texture(s.texture), s.sim, background=s.background)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._on_parameters_set)
         # Simulator time is seconds since this epoch, so that float seconds keep ns precision.
         self._epoch_ns = self.get_clock().now().nanoseconds
         self.sim.reset(s.start, now=0.0)
@@ -161,72 +91,12 @@ class SimNode(Node):
             f'cmd_vel={"TwistStamped" if self._stamped else "Twist"}')
 
     # -- parameters ---------------------------------------------------------------------
-    def _declare_parameters(self) -> None:
-        sc, cfg = paper_scenario(), SimConfig()
-        cam = CAMERAS['tum_freiburg1']
-        # name, default, description, low, high, read_only
-        specs = [
-            ('physics_rate', cfg.physics_rate, 'physics steps per second (Hz): fixed integration step',
-             1.0, 10000.0, True),
-            ('camera_rate', 30.0, 'camera frames per second (Hz)', 0.1, 1000.0, True),
-            ('odom_rate', 30.0, 'odom messages per second (Hz); physics runs at physics_rate regardless',
-             0.1, 1000.0, True),
-            ('cmd_timeout', cfg.cmd_timeout, 'a command older than this stops the vehicle (s)',
-             1e-3, 3600.0, False),
-            ('vx_max', cfg.limits.vx_max, 'saturation of forward speed (m/s)', 0.0, 100.0, False),
-            ('vy_max', cfg.limits.vy_max, 'saturation of lateral speed (m/s)', 0.0, 100.0, False),
-            ('wz_max', cfg.limits.wz_max, 'saturation of yaw rate (rad/s)', 0.0, 100.0, False),
-            ('start_pose', list(sc.start), 'start pose (x, y, psi) in odom; used at start and on reset',
-             None, None, False),
-            ('goal_pose', list(sc.goal), 'goal pose (x, y, psi) in odom: where the goal image is taken',
-             None, None, True),
-            ('plane', list(sc.plane_coefficients), 'target wall a x + b y + c = 0 (vertical), [a, b, c]',
-             None, None, True),
-            ('wall_center', list(sc.wall_center), 'centre of the textured rectangle on the wall (m)',
-             None, None, True),
-            ('wall_size', list(sc.wall_size), 'width and height of the textured rectangle (m)',
-             None, None, True),
-            ('texture', DEFAULT_TEXTURE, 'a scikit-image photo name or an image file path', None, None, True),
-            ('background', 0, 'grey level of everything that is not the wall', 0, 255, True),
-            ('camera', cam.name, 'camera calibration: a published camera or custom', None, None, True),
-            ('intrinsics', [cam.fx, cam.fy, cam.cx, cam.cy], 'fx, fy, cx, cy (px) when camera is custom',
-             None, None, True),
-            ('image_size', [cam.width, cam.height], 'width, height (px) when camera is custom',
-             None, None, True),
-            ('encoding', 'mono8', 'encoding of camera/image_raw and camera/goal_image', None, None, False),
-            ('noise_std', 0.0, 'Gaussian pixel noise, standard deviation in grey levels (0: off)',
-             0.0, 255.0, False),
-            ('drop_probability', 0.0, 'probability that a camera frame is not published', 0.0, 1.0, False),
-            ('occlude_target', False, 'render the background only (the target is hidden)', None, None, False),
-            ('seed', 0, 'seed of the noise and frame-drop generator', 0, 2**31 - 1, True),
-            ('odom_frame', 'odom', 'frame of odom and goal_pose (the world frame)', None, None, True),
-            ('base_frame', 'base_link', 'child frame of odom (the vehicle)', None, None, True),
-            ('camera_frame', 'camera_optical_frame', 'frame_id of the images (optical: x right, y down, '
-             'z forward)', None, None, True),
-        ]
-        self._param_names = [s[0] for s in specs]
-        choices = {'encoding': ENCODINGS, 'camera': CAMERA_CHOICES}
-        for name, default, text, low, high, ro in specs:
-            declare(self, name, default, text, low=low, high=high, read_only=ro, choices=choices.get(name))
-        declare(self, 'use_stamped_cmd_vel', False, 'subscribe TwistStamped instead of Twist', read_only=True)
-
-    def _on_set_parameters(self, params) -> SetParametersResult:
-        """Validate the whole configuration with the new values before accepting them."""
-        candidate = proposed_values(self, self._param_names, params)
-        try:
-            SimSettings.from_parameters(candidate)
-        except (ValueError, TypeError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
-    def _on_parameters_set(self, params) -> None:
-        old = self._settings
-        self._settings = SimSettings.from_parameters(values(self, self._param_names))
-        self.sim.configure(self._settings.sim)
-        if self._settings.encoding != old.encoding:
+    def _on_settings(self, old: SimNodeSettings, new: SimNodeSettings) -> None:
+        self._settings = new
+        self.sim.configure(new.sim)
+        if new.encoding != old.encoding:
             self._publish_goal()
             self._warn_frame_size()
-        self.get_logger().info('parameters updated: ' + ', '.join(f'{p.name}={p.value}' for p in params))
 
     def _warn_frame_size(self) -> None:
         cam, enc = self._settings.scenario.camera, self._settings.encoding

@@ -1,0 +1,122 @@
+"""sim_node's parameters: the one definition (docs/simulator.md is generated from it)."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from dhc_ros.core.render import DEFAULT_TEXTURE
+from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
+from dhc_ros.core.sim import SimConfig
+from dhc_ros.core.vehicle import Limits
+from dhc_ros.params.table import Param, ParamTable
+
+__all__ = ['CAMERA_CHOICES', 'ENCODINGS', 'TABLE', 'SimNodeSettings']
+
+ENCODINGS = ('mono8', 'bgr8')
+CAMERA_CHOICES = tuple(CAMERAS) + ('custom',)
+_SC, _CFG = paper_scenario(), SimConfig()
+_CAM = CAMERAS['tum_freiburg1']
+
+
+def _names_rule(p) -> str | None:
+    for name in ('odom_frame', 'base_frame', 'camera_frame', 'texture'):
+        if not p[name]:
+            return f'parameter {name} must not be empty'
+    return None
+
+
+def _custom_camera_rule(p) -> str | None:
+    if p['camera'] == 'custom' and (p['intrinsics'][0] <= 0 or p['intrinsics'][1] <= 0):
+        return f'intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got {list(p["intrinsics"])}'
+    return None
+
+
+TABLE = ParamTable('sim_node', (
+    Param('physics_rate', _CFG.physics_rate, 'physics steps per second (Hz): the fixed integration step',
+          1.0, 10000.0, read_only=True),
+    Param('camera_rate', 30.0, 'camera frames per second (Hz)', 0.1, 1000.0, read_only=True),
+    Param('odom_rate', 30.0, 'odom messages per second (Hz); the physics runs at physics_rate regardless',
+          0.1, 1000.0, read_only=True),
+    Param('cmd_timeout', _CFG.cmd_timeout, 'a command older than this stops the vehicle (s)', 1e-3, 3600.0),
+    Param('use_stamped_cmd_vel', False, 'cmd_vel is geometry_msgs/TwistStamped (as Nav2 in Jazzy)',
+          read_only=True),
+    Param('vx_max', _CFG.limits.vx_max, 'saturation of the forward speed (m/s)', 0.001, 100.0),
+    Param('vy_max', _CFG.limits.vy_max, 'saturation of the lateral speed (m/s, left positive)', 0.001, 100.0),
+    Param('wz_max', _CFG.limits.wz_max, 'saturation of the yaw rate (rad/s)', 0.001, 100.0),
+    Param('start_pose', _SC.start, 'start pose (x, y, psi) in odom; used at start and by reset', length=3),
+    Param('goal_pose', _SC.goal, 'goal pose (x, y, psi) in odom: where camera/goal_image is taken',
+          length=3, read_only=True),
+    Param('plane', _SC.plane_coefficients, 'target wall a x + b y + c = 0 (vertical), [a, b, c]',
+          length=3, read_only=True),
+    Param('wall_center', _SC.wall_center, 'centre of the textured rectangle, on the wall (m); z = 0 is '
+          'the camera height', length=3, read_only=True),
+    Param('wall_size', _SC.wall_size, 'width and height of the textured rectangle (m)', 0.001, 10000.0,
+          length=2, read_only=True),
+    Param('texture', DEFAULT_TEXTURE, 'a photo that scikit-image ships (motorcycle_left, astronaut, '
+          'coffee, chelsea, ...) or an image file path', read_only=True),
+    Param('background', 0, 'grey level of everything that is not the wall', 0, 255, read_only=True),
+    Param('camera', _CAM.name, 'camera calibration: a published camera, or custom (intrinsics and '
+          'image_size)', choices=CAMERA_CHOICES, read_only=True),
+    Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), for camera custom',
+          length=4, read_only=True),
+    Param('image_size', (_CAM.width, _CAM.height), 'width, height (px), for camera custom', 2, 100_000,
+          length=2, read_only=True),
+    Param('encoding', 'mono8', 'encoding of camera/image_raw and camera/goal_image (bgr8 frames need '
+          'config/fastdds_large_images.xml)', choices=ENCODINGS),
+    Param('noise_std', _CFG.noise_std, 'Gaussian pixel noise, standard deviation in grey levels (0: off)',
+          0.0, 255.0),
+    Param('drop_probability', _CFG.drop_probability, 'probability that a camera frame is not published',
+          0.0, 1.0),
+    Param('occlude_target', _CFG.occlude_target, 'render the background only (the target is hidden)'),
+    Param('seed', _CFG.seed, 'seed of the noise and frame-drop generator', 0, 2**31 - 1, read_only=True),
+    Param('odom_frame', 'odom', 'frame of odom and goal_pose (the world frame)', read_only=True),
+    Param('base_frame', 'base_link', 'child frame of odom (the vehicle, REP-103: x forward, y left)',
+          read_only=True),
+    Param('camera_frame', 'camera_optical_frame', 'frame_id of the images and camera_info (x right, '
+          'y down, z forward)', read_only=True),
+), rules=(_names_rule, _custom_camera_rule))
+
+
+@dataclass(frozen=True)
+class SimNodeSettings:
+    """Everything sim_node reads from its parameters."""
+
+    scenario: Scenario
+    sim: SimConfig
+    start: tuple[float, float, float]
+    camera_rate: float
+    odom_rate: float
+    encoding: str
+    texture: str
+    background: int
+    odom_frame: str
+    base_frame: str
+    camera_frame: str
+    use_stamped_cmd_vel: bool
+
+    @classmethod
+    def from_parameters(cls, p: Mapping) -> SimNodeSettings:
+        """Build from a complete name -> value mapping; ValueError names the offending parameter."""
+        p = TABLE.validate(p)
+        if p['camera'] == 'custom':
+            fx, fy, cx, cy = (float(v) for v in p['intrinsics'])
+            width, height = (int(v) for v in p['image_size'])
+            camera = CameraModel(fx, fy, cx, cy, width, height, 'custom')
+        else:
+            camera = CAMERAS[p['camera']]
+
+        def floats(name):
+            return tuple(float(v) for v in p[name])
+
+        scenario = Scenario(goal=floats('goal_pose'), start=floats('start_pose'),
+                            plane_coefficients=floats('plane'), wall_center=floats('wall_center'),
+                            wall_size=floats('wall_size'), camera=camera)
+        scenario.plane  # noqa: B018 (validates the coefficients)
+        sim = SimConfig(physics_rate=p['physics_rate'], cmd_timeout=p['cmd_timeout'],
+                        limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
+                        noise_std=p['noise_std'], drop_probability=p['drop_probability'],
+                        occlude_target=p['occlude_target'], seed=p['seed'])
+        return cls(scenario, sim, scenario.start, p['camera_rate'], p['odom_rate'], p['encoding'],
+                   p['texture'], p['background'], p['odom_frame'], p['base_frame'], p['camera_frame'],
+                   p['use_stamped_cmd_vel'])

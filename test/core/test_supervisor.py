@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from dhc_ros.core.control import ZERO
+from dhc_ros.core.control import ZERO, direct_command
 from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.supervisor import CommandSupervisor, NodeSettings
@@ -53,3 +53,95 @@ def test_stop_at_goal_after_consecutive_identity():
 def test_settings_name_the_bad_parameter(name, value, word):
     with pytest.raises(ValueError, match=word):
         NodeSettings.from_parameters({**PARAMS, name: value})
+
+
+def make(**overrides):
+    return CommandSupervisor(NodeSettings.from_parameters({**PARAMS, **overrides}))
+
+
+def test_watchdog_boundary_is_exactly_timeout():
+    # timeout 0.5 s: an H exactly 0.5 s old is still fresh, one nanosecond more is stale.
+    sup = make()
+    sup.on_homography(H, 3 * S)
+    assert sup.on_tick(3 * S + S // 2) is None
+    assert sup.on_tick(3 * S + S // 2 + 1) == (ZERO, True)
+    assert sup.timed_out and sup.counts['timeouts'] == 1
+
+
+def test_watchdog_boundary_follows_the_timeout_parameter():
+    sup = make(timeout=2.0)
+    sup.on_homography(H, 0)
+    assert sup.on_tick(2 * S) is None
+    assert sup.on_tick(2 * S + 1) == (ZERO, True)
+
+
+# Near the goal: ||H - I|| = 0.058, and the law still asks for vx = 0.049 m/s.
+H_NEAR = euclidean_homography(SC.goal, (1.9, 2.0, 0.03), SC.plane)
+
+
+@pytest.mark.parametrize('stop', [False, True])
+def test_stop_at_goal_decides_the_command_at_the_goal(stop):
+    sup = make(goal_tolerance=0.1, goal_consecutive=1, stop_at_goal=stop)
+    law = direct_command(H_NEAR, sup.settings.law)
+    assert abs(law.vx) > 0.04
+    up = sup.on_homography(H_NEAR, 0)
+    assert up.goal_reached
+    assert up.command == (ZERO if stop else law)
+    assert sup.last_cmd == up.command
+
+
+def test_goal_streak_starts_again_after_a_timeout():
+    sup = make()  # goal_consecutive = 3
+    assert not any(sup.on_homography(np.eye(3), k * S // 10).goal_reached for k in range(2))
+    assert sup.on_tick(1 * S) == (ZERO, True)
+    outs = [sup.on_homography(np.eye(3), 2 * S + k * S // 10) for k in range(3)]
+    assert [o.goal_reached for o in outs] == [False, False, True]
+    assert [o.command == ZERO for o in outs] == [False, False, True]
+
+
+def test_resumed_only_on_the_first_valid_h_after_a_timeout():
+    sup = make()
+    bad = np.diag([1.0, 1.0, 0.0])
+    flags = [sup.on_homography(H, 0).resumed, sup.on_homography(H, S // 10).resumed]
+    sup.on_tick(1 * S)
+    assert sup.on_homography(bad, 2 * S).resumed is False  # a dropped H does not resume
+    flags += [sup.on_homography(H, 2 * S).resumed, sup.on_homography(H, 2 * S + 1).resumed]
+    assert flags == [True, False, True, False]
+
+
+def test_a_dropped_h_does_not_feed_the_watchdog():
+    sup = make()
+    bad = np.diag([1.0, 1.0, 0.0])
+    sup.on_homography(H, 0)
+    assert sup.on_homography(bad, S // 2).command is None
+    assert sup.on_tick(S) == (ZERO, True)  # 1 s after the last valid H, though 0.5 s after the bad one
+    assert sup.last_cmd == ZERO
+
+
+def test_counts_and_drop_reasons_group_by_kind():
+    sup = make()
+    sup.on_homography(H, 0)
+    sup.on_homography(np.diag([1.0, 1.0, 1e-6]), 1)  # condition 1e6
+    sup.on_homography(np.diag([1.0, 1.0, 1e-5]), 2)  # condition 1e5: same kind, other figures
+    sup.on_tick(S)
+    sup.on_tick(2 * S)  # still the same timeout
+    sup.on_homography(H, 3 * S)
+    sup.on_tick(4 * S)
+    assert sup.counts == {'received': 4, 'accepted': 2, 'dropped': 2, 'timeouts': 2}
+    assert sup.drop_reasons == {'homography is singular or ill-conditioned': 2}
+
+
+def test_configure_restarts_the_goal_streak_and_takes_new_settings():
+    sup = make()  # goal_consecutive = 3
+    sup.on_homography(np.eye(3), 0)
+    sup.on_homography(np.eye(3), 1)
+    sup.configure(NodeSettings.from_parameters({**PARAMS, 'goal_consecutive': 2}))
+    outs = [sup.on_homography(np.eye(3), 2 + k) for k in range(2)]
+    assert [o.goal_reached for o in outs] == [False, True]
+
+
+def test_alpha_mode_parameter_reaches_the_law():
+    h = euclidean_homography(SC.goal, (1.0, 1.5, 0.3), SC.plane)
+    sup = make(alpha_mode='estimated', vx_max=5.0)
+    assert sup.on_homography(h, 0).command == direct_command(h, sup.settings.law)
+    assert sup.on_homography(h, 0).command != direct_command(h, make(vx_max=5.0).settings.law)

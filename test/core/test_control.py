@@ -18,7 +18,7 @@ from dhc_ros.core.control import (
     select_solution,
     solutions,
 )
-from dhc_ros.core.homography import euclidean_homography, plane_in_camera, wrap_angle
+from dhc_ros.core.homography import Plane, euclidean_homography, plane_in_camera, wrap_angle
 from dhc_ros.core.loop import L_E, run_analytic
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.vehicle import Limits
@@ -248,3 +248,28 @@ def test_goal_detector_needs_consecutive_updates():
 
 def test_yaw_wraps():
     assert wrap_angle(3 * math.pi) == pytest.approx(-math.pi)
+
+
+@pytest.mark.parametrize('pose', [(1.0, 1.5, 0.3), (-2.0, 0.0, -0.4), (0.5, -1.0, 0.9)])
+@pytest.mark.parametrize('plane', [SC.plane, Plane.from_coefficients(1.0, 0.4, -8.0)])
+def test_estimated_alpha_equals_the_true_yaw(pose, plane):
+    h = euclidean_homography(SC.goal, pose, plane)
+    n, d = plane_in_camera(plane, SC.goal)
+    wide = Limits(1e3, 1e3, 1e3)  # no saturation: compare the law itself
+    cfg = ControllerConfig(n=tuple(n), d=d, limits=wide)
+    est = direct_command(h, ControllerConfig(n=tuple(n), d=d, limits=wide, alpha_mode='estimated'))
+    true = direct_command(h, cfg, alpha_s=pose[2] - SC.goal[2])
+    assert_allclose(est.as_array(), true.as_array(), rtol=1e-9, atol=1e-12)
+    assert np.linalg.norm(est.as_array() - direct_command(h, cfg).as_array()) > 0.05
+
+
+def test_goal_detector_tolerance_is_strict_and_reset_forgets():
+    det = GoalDetector(tolerance=0.1, consecutive=2)
+    at = np.eye(3)
+    at[0, 2] = 0.1  # ||H - I|| exactly the tolerance: not below it
+    assert not det.update(at) and not det.update(at)
+    near = np.eye(3)
+    near[0, 2] = 0.05
+    det.update(near)
+    det.reset()
+    assert not det.update(near) and det.update(near) and det.reached

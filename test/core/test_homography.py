@@ -99,3 +99,39 @@ def test_alpha_estimate_reads_yaw_from_h(x, y, psi):
     assert alpha_estimate(h, n) == pytest.approx(psi - SC.goal[2], abs=1e-9)
     # The scale of n does not matter, only its direction.
     assert alpha_estimate(h, 3.0 * n) == pytest.approx(psi - SC.goal[2], abs=1e-9)
+
+
+@pytest.mark.parametrize('scale', [1.0, 3.7, 1e-3, 250.0, -1.0, -0.02, -42.0])
+def test_normalize_recovers_h_from_any_scale_and_sign(scale):
+    for cur in (SC.start, (1.0, 1.5, 0.3), (2.5, 0.5, -0.6)):
+        h = euclidean_homography(SC.goal, cur, SC.plane)
+        assert h[2, 2] > 0  # the goal's optical-axis point is in front: no points needed
+        assert_allclose(normalize_homography(scale * h), h, atol=1e-10)
+
+
+def wall_correspondences(goal, cur, plane):
+    """Normalized images (N, 3) in both cameras of wall points that both cameras see."""
+    rot, t = relative_pose(goal, cur)
+    n, d = plane_in_camera(plane, goal)
+    pts = []
+    for u in np.linspace(-0.8, 0.8, 5):
+        for v in (-0.3, 0.3):
+            ray = np.array([u, v, 1.0])
+            x_goal = ray * d / (n @ ray)
+            x_cur = rot @ x_goal + t
+            if x_goal[2] > 0 and x_cur[2] > 0:
+                pts.append((x_goal / x_goal[2], x_cur / x_cur[2]))
+    assert len(pts) >= 4
+    return np.array([p[0] for p in pts]), np.array([p[1] for p in pts])
+
+
+@pytest.mark.parametrize('scale', [2.0, -0.5, -30.0])
+def test_normalize_takes_the_sign_from_positive_depth_of_points(scale):
+    # The current camera at (7.5, 1) looks along -x: the wall point on the goal's optical axis,
+    # (8, 2), is behind it, so h33 < 0 and only the matched points tell the sign.
+    goal, cur = SC.goal, (7.5, 1.0, math.pi)
+    h = euclidean_homography(goal, cur, SC.plane)
+    assert h[2, 2] < 0
+    m_goal, m_cur = wall_correspondences(goal, cur, SC.plane)
+    assert_allclose(normalize_homography(scale * h, m_goal, m_cur), h, atol=1e-10)
+    assert_allclose(normalize_homography(scale * h, m_goal[:, :2], m_cur[:, :2]), h, atol=1e-10)

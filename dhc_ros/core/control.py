@@ -346,7 +346,12 @@ class GoalDetector:
         return self._count >= self.consecutive
 
     def reset(self) -> None:
-        """Forget the streak (after invalid input or a timeout)."""
+        """Forget the streak (CommandSupervisor does so after a timeout).
+
+        A dropped H (invalid input) neither counts toward the streak nor breaks it: only valid
+        homographies are fed to update(), and the watchdog's timeout bounds how long a streak
+        can survive without one.
+        """
         self._count = 0
 
     @property

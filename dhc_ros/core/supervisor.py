@@ -99,8 +99,10 @@ class CommandSupervisor:
 
     def on_tick(self, t_ns: int) -> tuple[Command, bool] | None:
         """Watchdog tick at t_ns: (ZERO, newly_timed_out) while input is stale, else None."""
+        # In integer nanoseconds: (t - t0) * 1e-9 rounds, and puts an H exactly `timeout` old
+        # on the stale side for some timeouts (0.3 s) and not others (0.5 s).
         stale = (self._last_valid_ns is None
-                 or (int(t_ns) - self._last_valid_ns) * 1e-9 > self.settings.timeout)
+                 or int(t_ns) - self._last_valid_ns > round(self.settings.timeout * 1e9))
         if not stale:
             return None
         newly = not self.timed_out

@@ -69,11 +69,14 @@ def test_watchdog_boundary_is_exactly_timeout():
     assert sup.timed_out and sup.counts['timeouts'] == 1
 
 
-def test_watchdog_boundary_follows_the_timeout_parameter():
-    sup = make(timeout=2.0)
-    sup.on_homography(H, 0)
-    assert sup.on_tick(2 * S) is None
-    assert sup.on_tick(2 * S + 1) == (ZERO, True)
+@pytest.mark.parametrize('timeout', [2.0, 0.3, 0.1, 0.7])
+def test_watchdog_boundary_follows_the_timeout_parameter(timeout):
+    # 0.3 and 0.7 s are not exact in binary: the boundary must still be the nanosecond.
+    sup = make(timeout=timeout)
+    t0 = 3 * S
+    sup.on_homography(H, t0)
+    assert sup.on_tick(t0 + round(timeout * S)) is None
+    assert sup.on_tick(t0 + round(timeout * S) + 1) == (ZERO, True)
 
 
 # Near the goal: ||H - I|| = 0.058, and the law still asks for vx = 0.049 m/s.

@@ -11,10 +11,19 @@ drivers (`dhc bag process`) use the same decoding as the nodes.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-__all__ = ['IMAGE_ENCODINGS', 'ImageError', 'homography_to_msg', 'image_to_msg', 'msg_to_gray',
-           'msg_to_homography']
+if TYPE_CHECKING:
+    from std_msgs.msg import Float64MultiArray
+
+__all__ = ['HOMOGRAPHY_LAYOUT', 'IMAGE_ENCODINGS', 'ImageError', 'homography_to_msg', 'image_to_msg',
+           'msg_to_gray', 'msg_to_homography']
+
+
+# layout.dim of the homography message: (label, size, stride) of rows and columns.
+HOMOGRAPHY_LAYOUT = (('rows', 3, 9), ('cols', 3, 3))
 
 
 def homography_to_msg(h) -> Float64MultiArray:
@@ -25,10 +34,8 @@ def homography_to_msg(h) -> Float64MultiArray:
     from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
     msg = Float64MultiArray()
-    msg.layout.dim = [
-        MultiArrayDimension(label='rows', size=3, stride=9),
-        MultiArrayDimension(label='cols', size=3, stride=3),
-    ]
+    msg.layout.dim = [MultiArrayDimension(label=label, size=size, stride=stride)
+                      for label, size, stride in HOMOGRAPHY_LAYOUT]
     msg.layout.data_offset = 0
     msg.data = a.reshape(-1).tolist()
     return msg

@@ -1,18 +1,16 @@
 """`dhc bag process`: tracker and controller run offline on the images of a bag (no DDS).
 
-The offline path calls the code the nodes call, in the order the nodes would: the bag's
-messages are read in receive order; camera_info and goal images update the state as in
-tracker_node's callbacks, and each image goes through conversions.msg_to_gray, the same
-size checks and the same core.tracking.Tracker instance, frame after frame, so that its
-state (tracks from the previous frame, re-anchoring, re-detection) evolves as it did live.
-Each homography then goes through controller_node's data path: msg_to_homography,
-check_homography, GoalDetector, direct_command; between messages the node's watchdog is
-replayed on the recorded clock (zero velocity at `rate` Hz while no valid homography is
-younger than `timeout`).
+The offline path drives the objects the nodes drive, in the order the nodes would: the bag's
+messages are read in receive order; camera_info, goal images and camera images go to a
+core.tracker_pipeline.TrackerPipeline, as tracker_node's callbacks send them, frame after
+frame, so that its state (tracks from the previous frame, re-anchoring, re-detection) evolves
+as it did live. Each homography then goes to controller_node's core.supervisor.
+CommandSupervisor; between messages the node's watchdog is replayed on the recorded clock
+(zero velocity at `rate` Hz while no valid homography is younger than `timeout`).
 
-Parameters are the nodes' own: their declared defaults, overridden by ROS parameter files
-(`node_name: ros__parameters: ...`, the format of config/*.yaml; '/**' applies to both), with
-the type and range checks rclpy applies, then the nodes' own validation (from_parameters).
+Parameters are the nodes' own tables (dhc_ros/params): their defaults, overridden by ROS
+parameter files matched to `/tracker_node` and `/controller_node` as rcl matches them (`/**`
+sections apply to both), with the checks the nodes apply.
 
 Outputs (in DIR, which appears only when complete):
 - results/: a rosbag2 bag with `homography`, `tracker/status`, `cmd_vel` and `goal_reached`,
@@ -46,14 +44,23 @@ from dhc_ros.bag.storage import (
     normalize_topic,
     typestore,
 )
+from dhc_ros.conversions import HOMOGRAPHY_LAYOUT
+from dhc_ros.core.control import homography_error
+from dhc_ros.core.supervisor import CommandSupervisor
+from dhc_ros.core.tracker_pipeline import CameraIntrinsics, Status, TrackerPipeline
+from dhc_ros.core.tracking import set_opencv_threads
+from dhc_ros.params.controller_node import TABLE as CONTROLLER_TABLE
+from dhc_ros.params.controller_node import ControllerSettings
+from dhc_ros.params.files import load_parameter_files, overrides_for
+from dhc_ros.params.table import ParamTable
+from dhc_ros.params.tracker_node import TABLE as TRACKER_TABLE
+from dhc_ros.params.tracker_node import TrackerSettings
 
-__all__ = ['ControllerReplay', 'ProcessOptions', 'load_parameter_files', 'node_parameters',
-           'process_bag']
+__all__ = ['ControllerReplay', 'ProcessOptions', 'node_parameters', 'process_bag',
+           'read_camera_info_file']
 
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
 CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
-TRACKER_NODE = 'tracker_node'
-CONTROLLER_NODE = 'controller_node'
 PLOT_FILE = 'plots.png'
 
 
@@ -86,119 +93,22 @@ class ProcessOptions:
 
 # --- parameters -------------------------------------------------------------------------------
 
-class _DeclarationRecorder:
-    """Stands in for a Node while a node class declares its parameters; keeps the declarations.
+def node_parameters(table: ParamTable, sections: list[tuple[str, dict]]) -> tuple[dict, list[str]]:
+    """The node's values: its table's defaults overridden by the parameter files' sections.
 
-    The nodes declare their parameters (defaults, ranges) in `_declare_parameters`; running it
-    against this object gives exactly the node's defaults and descriptors without creating a
-    node (which would need DDS).
-    """
-
-    def __init__(self):
-        self.declared: dict[str, tuple[object, object]] = {}
-
-    def declare_parameter(self, name, value=None, descriptor=None, ignore_override=False):
-        self.declared[name] = (value, descriptor)
-
-
-def node_declarations(node_class) -> dict[str, tuple[object, object]]:
-    """Parameter name -> (default, ParameterDescriptor) as node_class declares them."""
-    rec = _DeclarationRecorder()
-    node_class._declare_parameters(rec)
-    return rec.declared
-
-
-def load_parameter_files(paths) -> dict[str, dict]:
-    """Node name -> {parameter: value} from ROS parameter files, later files overriding.
-
-    Nested mappings under ros__parameters become dotted names, as rclpy reads them. Node names
-    are taken without a leading '/'; '/**' is kept as '**'.
-
-    Raises:
-        BagError: naming the file, if it is missing, not YAML, or not in the ROS format.
-    """
-    import yaml
-
-    out: dict[str, dict] = {}
-    for path in paths:
-        p = Path(path)
-        if not p.is_file():
-            raise BagError(f'parameter file {p} does not exist')
-        try:
-            doc = yaml.safe_load(p.read_text())
-        except (yaml.YAMLError, UnicodeDecodeError) as exc:
-            raise BagError(f'parameter file {p} is not valid YAML: {exc}') from exc
-        if not isinstance(doc, dict) or not doc:
-            raise BagError(f'parameter file {p} is not a ROS parameter file '
-                           '(expected node_name: ros__parameters: ...)')
-        for node, body in doc.items():
-            if not isinstance(body, dict) or not isinstance(body.get('ros__parameters'), dict):
-                raise BagError(f'parameter file {p}: {node!r} has no ros__parameters mapping')
-            flat: dict = {}
-            _flatten(body['ros__parameters'], '', flat)
-            out.setdefault(str(node).lstrip('/'), {}).update(flat)
-    return out
-
-
-def _flatten(d: dict, prefix: str, out: dict) -> None:
-    for k, v in d.items():
-        if isinstance(v, dict):
-            _flatten(v, f'{prefix}{k}.', out)
-        else:
-            out[f'{prefix}{k}'] = v
-
-
-def _type_name(v) -> str:
-    if isinstance(v, bool):
-        return 'bool'
-    if isinstance(v, int):
-        return 'integer'
-    if isinstance(v, float):
-        return 'double'
-    if isinstance(v, str):
-        return 'string'
-    if isinstance(v, (list, tuple)):
-        kinds = {_type_name(x) for x in v}
-        return f'{kinds.pop()} array' if len(kinds) == 1 else ('empty array' if not v else 'mixed array')
-    return type(v).__name__
-
-
-def _check_value(node: str, name: str, value, default, descriptor) -> None:
-    """The type and range checks rclpy applies to a parameter override, as BagError."""
-    want, got = _type_name(default), _type_name(value)
-    if want != got and not (got == 'empty array' and want.endswith('array')):
-        hint = ' (YAML doubles need a decimal point, e.g. 1.0)' if want.startswith('double') else ''
-        raise BagError(f'{node}: parameter {name} must be {want}, got {got} {value!r}{hint}')
-    if descriptor is None:
-        return
-    for rng in list(descriptor.floating_point_range) + list(descriptor.integer_range):
-        if not rng.from_value <= value <= rng.to_value:
-            raise BagError(f'{node}: parameter {name} = {value!r} is outside '
-                           f'[{rng.from_value}, {rng.to_value}]')
-
-
-def node_parameters(node_class, node_name: str, files: dict[str, dict]) -> tuple[dict, list[str]]:
-    """The node's parameter values: declared defaults overridden by the files' values.
+    The files apply to the node `/<table.node>` as rcl applies them (params/files.py): `/**`
+    sections and the node's own, later ones winning.
 
     Returns:
         (name -> value, warnings about parameters the node does not declare).
 
     Raises:
-        BagError: a value of the wrong type or out of its declared range.
+        BagError: a value the node would refuse (type, range, choices), naming it.
     """
-    declared = node_declarations(node_class)
-    values = {k: v for k, (v, _d) in declared.items()}
-    warnings = []
-    for section in ('**', node_name):
-        for name, value in files.get(section, {}).items():
-            if name not in declared:
-                if section == node_name:
-                    warnings.append(f'{node_name}: unknown parameter {name} (ignored, as the node would)')
-                continue
-            default, desc = declared[name]
-            _check_value(node_name, name, value, default, desc)
-            values[name] = value
-    return values, warnings
+    try:
+        return table.resolve(overrides_for('/' + table.node, sections))
+    except ValueError as exc:
+        raise BagError(f'{table.node}: {exc}') from exc
 
 
 # --- the controller node's data path on the recorded clock ----------------------------------
@@ -212,8 +122,6 @@ class ControllerReplay:
     """
 
     def __init__(self, settings, t0_ns: int):
-        from dhc_ros.core.supervisor import CommandSupervisor
-
         self.s = settings
         self._sup = CommandSupervisor(settings)
         self.counts = self._sup.counts
@@ -232,35 +140,16 @@ class ControllerReplay:
                 out.append((now, tick[0], False, 'watchdog'))
         return out
 
-    def on_homography(self, msg, t_ns: int) -> tuple[tuple | None, str | None]:
-        """One homography message: (output or None, drop reason or None)."""
-        from dhc_ros.conversions import msg_to_homography
-
-        try:
-            h = msg_to_homography(msg)
-        except ValueError as exc:
-            return None, self._sup.on_invalid(str(exc)).dropped
+    def on_homography(self, h: np.ndarray, t_ns: int) -> tuple[tuple | None, str | None]:
+        """One homography (3, 3) at t_ns: (output or None, drop reason or None)."""
         up = self._sup.on_homography(h, t_ns)
         if up.command is None:
             return None, up.dropped
         return (t_ns, up.command, up.goal_reached, 'homography'), None
 
 
-def _read_goal_file(path: str) -> np.ndarray:
-    """The goal image file as tracker_node reads it (OpenCV, grayscale)."""
-    import cv2
-
-    p = Path(path)
-    if not p.is_file():
-        raise BagError(f'goal image file {p} does not exist')
-    img = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise BagError(f'goal image file {p} cannot be read as an image')
-    return img
-
-
-def read_camera_info_file(path: str):
-    """Intrinsics K (3, 3) and size (width, height) from a camera_calibration YAML file.
+def read_camera_info_file(path: str) -> CameraIntrinsics:
+    """Intrinsics and image size from a camera_calibration YAML file.
 
     Raises:
         BagError: naming the file and the field, if the file is missing or malformed.
@@ -277,12 +166,12 @@ def read_camera_info_file(path: str):
     except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
         raise BagError(f'camera info file {p} is not a camera calibration file (needs image_width, '
                        f'image_height and camera_matrix.data): {exc}') from exc
-    if k.size != 9 or not np.all(np.isfinite(k)):
-        raise BagError(f'camera info file {p}: camera_matrix.data must hold 9 finite numbers')
-    k = k.reshape(3, 3)
-    if k[0, 0] <= 0 or k[1, 1] <= 0 or not np.allclose(k[2], [0, 0, 1]):
-        raise BagError(f'camera info file {p}: camera_matrix is not a pinhole matrix with fx, fy > 0')
-    return k, width, height
+    if k.size != 9:
+        raise BagError(f'camera info file {p}: camera_matrix.data must hold 9 numbers, got {k.size}')
+    try:
+        return CameraIntrinsics.from_matrix(k.reshape(3, 3), width, height)
+    except ValueError as exc:
+        raise BagError(f'camera info file {p}: {exc}') from exc
 
 
 def _pick_image_topic(bag: BagReader, opts: ProcessOptions) -> str:
@@ -341,36 +230,25 @@ class _Encoder:
     def _time(self, sec: int, nanosec: int):
         return self.T['builtin_interfaces/msg/Time'](sec=int(sec), nanosec=int(nanosec))
 
-    def homography(self, msg) -> bytes:
-        """CDR of the Float64MultiArray that conversions.homography_to_msg built."""
+    def homography(self, h: np.ndarray) -> bytes:
+        """CDR of the Float64MultiArray that controller_node receives (conversions' layout)."""
         t = self.T
-        dims = [t['std_msgs/msg/MultiArrayDimension'](label=d.label, size=int(d.size), stride=int(d.stride))
-                for d in msg.layout.dim]
+        dims = [t['std_msgs/msg/MultiArrayDimension'](label=label, size=size, stride=stride)
+                for label, size, stride in HOMOGRAPHY_LAYOUT]
         out = t['std_msgs/msg/Float64MultiArray'](
-            layout=t['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=int(msg.layout.data_offset)),
-            data=np.asarray(msg.data, dtype=np.float64))
+            layout=t['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=0),
+            data=np.asarray(h, dtype=np.float64).reshape(-1))
         return bytes(self.ts.serialize_cdr(out, 'std_msgs/msg/Float64MultiArray'))
 
-    def status(self, header, result, frames: int, frames_tracking: int, dropped: dict) -> bytes:
-        """tracker/status as tracker_node fills it, without its wall-clock timing fields."""
+    def status(self, header, status: Status) -> bytes:
+        """tracker/status as tracker_node publishes it (the pipeline's fields, no wall-clock timings)."""
         t = self.T
         status_cls = t['diagnostic_msgs/msg/DiagnosticStatus']
-        level = status_cls.OK if result.state == 'tracking' else status_cls.WARN
-        message = {'tracking': 'tracking', 'no_goal': 'no goal image'}.get(
-            result.state, f'lost: {result.gate}: {result.reason}')
-        kv = {
-            'state': result.state, 'gate': result.gate or '', 'reason': result.reason,
-            'path': result.path, 'anchored': str(bool(getattr(result, 'anchored', False))).lower(),
-            'inliers': result.n_inliers, 'correspondences': result.n_points,
-            'inlier_ratio': f'{result.inlier_ratio:.4f}', 'rms_px': f'{result.rms:.4f}',
-            'condition': f'{result.condition:.4g}', 'planar_residual': f'{result.planar_residual:.5f}',
-            'frames': frames, 'frames_tracking': frames_tracking, 'dropped': sum(dropped.values()),
-        }
-        kv.update({f'dropped_{k}': v for k, v in dropped.items()})
+        level = {'ok': status_cls.OK, 'warn': status_cls.WARN, 'stale': status_cls.STALE}[status.level]
         keyvalue = t['diagnostic_msgs/msg/KeyValue']
-        st = status_cls(level=level, name='tracker_node', message=message,
+        st = status_cls(level=level, name=TRACKER_TABLE.node, message=status.message,
                         hardware_id=str(header.frame_id) or 'camera',
-                        values=[keyvalue(key=k, value=str(v)) for k, v in kv.items()])
+                        values=[keyvalue(key=k, value=v) for k, v in status.fields.items()])
         arr = t['diagnostic_msgs/msg/DiagnosticArray'](
             header=t['std_msgs/msg/Header'](stamp=self._time(header.stamp.sec, header.stamp.nanosec),
                                             frame_id=str(header.frame_id)),
@@ -445,32 +323,31 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
             bad parameter or calibration files), with nothing left in `out`.
     """
     enc = _Encoder()
-
-    from dhc_ros.conversions import ImageError, homography_to_msg, msg_to_gray
-    from dhc_ros.core.control import homography_error
-    from dhc_ros.core.homography import intrinsics_matrix
-    from dhc_ros.core.tracking import Tracker
-    from dhc_ros.nodes.controller_node import ControllerNode, NodeSettings
-    from dhc_ros.nodes.tracker_node import TrackerNode, TrackerSettings, _camera_info
-
     opts = opts or ProcessOptions()
-    files = load_parameter_files(opts.params_files)
-    tparams, warnings = node_parameters(TrackerNode, TRACKER_NODE, files)
-    cparams, cwarn = node_parameters(ControllerNode, CONTROLLER_NODE, files)
+    try:
+        sections = load_parameter_files(opts.params_files)
+    except ValueError as exc:
+        raise BagError(str(exc)) from exc
+    tparams, warnings = node_parameters(TRACKER_TABLE, sections)
+    cparams, cwarn = node_parameters(CONTROLLER_TABLE, sections)
     warnings += cwarn
     try:
         tset = TrackerSettings.from_parameters(tparams)
-        cset = NodeSettings.from_parameters(cparams)
+        cset = ControllerSettings.from_parameters(cparams)
     except (ValueError, TypeError) as exc:
         raise BagError(f'invalid parameters: {exc}') from exc
-    goal_file = opts.goal_image_file or (tset.goal_image_file if tset.goal_source == 'file' else None)
-    goal_gray = _read_goal_file(goal_file) if goal_file else None
-    fixed_info = read_camera_info_file(opts.camera_info_file) if opts.camera_info_file else None
-    if goal_gray is None and tset.goal_source == 'capture':
+    if tset.goal_source == 'capture' and not opts.goal_image_file:
         raise BagError('tracker goal_source is capture, which needs the capture_goal service: '
                        'give the goal with --goal-image')
-    stamped = bool(cparams['use_stamped_cmd_vel'])
-    cmd_frame = str(cparams['cmd_frame_id'])
+    pipe = TrackerPipeline(tset)
+    goal_file = opts.goal_image_file or (tset.goal_image_file if tset.goal_source == 'file' else None)
+    if opts.camera_info_file:
+        pipe.set_camera(read_camera_info_file(opts.camera_info_file))
+    if goal_file:
+        try:
+            pipe.load_goal_file(goal_file)
+        except ValueError as exc:
+            raise BagError(str(exc)) from exc
 
     t_start = time.perf_counter()
     # The node's OpenCV thread count too (one by default, the fastest here), for this call only.
@@ -479,15 +356,15 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
         info_topic = normalize_topic(opts.camera_info_topic)
         goal_topic = normalize_topic(opts.goal_topic)
         topics = [image_topic]
-        if fixed_info is None and info_topic in bag.topics:
+        if not opts.camera_info_file and info_topic in bag.topics:
             if bag.topics[info_topic].msgtype != CAMERA_INFO_TYPE:
                 raise BagError(f'{bag.path}: {info_topic} has type {bag.topics[info_topic].msgtype}, '
                                f'not {CAMERA_INFO_TYPE}')
             topics.append(info_topic)
-        elif fixed_info is None:
+        elif not opts.camera_info_file:
             warnings.append(f'no {info_topic} in the bag: K comes from the tracker parameter intrinsics '
                             f'{list(tset.intrinsics)}, as tracker_node does until a camera_info arrives')
-        if goal_gray is None:
+        if not goal_file:
             if goal_topic not in bag.topics:
                 raise BagError(f'{bag.path} has no goal image topic {goal_topic}: give the goal with '
                                '--goal-image FILE or choose the topic with --goal-topic')
@@ -497,23 +374,10 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
             topics.append(goal_topic)
         ts = typestore()
         t0 = bag.start_ns or 0
-
-        k0 = intrinsics_matrix(*tset.intrinsics)
-        info = None
-        if fixed_info is not None:
-            k0, w, h = fixed_info
-            info = _FixedInfo(k0, w, h)
-        tracker = Tracker(None, k0, tset.tracker)
-        goal_error = ''
-        if goal_gray is not None:
-            try:
-                tracker.set_goal(goal_gray)
-            except ValueError as exc:
-                raise BagError(f'goal image {goal_file} is refused: {exc}') from exc
         ctrl = ControllerReplay(cset, t0)
-        dropped = dict.fromkeys(_drop_kinds(), 0)
-        frames = frames_tracking = n_images = 0
+        n_images = 0
         rows: list[dict] = []
+        stamped, cmd_frame = cset.use_stamped_cmd_vel, cset.cmd_frame_id
 
         with atomic_output_dir(out) as tmp:
             with BagWriter(tmp / 'results', opts.storage) as writer:
@@ -547,73 +411,36 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                         raise BagError(f'{bag.path}: a {msgtype} message on {topic} at '
                                        f'{(t_ns - t0) * 1e-9:.3f} s does not decode: {exc}') from exc
                     if topic == info_topic:
-                        try:
-                            new = _camera_info(msg)
-                        except ValueError:
-                            continue  # the node ignores it (with a warning)
-                        if info is None or not np.array_equal(new.K, info.K):
-                            tracker.set_intrinsics(new.K)
-                        info = new
+                        with contextlib.suppress(ValueError):  # the node ignores it (with a warning)
+                            pipe.on_camera_info(msg)
                         continue
                     if topic == goal_topic:
-                        try:
-                            g = msg_to_gray(msg)
-                            if info is not None and info.width and g.shape != (info.height, info.width):
-                                raise ValueError(f'goal image is {g.shape[1]}x{g.shape[0]} but '
-                                                 f'camera_info says {info.width}x{info.height}')
-                            tracker.set_goal(g)
-                            goal_error = ''
-                        except ValueError as exc:
-                            goal_error = str(exc)
+                        pipe.on_goal_image(msg)
                         continue
                     n_images += 1
                     row = dict.fromkeys(CSV_FIELDS, '')
                     row.update(event='frame', time_s=_g((t_ns - t0) * 1e-9), frame=str(n_images - 1),
                                stamp=f'{msg.header.stamp.sec}.{msg.header.stamp.nanosec:09d}')
-                    try:
-                        gray = msg_to_gray(msg)
-                    except ImageError as exc:
-                        dropped[exc.kind] += 1
-                        row.update(state='dropped', gate=exc.kind, reason=str(exc))
+                    outcome = pipe.on_image(msg)
+                    if outcome.dropped is not None:
+                        kind, reason = outcome.dropped
+                        row.update(state='dropped', gate=kind, reason=reason)
                         rows.append(row)
                         continue
-                    size_problem = None
-                    if info is not None and info.width and gray.shape != (info.height, info.width):
-                        size_problem = (f'image is {gray.shape[1]}x{gray.shape[0]} but camera_info says '
-                                        f'{info.width}x{info.height}')
-                    goal = tracker.goal_image
-                    if size_problem is None and goal is not None and gray.shape != goal.shape:
-                        size_problem = (f'image is {gray.shape[1]}x{gray.shape[0]} but the goal image '
-                                        f'is {goal.shape[1]}x{goal.shape[0]}')
-                    if size_problem:
-                        dropped['size'] += 1
-                        row.update(state='dropped', gate='size', reason=size_problem)
-                        rows.append(row)
-                        continue
-                    try:
-                        result = tracker.process(gray)
-                    except Exception as exc:  # noqa: BLE001 (as in the node: no image stops the run)
-                        dropped['processing'] += 1
-                        row.update(state='dropped', gate='processing', reason=f'{type(exc).__name__}: {exc}')
-                        rows.append(row)
-                        continue
-                    frames += 1
+                    result = outcome.result
                     row.update(state=result.state, gate=result.gate or '',
-                               reason=result.reason or (goal_error if result.state == 'no_goal' else ''),
+                               reason=result.reason or (pipe.goal_error if result.state == 'no_goal' else ''),
                                path=result.path, inliers=str(result.n_inliers),
                                correspondences=str(result.n_points), inlier_ratio=_g(result.inlier_ratio),
                                rms_px=_g(result.rms), condition=_g(result.condition),
                                planar_residual=_g(result.planar_residual))
                     if result.H is not None:
-                        frames_tracking += 1
-                        hmsg = homography_to_msg(result.H)
-                        writer.write('/homography', t_ns, enc.homography(hmsg))
+                        writer.write('/homography', t_ns, enc.homography(result.H))
                         row['h_error'] = _g(homography_error(result.H))
                         row.update({f'h{i}{j}': _g(result.H[i, j]) for i in range(3) for j in range(3)})
-                    writer.write('/tracker/status', t_ns,
-                                 enc.status(msg.header, result, frames, frames_tracking, dropped))
+                    writer.write('/tracker/status', t_ns, enc.status(msg.header, pipe.status(result)))
                     if result.H is not None:
-                        out_cmd, reason = ctrl.on_homography(hmsg, t_ns)
+                        out_cmd, reason = ctrl.on_homography(result.H, t_ns)
                         if out_cmd is None:
                             row['controller'] = f'dropped: {reason}'
                         else:
@@ -630,9 +457,9 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                 'bag': str(Path(bag_path)),
                 'image_topic': image_topic,
                 'images': n_images,
-                'frames': frames,
-                'tracked': frames_tracking,
-                'dropped': dropped,
+                'frames': pipe.frames,
+                'tracked': pipe.frames_tracking,
+                'dropped': dict(pipe.dropped),
                 'controller': {**ctrl.counts, 'drop_reasons': ctrl.drop_reasons},
                 'commands': sum(1 for r in rows if r['vx'] != ''),
                 'warnings': warnings,
@@ -643,31 +470,17 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
             if opts.plots:
                 _plots(rows, tmp)
     seconds = time.perf_counter() - t_start
+    frames = pipe.frames
     return {**summary, 'seconds': seconds, 'fps': frames / seconds if seconds > 0 else math.inf}
 
 
 @contextlib.contextmanager
 def _opencv_threads(n: int):
-    from dhc_ros.core.tracking import set_opencv_threads
-
     previous = set_opencv_threads(n)
     try:
         yield
     finally:
         set_opencv_threads(previous)
-
-
-@dataclass(frozen=True)
-class _FixedInfo:
-    K: np.ndarray  # noqa: N815 (the usual symbol)
-    width: int
-    height: int
-
-
-def _drop_kinds() -> tuple[str, ...]:
-    from dhc_ros.nodes.tracker_node import DROP_KINDS
-
-    return DROP_KINDS
 
 
 def _jsonable(v):

@@ -11,13 +11,15 @@ import yaml
 from bag_helpers import Harness, decoded, dhc
 from rclpy.serialization import serialize_message
 
-from dhc_ros.bag.process import ControllerReplay, ProcessOptions, node_declarations, process_bag
+from dhc_ros.bag.process import ControllerReplay, ProcessOptions, process_bag
 from dhc_ros.bag.storage import BagError, BagReader, BagWriter
 from dhc_ros.bag.synth import write_sim_bag
-from dhc_ros.conversions import homography_to_msg, image_to_msg, msg_to_gray
+from dhc_ros.conversions import image_to_msg, msg_to_gray
 from dhc_ros.core.control import direct_command
-from dhc_ros.nodes.controller_node import ControllerNode, NodeSettings
+from dhc_ros.nodes.controller_node import ControllerNode
 from dhc_ros.nodes.tracker_node import TrackerNode
+from dhc_ros.params import controller_node, tracker_node
+from dhc_ros.params.controller_node import ControllerSettings
 
 
 @pytest.fixture(scope='module')
@@ -68,7 +70,7 @@ def test_outputs_and_determinism(cam_bag, processed, tmp_path):
 def test_commands_are_the_controller_law_of_the_tracked_h(processed):
     _summary, out = processed
     rows = _rows(out)
-    law = NodeSettings.from_parameters({k: v for k, (v, _d) in node_declarations(ControllerNode).items()}).law
+    law = ControllerSettings.from_parameters(controller_node.TABLE.defaults()).law
     hs = decoded(out / 'results', '/homography')
     assert len(hs) == len(rows)
     for row, hmsg in zip(rows, hs, strict=True):
@@ -126,9 +128,10 @@ def test_opencv_threads_as_the_node_sets_them_for_the_run_only(cam_bag, tmp_path
 
 @pytest.mark.parametrize('body, message', [
     ({'controller_node': {'ros__parameters': {'c1': -1}}}, 'c1 must be double'),
-    ({'controller_node': {'ros__parameters': {'c1': 5.0}}}, 'outside'),
+    ({'controller_node': {'ros__parameters': {'c1': 5.0}}}, 'c1 must be in [-100.0, -1e-06]'),
+    ({'/**/controller_node': {'ros__parameters': {'n': [0.0, 1.0]}}}, 'n must have 3 elements'),
     ({'controller_node': {'ros__parameters': {'policy': 'best'}}}, 'policy'),
-    ({'controller_node': {'ros__parameters': {'c2': 0.0}}}, 'c2 must be < 0'),
+    ({'controller_node': {'ros__parameters': {'n': [0.5, 0.0, -0.5]}}}, 'n[2] must be > 0'),
     ({'tracker_node': {'ros__parameters': {'detector': 7}}}, 'detector must be string'),
     ({'tracker_node': {'parameters': {}}}, 'no ros__parameters'),
     ([1, 2, 3], 'not a ROS parameter file'),
@@ -199,25 +202,24 @@ def test_lost_target_and_bad_images(tmp_path):
 
 
 def test_controller_replay_matches_the_node_rules():
-    declared = {k: v for k, (v, _d) in node_declarations(ControllerNode).items()}
-    s = NodeSettings.from_parameters(declared)
+    s = ControllerSettings.from_parameters(controller_node.TABLE.defaults())
     rep = ControllerReplay(s, 0)
     ms = 1_000_000
     # Before any homography: zeros at 20 Hz.
     assert [t for t, *_ in rep.advance(120 * ms)] == [0, 50 * ms, 100 * ms]
     h = np.eye(3)
     h[0, 2] = 0.3
-    out, reason = rep.on_homography(homography_to_msg(h), 130 * ms)
+    out, reason = rep.on_homography(h, 130 * ms)
     assert reason is None and out[1].vx == direct_command(h, s.law).vx
     assert rep.advance(600 * ms) == []  # fresh for 0.5 s
     zeros = rep.advance(700 * ms)
     assert [t for t, *_ in zeros] == [650 * ms, 700 * ms] and rep.counts['timeouts'] == 1
     bad = np.full((3, 3), math.nan)
-    out, reason = rep.on_homography(homography_to_msg(bad), 710 * ms)
+    out, reason = rep.on_homography(bad, 710 * ms)
     assert out is None and 'nan' in reason.lower() and rep.counts['dropped'] == 1
     # At the goal, with stop_at_goal, zeros after goal_consecutive identities.
     for i in range(s.goal_consecutive):
-        out, _ = rep.on_homography(homography_to_msg(np.eye(3)), (720 + i) * ms)
+        out, _ = rep.on_homography(np.eye(3), (720 + i) * ms)
     assert out[2] is True and (out[1].vx, out[1].vy, out[1].wz) == (0.0, 0.0, 0.0)
 
 
@@ -225,10 +227,9 @@ def test_offline_defaults_are_the_nodes_parameters():
     """What process takes as defaults is what the running nodes declare."""
     h = Harness()
     try:
-        for cls in (TrackerNode, ControllerNode):
+        for cls, table in ((TrackerNode, tracker_node.TABLE), (ControllerNode, controller_node.TABLE)):
             node = h.add(cls(context=h.context), spin=False)
-            declared = node_declarations(cls)
-            live = {name: node.get_parameter(name).value for name in declared}
-            assert live == {k: v for k, (v, _d) in declared.items()}
+            live = {name: node.get_parameter(name).value for name in table.names}
+            assert live == table.defaults()
     finally:
         h.close()

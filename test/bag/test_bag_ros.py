@@ -117,7 +117,7 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     n_images = writer.counts['/camera/image_raw']
     assert n_images >= 20
     # The live tracker saw exactly the recorded images (nothing dropped or lost in between).
-    assert tracker.frames == n_images and sum(tracker.dropped.values()) == 0
+    assert tracker.pipeline.frames == n_images and sum(tracker.dropped.values()) == 0
     assert ctrl.counts['timeouts'] == 0
 
     result = process_bag(tmp_path / 'live', tmp_path / 'offline', ProcessOptions(plots=False))

@@ -2,7 +2,10 @@
 # Defaults are the paper's scenario (Section IV): wall x + y - 10 = 0 seen from the goal [2, 2, 0].
 # Sign convention: t is the goal camera's origin in the current camera frame, and the law uses the
 # corrected Eq. (8) (dt1/dt = +vy, dt3/dt = -vx), so Theorem 1's signs hold as printed: c1 < 0, c2 < 0.
-controller_node:
+# `/**` applies the file to the node whatever its namespace or name (-r __ns:=/robot1,
+# -r __node:=front_tracker). A node ignores the parameters it does not declare, and a name that
+# two nodes declare means the same in both, so the files can also be given together.
+/**:
   ros__parameters:
     c1: -0.5                # translation gain (1/s), must be < 0
     c2: -0.5                # rotation gain (1/s), must be < 0
@@ -24,7 +27,7 @@ controller_node:
     stop_at_goal: true      # publish zero while the goal counts as reached
     timeout: 0.5            # s without a valid homography -> zero velocity
     rate: 20.0              # Hz, watchdog (zero commands repeated at this rate while timed out)
-    max_condition: 10000.0  # drop homographies with a larger condition number
-    max_planar_residual: 0.2  # drop H whose middle row is farther than this from [0, 1, 0]
+    input_max_condition: 10000.0  # drop homographies with a larger condition number
+    input_max_planar_residual: 0.2  # drop H whose middle row is farther than this from [0, 1, 0]
     use_stamped_cmd_vel: false  # true: geometry_msgs/TwistStamped (as Nav2 in Jazzy)
     cmd_frame_id: base_link     # frame_id of TwistStamped commands

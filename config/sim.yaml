@@ -2,7 +2,10 @@
 # Defaults are the paper's scenario (Section IV): goal [2, 2, 0], start [-4, -4, pi/4], wall x + y - 10 = 0.
 # World = odom frame: x_W, y_W on the ground, z up; a pose is (x, y, psi), psi counter-clockwise from x_W.
 # Parameters marked (run time) can be changed with `ros2 param set`; the others are read at start.
-sim_node:
+# `/**` applies the file to the node whatever its namespace or name (-r __ns:=/robot1,
+# -r __node:=front_tracker). A node ignores the parameters it does not declare, and a name that
+# two nodes declare means the same in both, so the files can also be given together.
+/**:
   ros__parameters:
     physics_rate: 100.0     # Hz, fixed physics step (exact integration of the twist held over each step)
     camera_rate: 30.0       # Hz, camera frames (camera/image_raw + camera/camera_info)

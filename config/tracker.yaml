@@ -3,7 +3,10 @@
 # "Conventions") out on `homography`; status on `tracker/status`. See docs/tracker.md.
 # Every parameter except goal_source and goal_image_file can be changed at run time
 # (`ros2 param set`); a change that would refuse the current goal image is itself refused.
-tracker_node:
+# `/**` applies the file to the node whatever its namespace or name (-r __ns:=/robot1,
+# -r __node:=front_tracker). A node ignores the parameters it does not declare, and a name that
+# two nodes declare means the same in both, so the files can also be given together.
+/**:
   ros__parameters:
     # --- the goal image ---------------------------------------------------------------
     goal_source: topic        # topic: camera/goal_image (latched; the simulator publishes it)

@@ -93,22 +93,32 @@ class ProcessOptions:
 
 # --- parameters -------------------------------------------------------------------------------
 
-def node_parameters(table: ParamTable, sections: list[tuple[str, dict]]) -> tuple[dict, list[str]]:
+def node_parameters(table: ParamTable, sections: list[tuple[str, dict]]) -> dict:
     """The node's values: its table's defaults overridden by the parameter files' sections.
 
     The files apply to the node `/<table.node>` as rcl applies them (params/files.py): `/**`
-    sections and the node's own, later ones winning.
-
-    Returns:
-        (name -> value, warnings about parameters the node does not declare).
+    sections and the node's own, later ones winning; names the node does not declare are
+    ignored, as the node ignores them.
 
     Raises:
         BagError: a value the node would refuse (type, range, choices), naming it.
     """
+    overrides = overrides_for('/' + table.node, sections)
     try:
-        return table.resolve(overrides_for('/' + table.node, sections))
+        return table.resolve(overrides)
     except ValueError as exc:
         raise BagError(f'{table.node}: {exc}') from exc
+
+
+def unknown_parameters(tables, sections: list[tuple[str, dict]]) -> list[str]:
+    """Warnings for names that the files give the nodes but that none of them declares."""
+    known = {n for t in tables for n in t.names}
+    warnings = []
+    for table in tables:
+        for name in overrides_for('/' + table.node, sections):
+            if name not in known:
+                warnings.append(f'{table.node}: unknown parameter {name} (ignored, as the node would)')
+    return warnings
 
 
 # --- the controller node's data path on the recorded clock ----------------------------------
@@ -328,9 +338,9 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
         sections = load_parameter_files(opts.params_files)
     except ValueError as exc:
         raise BagError(str(exc)) from exc
-    tparams, warnings = node_parameters(TRACKER_TABLE, sections)
-    cparams, cwarn = node_parameters(CONTROLLER_TABLE, sections)
-    warnings += cwarn
+    tparams = node_parameters(TRACKER_TABLE, sections)
+    cparams = node_parameters(CONTROLLER_TABLE, sections)
+    warnings = unknown_parameters((TRACKER_TABLE, CONTROLLER_TABLE), sections)
     try:
         tset = TrackerSettings.from_parameters(tparams)
         cset = ControllerSettings.from_parameters(cparams)

@@ -85,7 +85,7 @@ class CommandSupervisor:
         """One homography received at t_ns: the command to publish, or why H was dropped."""
         self.counts['received'] += 1
         s = self.settings
-        reason = check_homography(h, s.max_condition, s.max_planar_residual)
+        reason = check_homography(h, s.input_max_condition, s.input_max_planar_residual)
         if reason is not None:
             return Update(None, dropped=self.drop(reason))
         self.counts['accepted'] += 1

@@ -1,4 +1,9 @@
-"""controller_node's parameters: the one definition (docs/controller.md is generated from it)."""
+"""controller_node's parameters: the one definition (docs/controller.md is generated from it).
+
+The input checks are input_max_condition and input_max_planar_residual, not tracker_node's gate
+names max_condition and max_planar_residual: the shipped files are `/**` sections, and a name
+that two nodes declare must mean the same thing in both (test/params checks it).
+"""
 
 from __future__ import annotations
 
@@ -37,8 +42,8 @@ TABLE = ParamTable('controller_node', (
     Param('timeout', 0.5, 'zero velocity after this long without a valid homography (s)', 0.001, 60.0),
     Param('rate', 20.0, 'watchdog rate (Hz): zero commands are repeated at this rate while timed out',
           0.1, 1000.0),
-    Param('max_condition', 1e4, 'drop homographies with a larger condition number', 1.0, 1e12),
-    Param('max_planar_residual', 0.2, "drop H whose middle row is farther than this from [0, 1, 0]",
+    Param('input_max_condition', 1e4, 'drop homographies with a larger condition number', 1.0, 1e12),
+    Param('input_max_planar_residual', 0.2, "drop H whose middle row is farther than this from [0, 1, 0]",
           1e-6, 10.0),
     Param('use_stamped_cmd_vel', False, 'publish geometry_msgs/TwistStamped instead of Twist (as Nav2 '
           'in Jazzy)', read_only=True),
@@ -58,8 +63,8 @@ class ControllerSettings:
     stop_at_goal: bool
     timeout: float
     rate: float
-    max_condition: float
-    max_planar_residual: float
+    input_max_condition: float
+    input_max_planar_residual: float
     use_stamped_cmd_vel: bool = False
     cmd_frame_id: str = 'base_link'
 
@@ -72,5 +77,5 @@ class ControllerSettings:
             policy=p['policy'], limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
             keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
         return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
-                   p['rate'], p['max_condition'], p['max_planar_residual'], p['use_stamped_cmd_vel'],
-                   p['cmd_frame_id'])
+                   p['rate'], p['input_max_condition'], p['input_max_planar_residual'],
+                   p['use_stamped_cmd_vel'], p['cmd_frame_id'])

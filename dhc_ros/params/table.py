@@ -199,20 +199,14 @@ class ParamTable:
                 raise ParameterError(problem)
         return dict(values)
 
-    def resolve(self, overrides: Mapping) -> tuple[dict, list[str]]:
+    def resolve(self, overrides: Mapping) -> dict:
         """Defaults overridden by `overrides` (a parameter file's values), validated.
 
-        Returns:
-            (name -> value, warnings about names the node does not declare, which it ignores).
+        Names the node does not declare are ignored, as rclpy ignores them.
         """
         values = self.defaults()
-        warnings = []
-        for name, value in overrides.items():
-            if name not in values:
-                warnings.append(f'{self.node}: unknown parameter {name} (ignored, as the node would)')
-                continue
-            values[name] = value
-        return self.validate(values), warnings
+        values.update({k: v for k, v in overrides.items() if k in values})
+        return self.validate(values)
 
     def markdown(self) -> str:
         """The docs' parameter table (generated; test/params checks the docs hold it)."""

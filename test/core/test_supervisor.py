@@ -14,7 +14,7 @@ H = euclidean_homography(SC.goal, (0.0, 1.0, 0.2), SC.plane)
 PARAMS = dict(TABLE.defaults(), c1=-0.5, c2=-0.5, n=[-math.sqrt(0.5), 0.0, math.sqrt(0.5)], d=math.sqrt(18.0),
               alpha_mode='zero', policy='auto', vx_max=0.5, vy_max=0.5, wz_max=0.5, keep_direction=False,
               min_denominator=0.05, goal_tolerance=0.005, goal_consecutive=3, stop_at_goal=True,
-              timeout=0.5, rate=20.0, max_condition=1e4, max_planar_residual=0.2)
+              timeout=0.5, rate=20.0, input_max_condition=1e4, input_max_planar_residual=0.2)
 S = 1_000_000_000
 
 

@@ -8,7 +8,7 @@ STAMP := $(VENV)/.dhc-installed
 # DDS never leaves this machine (tests, CI and demo alike).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv demo test lint clean
+.PHONY: venv demo test lint docs clean
 
 venv: $(STAMP)
 
@@ -25,6 +25,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check dhc_ros test
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# Regenerate the parameter tables in docs/ from the nodes' tables (dhc_ros/params).
+docs: $(STAMP)
+	$(PY) -m dhc_ros.params.docs .
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check dhc_ros test

@@ -15,7 +15,7 @@ import time
 # The experiment names, without importing the simulation (kept equal to definitions.NAMES;
 # a test checks it).
 NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
-# tracking.FIT_METHODS' keys, spelled out so that `dhc --help` does not import OpenCV.
+# robust_fit.FIT_METHODS' keys, spelled out so that `dhc --help` does not import OpenCV.
 FIT_METHOD_NAMES = ('magsac', 'ransac', 'usac_fast')
 FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
 
@@ -86,7 +86,7 @@ def _settings_doc() -> dict:
         'camera': 'pinhole, no distortion: TUM RGB-D freiburg1 (fx 517.3, fy 516.5, cx 318.6, '
                   'cy 255.3, 640x480); the boundary experiment uses the same focal lengths on an '
                   'image covering +-85 deg (see docs)',
-        'homography': 'tracking.fit_homography (the tracker\'s code) on the measured points, '
+        'homography': 'robust_fit.fit_homography (the tracker\'s code) on the measured points, '
                       'Euclidean H = normalize(K^-1 G K)',
         'fit_failure': 'no homography: zero command for that step',
         'lost': 'fewer than min_points measured features (a zero command cannot bring them '
@@ -152,7 +152,7 @@ def _run(args: argparse.Namespace) -> int:
     import cv2
     from tqdm import tqdm
 
-    from dhc_ros.core.tracking import FIT_METHODS
+    from dhc_ros.core.robust_fit import FIT_METHODS
     from dhc_ros.experiments import definitions, report, runner
 
     if NAMES != definitions.NAMES:  # pragma: no cover (guarded by a test)

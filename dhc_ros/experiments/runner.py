@@ -4,7 +4,7 @@ Reproducibility: run i of experiment E with --seed S uses the generator
 SeedSequence(S, spawn_key=(index of E in NAMES, i)). The result of a run depends on nothing
 else: not on the number of jobs, the chunking, the order in which workers finish, or the
 other experiments of the same command. OpenCV runs single-threaded in every process, and
-the robust fit is seeded before each call (tracking.FitParams.seed).
+the robust fit is seeded before each call (robust_fit.FitParams.seed).
 """
 
 from __future__ import annotations

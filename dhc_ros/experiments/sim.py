@@ -10,7 +10,7 @@ control step, for each vehicle:
    the current measurements (the goal image is the reference and stays exact); in a run with
    several vehicles all of them get the same noise for the same point in the same step
    (Section IV-C: "the feature points are equally disturbed");
-3. the pixel homography is fitted by the tracker's own code (tracking.fit_homography) and
+3. the pixel homography is fitted by the tracker's own code (robust_fit.fit_homography) and
    normalized to the Euclidean H;
 4. the law (the direct law of control.py, or the decomposition baseline of decomposition.py)
    turns H into a saturated twist, computed with the erroneous normal n_hat;
@@ -35,8 +35,8 @@ from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.decomposition import decomposition_command
 from dhc_ros.core.homography import plane_in_camera, relative_pose
 from dhc_ros.core.loop import L_E
+from dhc_ros.core.robust_fit import FitParams, fit_homography
 from dhc_ros.core.scenario import Scenario
-from dhc_ros.core.tracking import FitParams, fit_homography
 from dhc_ros.core.vehicle import Limits, integrate_twist
 
 __all__ = [
@@ -71,7 +71,7 @@ class SimSettings:
             found none, e.g. all measured points on one line) the vehicle is lost.
         c1, c2: gains of both laws (Theorem 1: both < 0).
         limits: actuator saturation of vx, vy and the yaw rate.
-        fit: parameters of tracking.fit_homography.
+        fit: parameters of robust_fit.fit_homography.
     """
 
     dt: float = 0.2
@@ -122,7 +122,7 @@ class SimSettings:
             'c1': self.c1, 'c2': self.c2,
             'limits': {'vx_max': self.limits.vx_max, 'vy_max': self.limits.vy_max,
                        'wz_max': self.limits.wz_max},
-            'fit': {'function': 'dhc_ros.core.tracking.fit_homography', 'method': f.method,
+            'fit': {'function': 'dhc_ros.core.robust_fit.fit_homography', 'method': f.method,
                     'reproj_threshold_px': f.reproj_threshold, 'max_iters': f.max_iters,
                     'confidence': f.confidence, 'refine': f.refine, 'seed': f.seed},
         }

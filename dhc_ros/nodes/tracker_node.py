@@ -42,17 +42,16 @@ from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import ImageError, homography_to_msg, image_to_msg, msg_to_gray
+from dhc_ros.core.debug_draw import draw_debug
 from dhc_ros.core.homography import intrinsics_matrix
+from dhc_ros.core.robust_fit import FIT_METHODS, FitParams
 from dhc_ros.core.scenario import CAMERAS
 from dhc_ros.core.tracking import (
     DETECTORS,
-    FIT_METHODS,
     MATCHERS,
-    FitParams,
     Tracker,
     TrackerParams,
     TrackResult,
-    draw_debug,
     set_opencv_threads,
 )
 from dhc_ros.nodes.params import declare, proposed_values, run_node, values

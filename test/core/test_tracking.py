@@ -1,4 +1,4 @@
-"""Tests of dhc_ros.core.tracking: the robust fit, the tracker's accuracy and its gates.
+"""Tests of dhc_ros.core.tracking: the tracker's accuracy, its gates and its helpers.
 
 Accuracy is measured on the simulator's own images (core.render) along the paper's
 start-to-goal path, against the analytic H of the poses.
@@ -11,19 +11,17 @@ import numpy as np
 import pytest
 
 from dhc_ros.core.control import ControllerConfig, direct_command
-from dhc_ros.core.homography import euclidean_homography, euclidean_to_pixel, planar_motion_residual
+from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.render import PlaneRenderer, load_texture
+from dhc_ros.core.robust_fit import Fit
 from dhc_ros.core.scenario import CAMERAS, Scenario
 from dhc_ros.core.tracking import (
     GATES,
-    Fit,
-    FitParams,
     Tracker,
     TrackerParams,
     available_detectors,
-    draw_debug,
-    fit_homography,
     gate_failure,
+    set_opencv_threads,
     spread_indices,
 )
 
@@ -50,110 +48,6 @@ def paper_path(sc: Scenario, n: int = 20) -> list[np.ndarray]:
     """Straight line from start to goal, yaw interpolated, n poses including both ends."""
     s, g = np.array(sc.start), np.array(sc.goal)
     return [s + (g - s) * k / (n - 1) for k in range(n)]
-
-
-def random_pixel_homography(sc: Scenario, rng) -> tuple[np.ndarray, np.ndarray]:
-    pose = np.array(sc.goal) + rng.uniform([-1.5, -1.5, -0.3], [1.0, 1.0, 0.3])
-    h = euclidean_homography(sc.goal, pose, sc.plane)
-    return euclidean_to_pixel(h, sc.camera.K), h
-
-
-# -- fit_homography -----------------------------------------------------------------------
-
-def correspondences(g, n, rng, noise=0.0, outliers=0):
-    src = rng.uniform([20, 20], [620, 460], (n, 2))
-    dst = cv2.perspectiveTransform(src[None], g)[0] + rng.normal(0, noise, (n, 2))
-    bad = rng.choice(n, outliers, replace=False)
-    dst[bad] = rng.uniform([0, 0], [640, 480], (outliers, 2))
-    return src, dst, bad
-
-
-@pytest.mark.parametrize('refine, tol_px, tol_g, tol_h',
-                         [(False, 1e-3, 1e-3, 1e-5), (True, 1e-4, 1e-6, 1e-6)])
-def test_fit_recovers_known_homography_from_exact_points(refine, tol_px, tol_g, tol_h):
-    # MAGSAC++'s own final fit is exact to ~1e-4 px; the Levenberg-Marquardt refit to rounding.
-    sc = Scenario()
-    rng = np.random.default_rng(1)
-    for _ in range(5):
-        g, h = random_pixel_homography(sc, rng)
-        src, dst, _ = correspondences(g, 60, rng)
-        fit = fit_homography(src, dst, sc.camera.K, FitParams(refine=refine))
-        err = np.hypot(*(cv2.perspectiveTransform(src[None], fit.G)[0] - dst).T)
-        assert err.max() < tol_px
-        np.testing.assert_allclose(fit.G, g / g[2, 2], rtol=tol_g, atol=tol_g)
-        np.testing.assert_allclose(fit.H, h, atol=tol_h)
-        assert fit.n_inliers == 60 and fit.inlier_ratio == 1.0 and fit.rms < tol_px
-        sv = np.linalg.svd(fit.H, compute_uv=False)
-        assert fit.condition == pytest.approx(sv[0] / sv[2])
-        assert fit.planar_residual == pytest.approx(planar_motion_residual(fit.H))
-
-
-@pytest.mark.parametrize('method', ['magsac', 'ransac', 'usac_fast'])
-def test_fit_rejects_outliers_and_finds_the_inliers(method):
-    sc = Scenario()
-    rng = np.random.default_rng(2)
-    g, h = random_pixel_homography(sc, rng)
-    src, dst, bad = correspondences(g, 200, rng, noise=0.3, outliers=60)
-    fit = fit_homography(src, dst, sc.camera.K, FitParams(method=method))
-    expected = np.ones(200, bool)
-    expected[bad] = False
-    # A random outlier can land within the threshold by chance; all true inliers are found.
-    assert np.all(fit.inliers[expected])
-    assert np.count_nonzero(fit.inliers[~expected]) <= 2
-    assert fit.rms < 0.6
-    assert np.linalg.norm(fit.H - h) < 2e-3
-
-
-def test_fit_is_deterministic_whatever_ran_before():
-    sc = Scenario()
-    rng = np.random.default_rng(3)
-    g, _ = random_pixel_homography(sc, rng)
-    src, dst, _ = correspondences(g, 100, rng, noise=0.5, outliers=40)
-    other = correspondences(g, 50, rng, noise=2.0, outliers=25)
-    for params in (FitParams(), FitParams(method='ransac')):
-        first = fit_homography(src, dst, sc.camera.K, params)
-        fit_homography(other[0], other[1], sc.camera.K, params)
-        cv2.setRNGSeed(12345)
-        again = fit_homography(src, dst, sc.camera.K, params)
-        assert np.array_equal(first.G, again.G) and np.array_equal(first.inliers, again.inliers)
-
-
-def test_fit_refinement_on_inliers_helps_ransac_and_does_not_hurt_magsac():
-    sc = Scenario()
-    rng = np.random.default_rng(4)
-    err = {(m, r): [] for m in ('magsac', 'ransac') for r in (False, True)}
-    for _ in range(30):
-        g, h = random_pixel_homography(sc, rng)
-        src, dst, _ = correspondences(g, 150, rng, noise=0.7, outliers=40)
-        for method, refine in err:
-            fit = fit_homography(src, dst, sc.camera.K, FitParams(method=method, refine=refine))
-            err[method, refine].append(np.linalg.norm(fit.H - h))
-    mean = {key: np.mean(v) for key, v in err.items()}
-    assert mean['ransac', True] < 0.9 * mean['ransac', False]
-    # MAGSAC++ already polishes its model: the least-squares refit is about neutral there.
-    assert mean['magsac', True] < 1.1 * mean['magsac', False]
-
-
-def test_fit_bad_input_raises_and_degenerate_input_gives_none():
-    k = Scenario().camera.K
-    pts = np.random.default_rng(5).uniform(0, 400, (10, 2))
-    with pytest.raises(ValueError, match='shape'):
-        fit_homography(pts[:, :1], pts[:, :1], k)
-    with pytest.raises(ValueError, match='differ in shape'):
-        fit_homography(pts, pts[:8], k)
-    with pytest.raises(ValueError, match='at least 4'):
-        fit_homography(pts[:3], pts[:3], k)
-    with pytest.raises(ValueError, match='finite'):
-        fit_homography(np.full((5, 2), np.nan), pts[:5], k)
-    with pytest.raises(ValueError, match='K'):
-        fit_homography(pts, pts, np.eye(2))
-    line = np.column_stack([np.linspace(0, 600, 10), np.linspace(0, 400, 10)])
-    assert fit_homography(line, line * 1.1, k) is None
-    assert fit_homography(np.tile(pts[:1], (6, 1)), pts[:6], k) is None
-    for bad in (dict(method='lmeds'), dict(reproj_threshold=0.0), dict(max_iters=0),
-                dict(confidence=1.0)):
-        with pytest.raises(ValueError):
-            FitParams(**bad)
 
 
 # -- helpers --------------------------------------------------------------------------------
@@ -409,21 +303,7 @@ def test_every_detector_and_matcher_tracks(near, detector, matcher):
     assert np.linalg.norm(res.H - true_h(r, pose)) < 0.01
 
 
-def test_debug_drawing(near):
-    r, _, frame = near
-    tracker = Tracker(view(r, r.scenario.goal), r.scenario.camera.K)
-    res = tracker.process(frame)
-    img = draw_debug(tracker.goal_image, frame, res)
-    assert img.shape == (480, 1280, 3) and img.dtype == np.uint8
-    # Green lines for an accepted fit.
-    assert np.count_nonzero((img[..., 1] > 150) & (img[..., 2] < 60) & (img[..., 0] < 60)) > 200
-    lost = Tracker(view(r, r.scenario.goal), r.scenario.camera.K).process(np.zeros_like(frame))
-    assert draw_debug(None, frame, lost).shape == (480, 1280, 3)
-
-
 def test_set_opencv_threads_zero_is_the_default_not_sequential():
-    from dhc_ros.core.tracking import set_opencv_threads
-
     before = cv2.getNumThreads()
     try:
         cv2.setNumThreads(-1)

@@ -40,7 +40,7 @@ def all_out(tmp_path_factory):
 
 
 def test_names_match_definitions():
-    from dhc_ros.core.tracking import FIT_METHODS
+    from dhc_ros.core.robust_fit import FIT_METHODS
 
     assert cli.NAMES == definitions.NAMES
     assert cli.FIT_METHOD_NAMES == tuple(FIT_METHODS)
@@ -86,7 +86,7 @@ def test_results_json_is_well_formed(all_out):
     for key in ('dt_s', 'time_limit_s', 'c1', 'c2', 'limits', 'fit', 'pixel_noise', 'normal_error',
                 'laws', 'winner', 'yaw_rate_jitter', 'seeding'):
         assert key in data['settings'], key
-    assert data['settings']['fit']['function'] == 'dhc_ros.core.tracking.fit_homography'
+    assert data['settings']['fit']['function'] == 'dhc_ros.core.robust_fit.fit_homography'
     assert data['timing']['simulation_wall_s'] > 0
     assert set(data['experiments']) == set(definitions.NAMES)
     for name, exp in data['experiments'].items():

@@ -15,7 +15,6 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
     ],
-    package_data={package_name: ['data/*']},
     install_requires=['setuptools'],
     zip_safe=True,
     maintainer='dhc_ros maintainers',

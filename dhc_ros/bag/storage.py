@@ -213,15 +213,15 @@ class BagReader:
         self._view = None  # the McapView once messages() needs it; False: none can be used
         topics: dict[str, TopicRecord] = {}
         for c in conns:
-            ext = c.ext
+            ext = c.ext  # a rosbag2 Reader's connections all carry ConnectionExtRosbag2
             prev = topics.get(c.topic)
             if prev is not None and prev.msgtype != c.msgtype:
                 self.close()
                 raise BagError(f'{p}: topic {c.topic} has two types, {prev.msgtype} and {c.msgtype}')
-            qos = tuple(getattr(ext, 'offered_qos_profiles', ()) or ())
+            qos = tuple(ext.offered_qos_profiles)
             count = c.msgcount + (prev.count if prev else 0)
             topics[c.topic] = TopicRecord(c.topic, c.msgtype, count, (prev.qos if prev else ()) + qos,
-                                          c.digest or '', getattr(ext, 'serialization_format', 'cdr'))
+                                          c.digest or '', ext.serialization_format)
         self.topics = topics
 
     def _storage_id(self) -> str:

@@ -43,7 +43,6 @@ __all__ = [
     'SOLUTIONS',
     'ControllerConfig',
     'GoalDetector',
-    'alpha_for_law',
     'check_homography',
     'direct_command',
     'homography_error',
@@ -216,11 +215,6 @@ def _select(n: tuple[float, float, float], alpha_s: float, policy: str,
         if s in usable:
             return (s,)
     return ()
-
-
-def alpha_for_law(h, cfg: ControllerConfig) -> float:
-    """alpha_s for the configured mode: 0, or alpha estimated from H and n."""
-    return 0.0 if cfg.alpha_mode == 'zero' else alpha_estimate(h, cfg.n)
 
 
 def saturate_fast(vx: float, vy: float, wz: float, limits: Limits,

@@ -22,8 +22,6 @@ __all__ = [
     'DETECTORS',
     'GATES',
     'MATCHERS',
-    'PATHS',
-    'STATES',
     'TrackResult',
     'Tracker',
     'TrackerParams',
@@ -52,8 +50,6 @@ def set_opencv_threads(n: int) -> int:
 
 DETECTORS = ('orb', 'sift', 'akaze')
 MATCHERS = ('ratio', 'cross')
-STATES = ('tracking', 'lost', 'no_goal')
-PATHS = ('track', 'detect', 'none')
 # The quality gates, in the order they are checked; each is named after its parameter.
 # min_contrast applies to the image, min_match_inliers to the coarse keypoint fit of the
 # detection path, the others to the fit whose H is published.

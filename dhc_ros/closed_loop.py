@@ -20,7 +20,9 @@ import numpy as np
 
 from dhc_ros.core.loop import L_E
 from dhc_ros.domain import isolate_dds
-from dhc_ros.launch import NodeProcesses, catch_stop_signals, config_file, restore_signals
+from dhc_ros.package_files import config_file
+from dhc_ros.processes import NodeProcesses
+from dhc_ros.stop_signals import catch_stop_signals, restore_signals
 
 NODES = ('sim_node', 'tracker_node', 'controller_node')
 # Everything of a run but the camera stream, which goes into the bag at a reduced rate.

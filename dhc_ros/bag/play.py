@@ -23,7 +23,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dhc_ros.bag.storage import BagError, BagReader, TopicRecord, normalize_topic
-from dhc_ros.launch import catch_stop_signals, large_sample_warning, restore_signals
+from dhc_ros.fastdds import large_sample_warning
+from dhc_ros.stop_signals import catch_stop_signals, restore_signals
 
 __all__ = ['Player', 'message_class', 'play', 'playback_qos']
 
@@ -96,7 +97,7 @@ class Player(Node):
     def transport_warnings(self) -> list[str]:
         """Warnings for best-effort topics whose messages do not fit Fast DDS's default segment.
 
-        Judged by each topic's first message (launch.large_sample_warning): colour images, typically.
+        Judged by each topic's first message (fastdds.large_sample_warning): colour images, typically.
         """
         out = []
         for t, qos in self.qos.items():

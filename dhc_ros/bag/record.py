@@ -19,7 +19,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dhc_ros.bag.storage import DEFAULT_EXCLUDED, BagError, BagWriter, ensure_type, is_hidden, normalize_topic
-from dhc_ros.launch import catch_stop_signals, restore_signals
+from dhc_ros.stop_signals import catch_stop_signals, restore_signals
 
 __all__ = ['Recorder', 'qos_from_rclpy', 'record', 'request_qos']
 

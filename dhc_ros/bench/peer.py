@@ -7,7 +7,7 @@ import subprocess
 import sys
 from contextlib import contextmanager
 
-from dhc_ros.launch import stop_child
+from dhc_ros.processes import stop_child
 
 
 @contextmanager

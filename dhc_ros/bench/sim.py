@@ -98,7 +98,8 @@ def _node_cpu(seconds: float, camera_rate: float, encoding: str, child_env: dict
 
 def run(args: argparse.Namespace) -> dict:
     """Time the renderer in this process, then measure sim_node as a child process."""
-    from dhc_ros.launch import LARGE_IMAGES_PROFILE, config_file
+    from dhc_ros.fastdds import LARGE_IMAGES_PROFILE
+    from dhc_ros.package_files import config_file
 
     if args.frames < 1 or args.repeats < 1 or args.seconds <= 0 or args.camera_rate <= 0:
         raise ValueError('--frames, --repeats, --seconds and --camera-rate must be positive')

@@ -33,7 +33,7 @@ from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 from dhc_ros.core.sim import SimConfig, Simulator
 from dhc_ros.core.vehicle import Limits
-from dhc_ros.launch import large_sample_warning
+from dhc_ros.fastdds import large_sample_warning
 from dhc_ros.nodes.params import declare, proposed_values, run_node, values
 
 ENCODINGS = ('mono8', 'bgr8')

@@ -223,7 +223,8 @@ def test_bgr8_frames_all_arrive_with_the_large_images_profile(monkeypatch):
     import time
 
     from dhc_ros.bench.peer import node_with_peer
-    from dhc_ros.launch import LARGE_IMAGES_PROFILE, config_file
+    from dhc_ros.fastdds import LARGE_IMAGES_PROFILE
+    from dhc_ros.package_files import config_file
 
     for var in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         monkeypatch.setenv(var, os.environ[var])  # node_with_peer moves this process to its domain

@@ -4,8 +4,7 @@ There is no ROS 2 `launch` on PyPI, so the demo, the benchmarks and the integrat
 this small process group instead: each node is its installed executable with its
 config/*.yaml, in its own process group, with DDS isolated (domain.py); stopping sends SIGINT
 (rclpy shuts down cleanly), then SIGTERM, then SIGKILL. The receiving side of those signals
-is here too: catch_stop_signals, shared by the node executables, the closed loop and the bag
-commands.
+is stop_signals.py; config/ files are found by package_files.py.
 """
 
 from __future__ import annotations
@@ -15,86 +14,12 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
-__all__ = ['FASTDDS_DEFAULT_SHM_SEGMENT', 'LARGE_IMAGES_PROFILE', 'NodeProcesses', 'catch_stop_signals',
-           'config_file', 'executable', 'large_sample_warning', 'restore_signals', 'stop_child']
+from dhc_ros.package_files import PACKAGE, share_dir
 
-PACKAGE = 'dhc_ros'
-
-
-def catch_stop_signals(stop: threading.Event, signals=(signal.SIGINT, signal.SIGTERM)) -> dict:
-    """Make these signals set `stop` (main thread only); returns the old handlers.
-
-    The handlers only note the signal; the code that spins checks `stop` between callbacks.
-    A handler that raised (KeyboardInterrupt) would land anywhere, for example inside rclpy's
-    conversion of a message, which turns it into a RuntimeError; rclpy's own handlers shut
-    the context down from their signal thread while the main thread may still use it.
-    """
-    old = {}
-    if threading.current_thread() is threading.main_thread():
-        for sig in signals:
-            old[sig] = signal.signal(sig, lambda *_: stop.set())
-    return old
-
-
-def restore_signals(old: dict) -> None:
-    """Put back the handlers catch_stop_signals replaced."""
-    for sig, handler in old.items():
-        signal.signal(sig, handler)
-
-
-def _share_dir() -> Path | None:
-    if not os.environ.get('AMENT_PREFIX_PATH'):
-        return None
-    try:
-        from ament_index_python.packages import PackageNotFoundError, get_package_share_directory
-    except ImportError:
-        return None
-    try:
-        return Path(get_package_share_directory(PACKAGE))
-    except PackageNotFoundError:
-        return None
-
-
-# config/ file of the Fast DDS profile for processes that publish colour images (see the file).
-LARGE_IMAGES_PROFILE = 'fastdds_large_images.xml'
-# Fast DDS's default shared-memory segment (bytes): a larger sample goes over UDP in fragments,
-# and best effort loses it whole if one fragment is lost.
-FASTDDS_DEFAULT_SHM_SEGMENT = 512 * 1024
-
-
-def large_sample_warning(what: str, size: int, environ=os.environ) -> str | None:
-    """Why best-effort samples of `size` bytes may be lost between processes, or None.
-
-    None when they fit Fast DDS's default shared-memory segment, or when a Fast DDS profile is
-    set (FASTRTPS_DEFAULT_PROFILES_FILE): the user has configured the transport.
-    """
-    if size <= FASTDDS_DEFAULT_SHM_SEGMENT or environ.get('FASTRTPS_DEFAULT_PROFILES_FILE'):
-        return None
-    try:
-        profile = str(config_file(LARGE_IMAGES_PROFILE))
-    except FileNotFoundError:  # a warning must not fail: name the file as the sources have it
-        profile = f'config/{LARGE_IMAGES_PROFILE}'
-    return (f'{what} of {size // 1024} KiB exceed the {FASTDDS_DEFAULT_SHM_SEGMENT // 1024} KiB '
-            'default shared-memory segment of Fast DDS and travel over UDP in fragments, where '
-            'best-effort subscribers lose many of them; set FASTRTPS_DEFAULT_PROFILES_FILE to '
-            f'{profile} for this process (see that file)')
-
-
-def config_file(name: str) -> Path:
-    """Path of config/NAME (e.g. 'sim.yaml'): the installed share dir, else the source tree."""
-    candidates = []
-    share = _share_dir()
-    if share is not None:
-        candidates.append(share / 'config' / name)
-    candidates.append(Path(__file__).resolve().parent.parent / 'config' / name)
-    for c in candidates:
-        if c.is_file():
-            return c
-    raise FileNotFoundError(f'config file {name!r} not found in: {", ".join(map(str, candidates))}')
+__all__ = ['NodeProcesses', 'executable', 'stop_child']
 
 
 def executable(name: str) -> Path:
@@ -102,7 +27,7 @@ def executable(name: str) -> Path:
     local = Path(sys.executable).parent / name
     if local.is_file() and os.access(local, os.X_OK):
         return local
-    share = _share_dir()
+    share = share_dir()
     if share is not None:
         candidate = share.parent.parent / 'lib' / PACKAGE / name
         if candidate.is_file():

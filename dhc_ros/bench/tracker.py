@@ -119,7 +119,7 @@ def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
 
     from dhc_ros.bench.peer import node_with_peer
     from dhc_ros.conversions import image_to_msg
-    from dhc_ros.nodes.tracker_node import LATCHED
+    from dhc_ros.qos import LATCHED
 
     info = CameraInfo(width=sc.camera.width, height=sc.camera.height, distortion_model='plumb_bob')
     info.k = sc.camera.K.reshape(-1).tolist()

@@ -24,7 +24,7 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
@@ -35,12 +35,10 @@ from dhc_ros.core.sim import SimConfig, Simulator
 from dhc_ros.core.vehicle import Limits
 from dhc_ros.fastdds import large_sample_warning
 from dhc_ros.nodes.params import declare, proposed_values, run_node, values
+from dhc_ros.qos import LATCHED
 
 ENCODINGS = ('mono8', 'bgr8')
 CAMERA_CHOICES = tuple(CAMERAS) + ('custom',)
-# Latched like /tf_static: a late subscriber still gets the goal image and goal pose.
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def _floats(value, n: int, name: str) -> tuple[float, ...]:

@@ -35,7 +35,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray, Header
@@ -55,6 +55,7 @@ from dhc_ros.core.tracking import (
     set_opencv_threads,
 )
 from dhc_ros.nodes.params import declare, proposed_values, run_node, values
+from dhc_ros.qos import LATCHED
 
 __all__ = ['DROP_KINDS', 'GOAL_SOURCES', 'TrackerNode', 'TrackerSettings', 'main']
 
@@ -62,8 +63,6 @@ GOAL_SOURCES = ('topic', 'file', 'capture')
 # Why an image was dropped: the decoding checks of conversions.msg_to_gray, a size that does
 # not match the CameraInfo or the goal image, and a failure inside the tracker.
 DROP_KINDS = ImageError.KINDS + ('size', 'processing')
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _LEVEL = {'tracking': DiagnosticStatus.OK, 'lost': DiagnosticStatus.WARN, 'no_goal': DiagnosticStatus.WARN}
 
 # ROS parameter name -> TrackerParams field (the fit's fields carry a fit_ prefix).

@@ -14,7 +14,6 @@ import time
 import numpy as np
 import pytest
 from bag_helpers import DHC, Harness, decoded, payloads, string_bag
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from dhc_ros.bag.info import summary
@@ -22,12 +21,9 @@ from dhc_ros.bag.play import Player
 from dhc_ros.bag.process import ProcessOptions, process_bag
 from dhc_ros.bag.record import Recorder
 from dhc_ros.bag.storage import BagReader, BagWriter
+from dhc_ros.qos import LATCHED
 
 pytestmark = pytest.mark.slow
-
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 
 @pytest.fixture
 def harness():

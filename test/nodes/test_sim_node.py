@@ -13,7 +13,8 @@ from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import msg_to_gray
 from dhc_ros.core.scenario import CAMERAS, paper_scenario
-from dhc_ros.nodes.sim_node import LATCHED, SimNode
+from dhc_ros.nodes.sim_node import SimNode
+from dhc_ros.qos import LATCHED
 
 SC = paper_scenario()
 

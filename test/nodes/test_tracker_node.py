@@ -20,7 +20,8 @@ from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.nodes import tracker_node as tn
-from dhc_ros.nodes.tracker_node import DROP_KINDS, LATCHED, TrackerNode
+from dhc_ros.nodes.tracker_node import DROP_KINDS, TrackerNode
+from dhc_ros.qos import LATCHED
 
 SC = paper_scenario()
 POSES = [np.array(SC.goal) + d for d in ([-0.6, -0.5, 0.08], [-0.4, -0.3, 0.05], [-0.2, -0.2, 0.03])]

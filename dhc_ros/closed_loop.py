@@ -2,7 +2,8 @@
 
 `dhc demo`, `dhc bench loop` and the integration tests all go through ClosedLoop: it starts
 the installed executables with config/*.yaml (plus overrides), watches the run with a
-RunMonitor, and stops every process on exit, also on Ctrl-C.
+RunMonitor, records it with a bag.run_recorder.RunRecorder when given a bag path, and stops
+every process on exit, also on Ctrl-C.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,13 +26,10 @@ from dhc_ros.package_files import config_file
 from dhc_ros.processes import NodeProcesses
 from dhc_ros.stop_signals import catch_stop_signals, restore_signals
 
+if TYPE_CHECKING:
+    from dhc_ros.bag.run_recorder import RunRecorder
+
 NODES = ('sim_node', 'tracker_node', 'controller_node')
-# Everything of a run but the camera stream, which goes into the bag at a reduced rate.
-RUN_TOPICS = ('/cmd_vel', '/homography', '/tracker/status', '/controller/status', '/goal_reached',
-              '/odom', '/goal_pose', '/camera/camera_info', '/camera/goal_image')
-IMAGE_TOPIC = '/camera/image_raw'
-# Published once (transient local) at start: recorded whenever they arrive.
-LATCHED_TOPICS = ('/goal_pose', '/camera/goal_image')
 
 
 @dataclass
@@ -122,7 +121,9 @@ class ClosedLoop:
             if self._bag_path is not None:
                 # Before the nodes: the recorder then knows the graph when their publishers
                 # appear, and subscribes before the first homography and command.
-                self.recorder = RunRecorder(self, self._bag_path)
+                from dhc_ros.bag.run_recorder import RunRecorder
+
+                self.recorder = RunRecorder(self.context, self.executor, self._bag_path)
             for name in NODES:
                 self.start(name)
         except BaseException:
@@ -292,97 +293,3 @@ def progress_line(loop: ClosedLoop) -> str:
     return (f't={t:6.1f}s  dist={math.hypot(e[0], e[1]):6.3f} m  dpsi={math.degrees(e[2]):+7.2f} deg  '
             f'tracker={tr.get("state", "?"):<8} inliers={tr.get("inliers", "?"):>4}  '
             f'cmd=({cmd[0]:+.2f}, {cmd[1]:+.2f}, {cmd[2]:+.2f})  goal_reached={m.rec.goal_reached}')
-
-
-def run_dir(base: str | os.PathLike = 'runs') -> Path:
-    """A new run folder runs/YYYYmmdd-HHMMSS[-k]."""
-    stamp = time.strftime('%Y%m%d-%H%M%S')
-    for k in range(100):
-        p = Path(base) / (stamp if k == 0 else f'{stamp}-{k}')
-        try:
-            p.mkdir(parents=True)
-            return p
-        except FileExistsError:
-            continue
-    raise FileExistsError(f'cannot create a run folder under {base}')
-
-
-class RunRecorder:
-    """An MCAP bag of a run: RUN_TOPICS in full and camera images at `image_rate` Hz.
-
-    Built on dhc_ros.bag (the same writer and recorder as `dhc bag record`); its nodes join
-    the loop's executor. The bag appears under its final name only when close() completes.
-    Until arm() it keeps only the latched topics (LATCHED_TOPICS, published once): DDS
-    discovery can take seconds, so the run is started over (ClosedLoop.restart) once ready()
-    says every topic is matched, and the bag holds the run from there.
-    """
-
-    def __init__(self, loop: ClosedLoop, path: str | os.PathLike, image_rate: float = 2.0):
-        from rclpy.qos import qos_profile_sensor_data
-        from sensor_msgs.msg import Image
-
-        from dhc_ros.bag.record import Recorder, qos_from_rclpy
-        from dhc_ros.bag.storage import BagWriter
-
-        self.path = Path(path)
-        self._writer = BagWriter(self.path, 'mcap')
-        self.armed = False
-        self._recorder = Recorder(_ArmedWriter(self._writer, self), RUN_TOPICS, context=loop.context,
-                                  node_name='dhc_demo_recorder')
-        self._writer.add_topic(IMAGE_TOPIC, 'sensor_msgs/msg/Image',
-                               [qos_from_rclpy(qos_profile_sensor_data)])
-        self._period_ns = int(1e9 / image_rate)
-        self._next_ns = 0
-        self._image_sub = self._recorder.create_subscription(
-            Image, IMAGE_TOPIC, self._on_image, qos_profile_sensor_data, raw=True)
-        self._executor = loop.executor
-        self._executor.add_node(self._recorder)
-
-    def missing(self) -> list[str]:
-        """Topics not yet subscribed and matched with a publisher."""
-        out = [t for t in RUN_TOPICS if self._recorder.publisher_count(t) == 0]
-        if self._image_sub.get_publisher_count() == 0:
-            out.append(IMAGE_TOPIC)
-        return out
-
-    def ready(self) -> bool:
-        """Whether every topic of the run is subscribed and matched."""
-        return not self.missing()
-
-    def arm(self) -> None:
-        """Record everything from now on."""
-        self.armed = True
-
-    def _on_image(self, data: bytes) -> None:
-        now = self._recorder.get_clock().now().nanoseconds
-        if self.armed and now >= self._next_ns:
-            self._next_ns = now + self._period_ns
-            self._writer.write(IMAGE_TOPIC, now, data)
-
-    @property
-    def counts(self) -> dict[str, int]:
-        """Messages written per topic."""
-        return self._writer.topics
-
-    def close(self) -> Path:
-        """Finish the bag (idempotent)."""
-        if not self._writer.closed:
-            self._executor.remove_node(self._recorder)
-            self._recorder.destroy_node()
-            self._writer.close()
-        return self.path
-
-
-class _ArmedWriter:
-    """The BagWriter as RunRecorder's Recorder sees it: drops messages until the run is armed."""
-
-    def __init__(self, writer, owner: RunRecorder):
-        self._writer = writer
-        self._owner = owner
-
-    def add_topic(self, *args, **kwargs):
-        return self._writer.add_topic(*args, **kwargs)
-
-    def write(self, topic: str, t_ns: int, data: bytes) -> None:
-        if self._owner.armed or topic in LATCHED_TOPICS:
-            self._writer.write(topic, t_ns, data)

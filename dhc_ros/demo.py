@@ -18,6 +18,8 @@ import json
 import math
 import os
 import sys
+import time
+from pathlib import Path
 
 
 def _pose(text: str) -> tuple[float, float, float]:
@@ -77,10 +79,23 @@ def run(args: argparse.Namespace) -> int:
     return _run_closed_loop(args)
 
 
+def run_dir(base: str | os.PathLike = 'runs') -> Path:
+    """A new run folder runs/YYYYmmdd-HHMMSS[-k]."""
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    for k in range(100):
+        p = Path(base) / (stamp if k == 0 else f'{stamp}-{k}')
+        try:
+            p.mkdir(parents=True)
+            return p
+        except FileExistsError:
+            continue
+    raise FileExistsError(f'cannot create a run folder under {base}')
+
+
 def _run_closed_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from dhc_ros.closed_loop import ClosedLoop, LoopOptions, progress_line, run_dir
+    from dhc_ros.closed_loop import ClosedLoop, LoopOptions, progress_line
     from dhc_ros.core.scenario import paper_scenario
     from dhc_ros.plots import plot_run
 

@@ -70,7 +70,7 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
     from dhc_ros.conversions import image_to_msg
     from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
     from dhc_ros.core.scenario import paper_scenario
-    from dhc_ros.core.sim import Simulator
+    from dhc_ros.core.simulator import Simulator
 
     sc = paper_scenario()
     sim = Simulator(sc, load_texture(texture or DEFAULT_TEXTURE))

@@ -117,12 +117,12 @@ def _settings_doc() -> dict:
 
 
 def _settings(args: argparse.Namespace):
-    """SimSettings with the command line's --dt and --fit-method over the defaults."""
+    """FeatureLoopSettings with the command line's --dt and --fit-method over the defaults."""
     import dataclasses
 
-    from dhc_ros.experiments.sim import SimSettings
+    from dhc_ros.experiments.feature_loop import FeatureLoopSettings
 
-    s = SimSettings()
+    s = FeatureLoopSettings()
     if args.dt is not None:
         s = dataclasses.replace(s, dt=args.dt)
     if args.fit_method is not None:

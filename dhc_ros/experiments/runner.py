@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dhc_ros.experiments.definitions import NAMES, Condition, Experiment, draw_normal, experiment
-from dhc_ros.experiments.sim import FeatureCamera, Outcome, SimSettings, Vehicle, simulate
+from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopSettings, LawSpec, Outcome, simulate
 
 __all__ = [
     'ENDS',
@@ -49,7 +49,7 @@ def _camera(exp_name: str, cond: Condition) -> FeatureCamera:
     return _cameras[key]
 
 
-def run_one(exp_name: str, cond_index: int, run: int, seed: int, settings: SimSettings, *,
+def run_one(exp_name: str, cond_index: int, run: int, seed: int, settings: FeatureLoopSettings, *,
             record: bool = False, noise_free: bool = False) -> tuple[np.ndarray, list[Outcome]]:
     """One closed-loop run of a condition.
 
@@ -73,7 +73,7 @@ def run_one(exp_name: str, cond_index: int, run: int, seed: int, settings: SimSe
         n_hat, noise = np.asarray(n_true, dtype=float), (0.0, 0.0)
     else:
         n_hat, noise = draw_normal(rng, n_true, cond.n_factors), cond.pixel_noise
-    vehicles = [Vehicle(law, record=record) for law in cond.laws]
+    vehicles = [LawSpec(law, record=record) for law in cond.laws]
     outs = simulate(cam, vehicles, n_hat, noise, rng, settings, yaw_noise=len(cond.laws) > 1)
     return n_hat, outs
 
@@ -116,7 +116,7 @@ class ExperimentRun:
     wall_s: float
 
 
-def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: SimSettings,
+def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: FeatureLoopSettings,
                    progress: Callable[[int], None] | None = None,
                    pool=None) -> ExperimentRun:
     """Run every condition of an experiment `runs` times.

@@ -8,7 +8,7 @@ frame: linear.x forward, linear.y left, angular.z yaw rate). Publishes `camera/i
 transient-local). Service `reset` (std_srvs/Trigger): back to the `start_pose` parameter, at
 rest, and the goal image is published again.
 
-The physics and the camera live in dhc_ros.core.sim; this node only feeds it the ROS clock and
+The physics and the camera live in dhc_ros.core.simulator; this node only feeds it the ROS clock and
 messages. The odom frame is the world frame of the scenario (x_W, y_W on the ground).
 """
 
@@ -31,7 +31,7 @@ from std_srvs.srv import Trigger
 from dhc_ros.conversions import image_to_msg
 from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
-from dhc_ros.core.sim import SimConfig, Simulator
+from dhc_ros.core.simulator import SimConfig, Simulator
 from dhc_ros.core.vehicle import Limits
 from dhc_ros.fastdds import large_sample_warning
 from dhc_ros.nodes.params import declare, proposed_values, run_node, values

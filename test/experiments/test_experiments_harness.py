@@ -11,9 +11,9 @@ import pytest
 
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.experiments import cli, definitions, report, runner
-from dhc_ros.experiments.sim import FeatureCamera, SimSettings, Vehicle, simulate
+from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopSettings, LawSpec, simulate
 
-SETTINGS = SimSettings()
+SETTINGS = FeatureLoopSettings()
 # Section IV-A reports 100 % in 1000 runs; 20 runs must reach at least this rate.
 NORMAL_ERROR_FLOOR = 0.95
 
@@ -167,7 +167,7 @@ def test_shared_noise_gives_identical_vehicles_for_the_same_law():
     sc = paper_scenario()
     cam = FeatureCamera(sc, (17, 13))
     n, _ = sc.goal_normal()
-    outs = simulate(cam, [Vehicle('direct'), Vehicle('direct')], n, (-1.0, 1.0),
+    outs = simulate(cam, [LawSpec('direct'), LawSpec('direct')], n, (-1.0, 1.0),
                     np.random.default_rng(3), SETTINGS)
     assert outs[0].end == outs[1].end == 'reached'
     assert outs[0].time == outs[1].time
@@ -178,8 +178,8 @@ def test_pixel_noise_changes_the_run():
     sc = paper_scenario()
     cam = FeatureCamera(sc, (17, 13))
     n, _ = sc.goal_normal()
-    quiet = simulate(cam, [Vehicle('direct')], n, (0.0, 0.0), np.random.default_rng(3), SETTINGS)[0]
-    noisy = simulate(cam, [Vehicle('direct')], n, (-2.0, 2.0), np.random.default_rng(3), SETTINGS)[0]
+    quiet = simulate(cam, [LawSpec('direct')], n, (0.0, 0.0), np.random.default_rng(3), SETTINGS)[0]
+    noisy = simulate(cam, [LawSpec('direct')], n, (-2.0, 2.0), np.random.default_rng(3), SETTINGS)[0]
     assert quiet.reached and noisy.reached
     assert not np.array_equal(quiet.error, noisy.error)
 
@@ -218,7 +218,7 @@ def test_a_diverging_vehicle_ends_early():
     cond = definitions.experiment('boundary').conditions[0]
     cam = FeatureCamera(cond.scenario, cond.grid)
     g = math.radians(27.0)
-    out = simulate(cam, [Vehicle('direct')], np.array([math.cos(g), 0.0, math.sin(g)]), (0.0, 0.0),
+    out = simulate(cam, [LawSpec('direct')], np.array([math.cos(g), 0.0, math.sin(g)]), (0.0, 0.0),
                    np.random.default_rng(0), SETTINGS)[0]
     assert out.end == 'diverged'
     assert out.time < SETTINGS.time_limit
@@ -226,12 +226,12 @@ def test_a_diverging_vehicle_ends_early():
 
 
 def test_a_vehicle_without_homography_stops_and_is_lost(monkeypatch):
-    import dhc_ros.experiments.sim as sim
-    monkeypatch.setattr(sim, 'fit_homography', lambda *args, **kwargs: None)
+    from dhc_ros.experiments import feature_loop
+    monkeypatch.setattr(feature_loop, 'fit_homography', lambda *args, **kwargs: None)
     sc = paper_scenario()
     cam = FeatureCamera(sc, (17, 13))
     n, _ = sc.goal_normal()
-    out = simulate(cam, [Vehicle('direct', record=True)], n, (-1.0, 1.0), np.random.default_rng(0),
+    out = simulate(cam, [LawSpec('direct', record=True)], n, (-1.0, 1.0), np.random.default_rng(0),
                    SETTINGS)[0]
     assert out.end == 'lost'
     assert out.fit_failures == SETTINGS.max_fit_failures

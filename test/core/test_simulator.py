@@ -8,7 +8,7 @@ import pytest
 
 from dhc_ros.core.render import load_texture
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.core.sim import SimConfig, Simulator
+from dhc_ros.core.simulator import SimConfig, Simulator
 from dhc_ros.core.vehicle import Limits, integrate_twist
 
 SC = paper_scenario()

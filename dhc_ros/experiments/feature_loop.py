@@ -43,9 +43,9 @@ __all__ = [
     'LAWS',
     'FeatureCamera',
     'Outcome',
-    'SimSettings',
+    'FeatureLoopSettings',
     'Trace',
-    'Vehicle',
+    'LawSpec',
     'simulate',
 ]
 
@@ -55,7 +55,7 @@ LAWS = ('direct', 'direct_alpha0', 'decomposition')
 
 
 @dataclass(frozen=True)
-class SimSettings:
+class FeatureLoopSettings:
     """Every choice of the simulation that the paper leaves open (all experiments share them).
 
     Attributes:
@@ -194,8 +194,12 @@ class FeatureCamera:
 
 
 @dataclass(frozen=True)
-class Vehicle:
-    """One simulated vehicle: the law that drives it and whether to keep its trace."""
+class LawSpec:
+    """How simulate() drives one of its vehicles: the law (one of LAWS), and whether to keep its trace.
+
+    Not a vehicle: the vehicle is the pose that simulate() integrates; several LawSpecs in one
+    run are several vehicles that see the same noise.
+    """
 
     law: str
     record: bool = False
@@ -271,14 +275,14 @@ def _command(law: str, h: np.ndarray, cfg: ControllerConfig, alpha0: float):
     return direct_command(h, cfg, alpha_s=alpha0 if law == 'direct_alpha0' else 0.0)
 
 
-def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_range,
-             rng: np.random.Generator, settings: SimSettings, *,
+def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_range,
+             rng: np.random.Generator, settings: FeatureLoopSettings, *,
              yaw_noise: bool = False) -> list[Outcome]:
     """Run the vehicles from the scenario's start until each has reached the goal or failed.
 
     Args:
         camera: feature points and camera model (its scenario gives start, goal and wall).
-        vehicles: the vehicles, all starting at the scenario's start; they share the noise.
+        vehicles: one LawSpec per vehicle, all starting at the scenario's start; they share the noise.
         n_hat: the erroneous normal the laws use, shape (3,).
         noise_range: (low, high) of the uniform pixel noise nu_f added to each coordinate.
         rng: the run's random generator (the noise is the only draw).

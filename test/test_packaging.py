@@ -1,11 +1,13 @@
 """The package builds with colcon and installs what `ros2 run dhc_ros ...` looks up."""
 
+import ast
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
@@ -13,6 +15,61 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 EXECUTABLES = ['controller_node', 'sim_node', 'tracker_node']
+# Top-level module -> its rosdep key (ROS packages are their own key).
+ROSDEP_KEYS = {
+    'ament_index_python': 'ament_index_python', 'builtin_interfaces': 'builtin_interfaces',
+    'diagnostic_msgs': 'diagnostic_msgs', 'geometry_msgs': 'geometry_msgs', 'nav_msgs': 'nav_msgs',
+    'rcl_interfaces': 'rcl_interfaces', 'rclpy': 'rclpy', 'sensor_msgs': 'sensor_msgs',
+    'std_msgs': 'std_msgs', 'std_srvs': 'std_srvs',
+    'cv2': 'python3-opencv', 'matplotlib': 'python3-matplotlib', 'numpy': 'python3-numpy',
+    'psutil': 'python3-psutil', 'rosbags': 'python3-rosbags-pip', 'skimage': 'python3-skimage',
+    'tqdm': 'python3-tqdm', 'yaml': 'python3-yaml',
+    'hypothesis': 'python3-hypothesis', 'mcap': 'python3-mcap-pip',
+    'mcap_ros2': 'python3-mcap-ros2-support-pip', 'pytest': 'python3-pytest',
+}
+
+
+def third_party_imports(folder: Path) -> dict[str, str]:
+    """Top-level modules imported under folder that are neither stdlib nor the project's own."""
+    local = {'dhc_ros'} | {p.stem for p in (ROOT / 'test').rglob('*.py')}
+    found = {}
+    for path in sorted(folder.rglob('*.py')):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for name in names:
+                top = name.split('.')[0]
+                if top not in sys.stdlib_module_names and top not in local:
+                    found.setdefault(top, str(path.relative_to(ROOT)))
+    return found
+
+
+def package_xml_depends() -> dict[str, set[str]]:
+    root = ET.parse(ROOT / 'package.xml').getroot()
+    kinds = ('depend', 'exec_depend', 'test_depend')
+    return {k: {e.text.strip() for e in root.findall(k)} for k in kinds}
+
+
+@pytest.mark.parametrize('folder, kinds', [('dhc_ros', ('depend', 'exec_depend')),
+                                           ('test', ('depend', 'exec_depend', 'test_depend'))])
+def test_every_third_party_import_has_its_rosdep_key_in_package_xml(folder, kinds):
+    deps = package_xml_depends()
+    declared = set().union(*(deps[k] for k in kinds))
+    imports = third_party_imports(ROOT / folder)
+    unknown = {m: where for m, where in imports.items() if m not in ROSDEP_KEYS}
+    assert not unknown, f'imports without a rosdep key (add to ROSDEP_KEYS and package.xml): {unknown}'
+    missing = {m: (ROSDEP_KEYS[m], where) for m, where in imports.items() if ROSDEP_KEYS[m] not in declared}
+    assert not missing, f'package.xml lacks <{kinds[-1]}> for {missing}'
+
+
+def test_pytest_plugins_of_the_test_run_are_test_depends():
+    # pytest.ini passes --timeout (pytest-timeout); no test imports it.
+    assert '--timeout' in (ROOT / 'pytest.ini').read_text()
+    assert 'python3-pytest-timeout' in package_xml_depends()['test_depend']
 
 
 @pytest.fixture(scope='module')

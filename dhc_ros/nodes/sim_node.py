@@ -8,7 +8,7 @@ frame: linear.x forward, linear.y left, angular.z yaw rate). Publishes `camera/i
 transient-local). Service `reset` (std_srvs/Trigger): back to the `start_pose` parameter, at
 rest, and the goal image is published again.
 
-The physics and the camera live in dhc_ros.core.sim; this node only feeds it the ROS clock and
+The physics and the camera live in dhc_ros.core.simulator; this node only feeds it the ROS clock and
 messages. The odom frame is the world frame of the scenario (x_W, y_W on the ground).
 """
 
@@ -22,20 +22,17 @@ from builtin_interfaces.msg import Time as TimeMsg
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, Image
 from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import image_to_msg
 from dhc_ros.core.render import load_texture
-from dhc_ros.core.sim import Simulator
-from dhc_ros.launch import large_sample_warning
+from dhc_ros.core.simulator import Simulator
+from dhc_ros.fastdds import large_sample_warning
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
 from dhc_ros.params.sim_node import TABLE, SimNodeSettings
-
-# Latched like /tf_static: a late subscriber still gets the goal image and goal pose.
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+from dhc_ros.qos import LATCHED
 
 
 def _stamp(ns: int) -> TimeMsg:

@@ -31,22 +31,22 @@ import time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import qos_profile_sensor_data
 from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, Image
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import homography_to_msg, image_to_msg
+from dhc_ros.core.debug_draw import draw_debug
 from dhc_ros.core.tracker_pipeline import TrackerPipeline
-from dhc_ros.core.tracking import draw_debug, set_opencv_threads
+from dhc_ros.core.tracking import set_opencv_threads
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
 from dhc_ros.params.tracker_node import TABLE, TrackerSettings
+from dhc_ros.qos import LATCHED
 
-__all__ = ['LATCHED', 'TrackerNode', 'main']
+__all__ = ['TrackerNode', 'main']
 
-LATCHED = QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
 _LEVEL = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'stale': DiagnosticStatus.STALE}
 
 

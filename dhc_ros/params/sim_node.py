@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 from dhc_ros.core.render import DEFAULT_TEXTURE
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
-from dhc_ros.core.sim import SimConfig
+from dhc_ros.core.simulator import SimConfig
 from dhc_ros.core.vehicle import Limits
 from dhc_ros.params.table import Param, ParamTable
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from dhc_ros.core.robust_fit import FIT_METHODS, FitParams
 from dhc_ros.core.scenario import CAMERAS
-from dhc_ros.core.tracking import DETECTORS, FIT_METHODS, MATCHERS, FitParams, TrackerParams
+from dhc_ros.core.tracking import DETECTORS, MATCHERS, TrackerParams
 from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['GOAL_SOURCES', 'TABLE', 'TrackerSettings']

@@ -11,9 +11,9 @@ import pytest
 
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.experiments import cli, definitions, report, runner
-from dhc_ros.experiments.sim import FeatureCamera, SimSettings, Vehicle, simulate
+from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopSettings, LawSpec, simulate
 
-SETTINGS = SimSettings()
+SETTINGS = FeatureLoopSettings()
 # Section IV-A reports 100 % in 1000 runs; 20 runs must reach at least this rate.
 NORMAL_ERROR_FLOOR = 0.95
 
@@ -40,7 +40,7 @@ def all_out(tmp_path_factory):
 
 
 def test_names_match_definitions():
-    from dhc_ros.core.tracking import FIT_METHODS
+    from dhc_ros.core.robust_fit import FIT_METHODS
 
     assert cli.NAMES == definitions.NAMES
     assert cli.FIT_METHOD_NAMES == tuple(FIT_METHODS)
@@ -86,7 +86,7 @@ def test_results_json_is_well_formed(all_out):
     for key in ('dt_s', 'time_limit_s', 'c1', 'c2', 'limits', 'fit', 'pixel_noise', 'normal_error',
                 'laws', 'winner', 'yaw_rate_jitter', 'seeding'):
         assert key in data['settings'], key
-    assert data['settings']['fit']['function'] == 'dhc_ros.core.tracking.fit_homography'
+    assert data['settings']['fit']['function'] == 'dhc_ros.core.robust_fit.fit_homography'
     assert data['timing']['simulation_wall_s'] > 0
     assert set(data['experiments']) == set(definitions.NAMES)
     for name, exp in data['experiments'].items():
@@ -167,7 +167,7 @@ def test_shared_noise_gives_identical_vehicles_for_the_same_law():
     sc = paper_scenario()
     cam = FeatureCamera(sc, (17, 13))
     n, _ = sc.goal_normal()
-    outs = simulate(cam, [Vehicle('direct'), Vehicle('direct')], n, (-1.0, 1.0),
+    outs = simulate(cam, [LawSpec('direct'), LawSpec('direct')], n, (-1.0, 1.0),
                     np.random.default_rng(3), SETTINGS)
     assert outs[0].end == outs[1].end == 'reached'
     assert outs[0].time == outs[1].time
@@ -178,8 +178,8 @@ def test_pixel_noise_changes_the_run():
     sc = paper_scenario()
     cam = FeatureCamera(sc, (17, 13))
     n, _ = sc.goal_normal()
-    quiet = simulate(cam, [Vehicle('direct')], n, (0.0, 0.0), np.random.default_rng(3), SETTINGS)[0]
-    noisy = simulate(cam, [Vehicle('direct')], n, (-2.0, 2.0), np.random.default_rng(3), SETTINGS)[0]
+    quiet = simulate(cam, [LawSpec('direct')], n, (0.0, 0.0), np.random.default_rng(3), SETTINGS)[0]
+    noisy = simulate(cam, [LawSpec('direct')], n, (-2.0, 2.0), np.random.default_rng(3), SETTINGS)[0]
     assert quiet.reached and noisy.reached
     assert not np.array_equal(quiet.error, noisy.error)
 
@@ -218,7 +218,7 @@ def test_a_diverging_vehicle_ends_early():
     cond = definitions.experiment('boundary').conditions[0]
     cam = FeatureCamera(cond.scenario, cond.grid)
     g = math.radians(27.0)
-    out = simulate(cam, [Vehicle('direct')], np.array([math.cos(g), 0.0, math.sin(g)]), (0.0, 0.0),
+    out = simulate(cam, [LawSpec('direct')], np.array([math.cos(g), 0.0, math.sin(g)]), (0.0, 0.0),
                    np.random.default_rng(0), SETTINGS)[0]
     assert out.end == 'diverged'
     assert out.time < SETTINGS.time_limit
@@ -226,12 +226,12 @@ def test_a_diverging_vehicle_ends_early():
 
 
 def test_a_vehicle_without_homography_stops_and_is_lost(monkeypatch):
-    import dhc_ros.experiments.sim as sim
-    monkeypatch.setattr(sim, 'fit_homography', lambda *args, **kwargs: None)
+    from dhc_ros.experiments import feature_loop
+    monkeypatch.setattr(feature_loop, 'fit_homography', lambda *args, **kwargs: None)
     sc = paper_scenario()
     cam = FeatureCamera(sc, (17, 13))
     n, _ = sc.goal_normal()
-    out = simulate(cam, [Vehicle('direct', record=True)], n, (-1.0, 1.0), np.random.default_rng(0),
+    out = simulate(cam, [LawSpec('direct', record=True)], n, (-1.0, 1.0), np.random.default_rng(0),
                    SETTINGS)[0]
     assert out.end == 'lost'
     assert out.fit_failures == SETTINGS.max_fit_failures

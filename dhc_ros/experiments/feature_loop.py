@@ -10,7 +10,7 @@ control step, for each vehicle:
    the current measurements (the goal image is the reference and stays exact); in a run with
    several vehicles all of them get the same noise for the same point in the same step
    (Section IV-C: "the feature points are equally disturbed");
-3. the pixel homography is fitted by the tracker's own code (tracking.fit_homography) and
+3. the pixel homography is fitted by the tracker's own code (robust_fit.fit_homography) and
    normalized to the Euclidean H;
 4. the law (the direct law of control.py, or the decomposition baseline of decomposition.py)
    turns H into a saturated twist, computed with the erroneous normal n_hat;
@@ -35,17 +35,17 @@ from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.decomposition import decomposition_command
 from dhc_ros.core.homography import plane_in_camera, relative_pose
 from dhc_ros.core.loop import L_E
+from dhc_ros.core.robust_fit import FitParams, fit_homography
 from dhc_ros.core.scenario import Scenario
-from dhc_ros.core.tracking import FitParams, fit_homography
 from dhc_ros.core.vehicle import Limits, integrate_twist
 
 __all__ = [
     'LAWS',
     'FeatureCamera',
     'Outcome',
-    'SimSettings',
+    'FeatureLoopSettings',
     'Trace',
-    'Vehicle',
+    'LawSpec',
     'simulate',
 ]
 
@@ -55,7 +55,7 @@ LAWS = ('direct', 'direct_alpha0', 'decomposition')
 
 
 @dataclass(frozen=True)
-class SimSettings:
+class FeatureLoopSettings:
     """Every choice of the simulation that the paper leaves open (all experiments share them).
 
     Attributes:
@@ -71,7 +71,7 @@ class SimSettings:
             found none, e.g. all measured points on one line) the vehicle is lost.
         c1, c2: gains of both laws (Theorem 1: both < 0).
         limits: actuator saturation of vx, vy and the yaw rate.
-        fit: parameters of tracking.fit_homography.
+        fit: parameters of robust_fit.fit_homography.
     """
 
     dt: float = 0.2
@@ -122,7 +122,7 @@ class SimSettings:
             'c1': self.c1, 'c2': self.c2,
             'limits': {'vx_max': self.limits.vx_max, 'vy_max': self.limits.vy_max,
                        'wz_max': self.limits.wz_max},
-            'fit': {'function': 'dhc_ros.core.tracking.fit_homography', 'method': f.method,
+            'fit': {'function': 'dhc_ros.core.robust_fit.fit_homography', 'method': f.method,
                     'reproj_threshold_px': f.reproj_threshold, 'max_iters': f.max_iters,
                     'confidence': f.confidence, 'refine': f.refine, 'seed': f.seed},
         }
@@ -194,8 +194,12 @@ class FeatureCamera:
 
 
 @dataclass(frozen=True)
-class Vehicle:
-    """One simulated vehicle: the law that drives it and whether to keep its trace."""
+class LawSpec:
+    """How simulate() drives one of its vehicles: the law (one of LAWS), and whether to keep its trace.
+
+    Not a vehicle: the vehicle is the pose that simulate() integrates; several LawSpecs in one
+    run are several vehicles that see the same noise.
+    """
 
     law: str
     record: bool = False
@@ -271,14 +275,14 @@ def _command(law: str, h: np.ndarray, cfg: ControllerConfig, alpha0: float):
     return direct_command(h, cfg, alpha_s=alpha0 if law == 'direct_alpha0' else 0.0)
 
 
-def simulate(camera: FeatureCamera, vehicles: Sequence[Vehicle], n_hat, noise_range,
-             rng: np.random.Generator, settings: SimSettings, *,
+def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_range,
+             rng: np.random.Generator, settings: FeatureLoopSettings, *,
              yaw_noise: bool = False) -> list[Outcome]:
     """Run the vehicles from the scenario's start until each has reached the goal or failed.
 
     Args:
         camera: feature points and camera model (its scenario gives start, goal and wall).
-        vehicles: the vehicles, all starting at the scenario's start; they share the noise.
+        vehicles: one LawSpec per vehicle, all starting at the scenario's start; they share the noise.
         n_hat: the erroneous normal the laws use, shape (3,).
         noise_range: (low, high) of the uniform pixel noise nu_f added to each coordinate.
         rng: the run's random generator (the noise is the only draw).

@@ -29,7 +29,13 @@ class ParameterError(ValueError):
 
 
 def type_name(value) -> str:
-    """The ROS parameter type of a Python value ('double', 'integer array', ...)."""
+    """The ROS parameter type of a Python value ('double', 'integer array', ...).
+
+    Arrays may be lists, tuples, or what rclpy hands over for a value that came through the
+    parameter service (array.array, numpy arrays): their elements decide.
+    """
+    if hasattr(value, 'tolist') and not isinstance(value, (bool, int, float, str)):
+        value = value.tolist()
     if isinstance(value, bool):
         return 'bool'
     if isinstance(value, int):

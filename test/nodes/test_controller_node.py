@@ -197,3 +197,28 @@ def test_any_non_finite_h_makes_the_node_publish_only_zero():
         assert cmds and all(np.all(c == 0.0) for c in cmds)
     finally:
         h.close()
+
+
+def test_parameters_set_through_the_service_from_another_node(rig):
+    # The path `ros2 param set` takes: a SetParameters request over DDS, arrays as ParameterValue.
+    from rcl_interfaces.msg import Parameter as ParameterMsg
+    from rcl_interfaces.msg import ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    h, ctrl, pub, got = rig
+    client = h.node('param_client').create_client(SetParameters, '/controller_node/set_parameters')
+    assert client.wait_for_service(timeout_sec=5.0)
+
+    def call(name, value: ParameterValue):
+        fut = client.call_async(SetParameters.Request(parameters=[ParameterMsg(name=name, value=value)]))
+        assert h.spin_until(fut.done, 5.0)
+        return fut.result().results[0]
+
+    good = call('n', ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+                                    double_array_value=[-0.6, 0.0, 0.8]))
+    assert good.successful, good.reason
+    assert list(ctrl.get_parameter('n').value) == [-0.6, 0.0, 0.8]
+    bad = call('n', ParameterValue(type=ParameterType.PARAMETER_DOUBLE_ARRAY, double_array_value=[0.0, 1.0]))
+    assert not bad.successful and '3 elements' in bad.reason
+    out = call('vx_max', ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=0.0))
+    assert not out.successful and 'vx_max' in out.reason

@@ -77,3 +77,15 @@ def test_a_name_two_nodes_declare_means_the_same_in_both():
                 other = seen[p.name]
                 assert (p.type, p.default) == (other.type, other.default), p.name
             seen[p.name] = p
+
+
+def test_arrays_as_the_parameter_service_hands_them_over():
+    # A value set through the service arrives as array.array (rclpy) or a numpy array.
+    import array
+
+    import numpy as np
+
+    p = Param('n', (1.0, 0.0, 1.0), 'normal', length=3)
+    assert p.problem(array.array('d', [0.5, 0.0, 0.5])) is None
+    assert p.problem(np.array([0.5, 0.0, 0.5])) is None
+    assert '3 elements' in p.problem(array.array('d', [0.5, 0.0]))

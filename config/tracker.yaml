@@ -16,9 +16,16 @@
     goal_image_file: ''       # any image file OpenCV reads, for goal_source: file
     capture_timeout: 2.0      # s: capture_goal fails if no camera image arrives within this
     # --- camera -------------------------------------------------------------------------
-    # Used until a camera/camera_info arrives (then its K wins; images are taken as undistorted).
-    # Default: the TUM RGB-D freiburg1 colour camera, as the simulator's default.
+    # Used until a camera/camera_info arrives (then its K and D win: raw, distorted images are
+    # fine; plumb_bob, rational_polynomial and equidistant; any other model is refused in the
+    # status and nothing is published). Default: the TUM RGB-D freiburg1 colour camera.
     intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px)
+    rectified: false          # true for image_proc's image_rect: intrinsics from camera_info's P, D ignored
+    # The camera body frame (x forward, y left, z up) in base_link: [x, y, z, roll, pitch, yaw]
+    # (m, rad), as static_transform_publisher takes it; positive pitch looks down. The same
+    # meaning on tracker_node, controller_node and sim_node (docs/camera-mount.md). The tracker
+    # publishes the homography of the level camera (roll and pitch taken out).
+    camera_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     warn_period: 5.0          # s: throttle of the warnings about dropped images
     debug_max_lines: 80       # most correspondence lines in tracker/debug_image
     # OpenCV worker threads. 1 (default): the figures of `dhc bench tracker` are for one core, and

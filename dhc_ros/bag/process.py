@@ -46,6 +46,7 @@ from dhc_ros.bag.storage import (
 )
 from dhc_ros.conversions import HOMOGRAPHY_LAYOUT
 from dhc_ros.core.control import homography_error
+from dhc_ros.core.lens import Lens
 from dhc_ros.core.supervisor import CommandSupervisor
 from dhc_ros.core.tracker_pipeline import CameraIntrinsics, Status, TrackerPipeline
 from dhc_ros.core.tracking import set_opencv_threads
@@ -158,8 +159,12 @@ class ControllerReplay:
         return (t_ns, up.command, up.goal_reached, 'homography'), None
 
 
-def read_camera_info_file(path: str) -> CameraIntrinsics:
-    """Intrinsics and image size from a camera_calibration YAML file.
+def read_camera_info_file(path: str, rectified: bool = False) -> CameraIntrinsics:
+    """The lens (intrinsics, distortion) and image size from a camera_calibration YAML file.
+
+    distortion_model and distortion_coefficients.data are read when present (absent: no
+    distortion); with `rectified` (tracker parameter) projection_matrix.data's left 3x3 is
+    the intrinsics and D is ignored, as for a CameraInfo.
 
     Raises:
         BagError: naming the file and the field, if the file is missing or malformed.
@@ -173,13 +178,16 @@ def read_camera_info_file(path: str) -> CameraIntrinsics:
         doc = yaml.safe_load(p.read_text())
         k = np.asarray(doc['camera_matrix']['data'], dtype=float)
         width, height = int(doc['image_width']), int(doc['image_height'])
-    except (yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        model = str(doc.get('distortion_model') or '')
+        d = np.asarray((doc.get('distortion_coefficients') or {}).get('data') or [], dtype=float)
+        proj = np.asarray((doc.get('projection_matrix') or {}).get('data') or [], dtype=float)
+    except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise BagError(f'camera info file {p} is not a camera calibration file (needs image_width, '
                        f'image_height and camera_matrix.data): {exc}') from exc
     if k.size != 9:
         raise BagError(f'camera info file {p}: camera_matrix.data must hold 9 numbers, got {k.size}')
     try:
-        return CameraIntrinsics.from_matrix(k.reshape(3, 3), width, height)
+        return CameraIntrinsics(Lens.from_fields(width, height, model, d, k, proj, rectified))
     except ValueError as exc:
         raise BagError(f'camera info file {p}: {exc}') from exc
 
@@ -352,7 +360,7 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
     pipe = TrackerPipeline(tset)
     goal_file = opts.goal_image_file or (tset.goal_image_file if tset.goal_source == 'file' else None)
     if opts.camera_info_file:
-        pipe.set_camera(read_camera_info_file(opts.camera_info_file))
+        pipe.set_camera(read_camera_info_file(opts.camera_info_file, tset.rectified))
     if goal_file:
         try:
             pipe.load_goal_file(goal_file)

@@ -8,6 +8,11 @@ correspondences (MAGSAC++, RANSAC or USAC_FAST), and then H = normalize(K^-1 G K
 (homography.pixel_to_euclidean: scale by the middle singular value, sign by positive depth of
 the inliers). The quality figures (inliers, RMS, condition, planar residual) are what the
 tracker's gates judge.
+
+With a lens that distorts, the tracker gives this fit ideal (undistorted) pixels, so G is the
+pinhole camera's and the RMS is in ideal pixels. With a tilted camera it passes the mount's
+level rotation R (camera_mount.CameraMount.level_rotation): H is then the level camera's,
+R normalize(K^-1 G K) R^T, and so is the planar-motion residual (docs/camera-mount.md).
 """
 
 from __future__ import annotations
@@ -151,7 +156,8 @@ def _collinear(*point_sets: np.ndarray) -> bool:
     return False
 
 
-def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit | None:  # noqa: N803
+def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None,  # noqa: N803
+                   level: np.ndarray | None = None) -> Fit | None:
     """Robust pixel homography goal -> current and its Euclidean normalization.
 
     Args:
@@ -159,6 +165,9 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit
         pts_cur: the corresponding current image points in pixels, shape (N, 2).
         K: intrinsics of the camera that took both images, shape (3, 3).
         params: the fit's parameters (FitParams() when None).
+        level: rotation (3, 3) from the camera's optical frame to the level camera's; H (and
+            its planar residual) is then the level camera's, level H level^T. None: the
+            camera's own H (the identity mount).
 
     Returns:
         The Fit, or None when no homography is found: OpenCV finds none, fewer than 4
@@ -207,6 +216,10 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None) -> Fit
         h, sv = pixel_to_euclidean_sv(g, k, src_in, dst_in)
     except ValueError:
         return None
+    if level is not None:
+        # H_level = R H R^T: the same optical centre, the axes turned (docs/camera-mount.md);
+        # the normalization (middle singular value, sign) is invariant under it.
+        h = level @ h @ level.T
     err = _transfer_error(g, src_in, dst_in)
     rms = float(np.sqrt(np.mean(err * err)))
     cond = float(sv[0] / sv[2]) if sv[2] > 0 else float('inf')

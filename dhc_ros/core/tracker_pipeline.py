@@ -7,7 +7,13 @@ messages all work.
 
 A frame that cannot be used is dropped with a kind (DROP_KINDS) and a reason: the decoding
 checks of conversions.msg_to_gray, a size that differs from the CameraInfo or the goal image,
-and a failure inside the tracker. Nothing about one image can stop the pipeline.
+a CameraInfo that was refused ('camera_info': an unknown distortion model, say: the lens
+cannot be modelled, so nothing is published until a usable CameraInfo comes), and a failure
+inside the tracker. Nothing about one image can stop the pipeline.
+
+The lens (core/lens.py) comes from CameraInfo: K and D for raw images, or P's left 3x3 with
+the `rectified` setting. The camera_mount setting's roll and pitch make the published H the
+level camera's (core/camera_mount.py).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import numpy as np
 
 from dhc_ros.conversions import ImageError, msg_to_gray
 from dhc_ros.core.homography import intrinsics_matrix
+from dhc_ros.core.lens import Lens
 from dhc_ros.core.tracking import Tracker, TrackResult
 
 if TYPE_CHECKING:
@@ -29,33 +36,40 @@ if TYPE_CHECKING:
 
 __all__ = ['DROP_KINDS', 'CameraIntrinsics', 'FrameOutcome', 'Status', 'TrackerPipeline']
 
-DROP_KINDS = ImageError.KINDS + ('size', 'processing')
+DROP_KINDS = ImageError.KINDS + ('size', 'camera_info', 'processing')
 
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """Pinhole intrinsics K (3, 3) and the image size they belong to (0 x 0: unknown)."""
+    """The camera's lens (intrinsics K, distortion) and the image size (0 x 0: unknown)."""
 
-    K: np.ndarray  # noqa: N815 (the usual symbol)
-    width: int
-    height: int
+    lens: Lens
+
+    @property
+    def K(self) -> np.ndarray:  # noqa: N802 (the usual symbol)
+        return self.lens.K
+
+    @property
+    def width(self) -> int:
+        return self.lens.width
+
+    @property
+    def height(self) -> int:
+        return self.lens.height
 
     @classmethod
-    def from_msg(cls, msg) -> CameraIntrinsics:
-        """From a sensor_msgs/CameraInfo; ValueError if K is not a pinhole matrix."""
-        k = np.asarray(msg.k, dtype=float)
-        if k.size != 9:
-            raise ValueError(f'K has {k.size} values, not 9')
-        return cls.from_matrix(k.reshape(3, 3), int(msg.width), int(msg.height))
+    def from_msg(cls, msg, rectified: bool = False) -> CameraIntrinsics:
+        """From a sensor_msgs/CameraInfo; ValueError naming what cannot be used.
+
+        rectified: the images are image_proc's image_rect: P's left 3x3, no distortion.
+        """
+        return cls(Lens.from_camera_info(msg, rectified))
 
     @classmethod
-    def from_matrix(cls, k, width: int, height: int) -> CameraIntrinsics:
-        """From K (3, 3); ValueError if it is not a pinhole matrix with fx, fy > 0."""
-        k = np.asarray(k, dtype=float)
-        if k.shape != (3, 3) or not np.all(np.isfinite(k)) or k[0, 0] <= 0 or k[1, 1] <= 0 \
-                or not np.allclose(k[2], [0, 0, 1]):
-            raise ValueError(f'K is not a pinhole matrix with fx, fy > 0: {k.reshape(-1).tolist()}')
-        return cls(k, int(width), int(height))
+    def from_matrix(cls, k, width: int, height: int, distortion_model: str = '',
+                    d=()) -> CameraIntrinsics:
+        """From K (3, 3) and optionally a distortion; ValueError if unusable."""
+        return cls(Lens.from_fields(width, height, distortion_model, d, np.asarray(k, dtype=float)))
 
     def size_problem(self, gray: np.ndarray, what: str) -> str | None:
         """Why an image (H, W) does not belong to this camera, or None."""
@@ -106,6 +120,8 @@ class TrackerPipeline:
         tracker: the core Tracker (its state carries tracks from frame to frame).
         camera: intrinsics from camera info (or a calibration file), or None: the `intrinsics`
             parameter is used until one comes.
+        camera_error: why the last CameraInfo was refused ('' if it was not); while set, every
+            image is dropped (kind 'camera_info').
         dropped: drop kind -> count.
         frames, frames_tracking: images processed, and those that gave a homography.
         goal_origin, goal_error: where the goal came from; why the last goal was refused.
@@ -115,7 +131,9 @@ class TrackerPipeline:
     def __init__(self, settings: TrackerSettings):
         self.settings = settings
         self.camera: CameraIntrinsics | None = None
-        self.tracker = Tracker(None, intrinsics_matrix(*settings.intrinsics), settings.tracker)
+        self.camera_error = ''
+        self.tracker = Tracker(None, intrinsics_matrix(*settings.intrinsics), settings.tracker,
+                               level=_level(settings))
         self.goal_origin = 'none'
         self.goal_error = ''
         self.dropped = dict.fromkeys(DROP_KINDS, 0)
@@ -134,22 +152,36 @@ class TrackerPipeline:
         """Take new settings; the goal is kept (check() them first), the tracks start again."""
         old, self.settings = self.settings, settings
         if settings.tracker != old.tracker:
-            self.tracker = Tracker(self.tracker.goal_image, self.tracker.K, settings.tracker)
+            self.tracker = Tracker(self.tracker.goal_image, self.tracker.K, settings.tracker,
+                                   self.tracker.lens, self.tracker.level)
         if self.camera is None:
             self.tracker.set_intrinsics(intrinsics_matrix(*settings.intrinsics))
+        if settings.camera_mount != old.camera_mount:
+            self.tracker.set_level_rotation(_level(settings))
 
     # -- camera ------------------------------------------------------------------------------
     def set_camera(self, camera: CameraIntrinsics) -> bool:
-        """Use these intrinsics from the next frame on; True if K changed."""
-        changed = self.camera is None or not np.array_equal(camera.K, self.camera.K)
+        """Use this lens from the next frame on; True if it changed (K or distortion)."""
+        self.camera_error = ''
+        changed = self.camera is None or camera.lens != self.camera.lens
         if changed:
-            self.tracker.set_intrinsics(camera.K)
+            self.tracker.set_lens(camera.lens)
         self.camera = camera
         return changed
 
     def on_camera_info(self, msg) -> bool:
-        """A sensor_msgs/CameraInfo; True if K changed. ValueError (nothing changes) if malformed."""
-        return self.set_camera(CameraIntrinsics.from_msg(msg))
+        """A sensor_msgs/CameraInfo; True if the lens changed.
+
+        ValueError if it cannot be used (malformed K, unknown distortion model, ...): the
+        lens stays, but images are dropped (kind 'camera_info') until a usable one comes, so
+        nothing is published with a lens the tracker cannot model.
+        """
+        try:
+            camera = CameraIntrinsics.from_msg(msg, self.settings.rectified)
+        except ValueError as exc:
+            self.camera_error = f'camera_info refused: {exc}'
+            raise
+        return self.set_camera(camera)
 
     # -- the goal ------------------------------------------------------------------------------
     def set_goal(self, gray: np.ndarray, origin: str) -> str | None:
@@ -203,6 +235,8 @@ class TrackerPipeline:
             gray = msg_to_gray(msg)
         except ImageError as exc:
             return self._drop(exc.kind, str(exc))
+        if self.camera_error:
+            return self._drop('camera_info', self.camera_error, gray)
         problem = None if self.camera is None else self.camera.size_problem(gray, 'image')
         if problem:
             return self._drop('size', problem, gray)
@@ -239,6 +273,8 @@ class TrackerPipeline:
         """
         if stale:
             level, message = 'stale', stale
+        elif self.camera_error:
+            level, message = 'warn', self.camera_error
         elif result is None or result.state == 'no_goal':
             level = 'warn'
             message = 'no goal image' + (f' ({self.goal_error})' if self.goal_error else '')
@@ -274,5 +310,15 @@ class TrackerPipeline:
             'goal_corners': n_c,
             'goal_error': self.goal_error,
             'intrinsics': 'camera_info' if self.camera is not None else 'parameters',
+            'lens': 'pinhole' if self.camera is None else self.camera.lens.describe(),
+            'camera_error': self.camera_error,
         })
         return Status(level, message, {k: str(v) for k, v in kv.items()})
+
+
+def _level(settings: TrackerSettings) -> np.ndarray | None:
+    """The level rotation of the settings' camera_mount, or None for a level mount."""
+    mount = settings.camera_mount
+    if mount.roll == 0.0 and mount.pitch == 0.0:
+        return None
+    return mount.level_rotation()

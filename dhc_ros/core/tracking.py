@@ -6,6 +6,14 @@ run exactly the same code.
 Each frame's correspondences (tracked by optical flow, anchored on the goal image's corners,
 or found by matching keypoints) are fitted by robust_fit.fit_homography, and the fit is
 published only if it passes the quality gates (GATES). Debug drawing is in debug_draw.
+
+Lens distortion (core/lens.py) is handled on the feature points, never on whole images: the
+flow, the corners and the keypoints live in the delivered (distorted) image; the points are
+undistorted just before each fit, so G, H and the RMS gate are the pinhole camera's. The
+anchoring warp, which works on the delivered image, uses the homography between delivered
+pixels that best fits the inliers (least squares): a local approximation that the flow against
+the goal image then corrects. A tilted camera's fit gives the level camera's H (fit_homography's
+`level`), so the planar-motion gate holds for it.
 """
 
 from __future__ import annotations
@@ -16,6 +24,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from dhc_ros.core.lens import Lens
 from dhc_ros.core.robust_fit import Fit, FitParams, check_points, fit_homography, project_points
 
 __all__ = [
@@ -194,9 +203,11 @@ class TrackResult:
 
     Attributes:
         state: 'tracking' (H is valid), 'lost' (a gate failed) or 'no_goal' (no goal image).
-        H: Euclidean homography goal -> current, shape (3, 3); None unless tracking.
+        H: Euclidean homography goal -> current, shape (3, 3); None unless tracking. The
+            level camera's with a level rotation (Tracker.set_level_rotation).
         G: pixel homography goal -> current of the last fit, or None; also set when a gate
-            failed, for diagnostics (never publish it then).
+            failed, for diagnostics (never publish it then). In ideal (undistorted) pixels
+            with a distorting lens; the actual camera's, not the level one's.
         gate: name of the failed gate (one of GATES), or None. Fewer than four
             correspondences, or no homography at all, fail 'min_match_inliers' on the
             detection path and 'min_inliers' otherwise, with n_inliers 0.
@@ -318,6 +329,19 @@ def _goal_px_per_image_px(g: np.ndarray, x: np.ndarray) -> float:
     return 1.0 / np.sqrt(det) if det > 1e-12 else 1.0
 
 
+def _warp_homography(pts_goal: np.ndarray, pts_cur: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    """The homography between delivered pixels that best fits inlier correspondences (N, 2).
+
+    Through a distorting lens the map goal -> current in delivered pixels is no homography;
+    this least-squares one is what the anchoring warp and the view predictions need (the flow
+    against the goal image removes what it misses). `fallback` (the ideal G) if none fits.
+    """
+    g, _ = cv2.findHomography(pts_goal, pts_cur, 0)
+    if g is None or not np.all(np.isfinite(g)) or abs(g[2, 2]) < 1e-12:
+        return fallback
+    return g / g[2, 2]
+
+
 def gate_failure(fit: Fit, params: TrackerParams) -> tuple[str | None, str]:
     """The first gate of the published fit (GATES order) that fit fails and why, or (None, '')."""
     p = params
@@ -348,6 +372,9 @@ class _Attempt:
     reason: str
     anchored: bool = False
     n_points: int = 0
+    # Goal -> current in delivered pixels, for warping and predicting points in the delivered
+    # image: the fit's G for a pinhole lens, else its least-squares stand-in (_warp_homography).
+    g_warp: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
@@ -404,8 +431,11 @@ class Tracker:
     seeded before each call.
     """
 
-    def __init__(self, goal_gray, K, params: TrackerParams | None = None):  # noqa: N803
+    def __init__(self, goal_gray, K, params: TrackerParams | None = None,  # noqa: N803
+                 lens: Lens | None = None, level: np.ndarray | None = None):
         """Build a tracker for intrinsics K, shape (3, 3), and a goal image (H, W) uint8 or None.
+
+        `lens` (its K replaces K) and `level` are as set_lens and set_level_rotation take them.
 
         Raises:
             ValueError: on bad intrinsics or parameters, or a goal image that is refused
@@ -415,6 +445,11 @@ class Tracker:
         if not isinstance(self.params, TrackerParams):
             raise ValueError(f'params must be TrackerParams, got {type(self.params).__name__}')
         self.K = _check_k(K)
+        self.lens: Lens | None = None
+        self.level: np.ndarray | None = None
+        if lens is not None:
+            self.set_lens(lens)
+        self.set_level_rotation(level)
         self._detector = self._make_detector(self.params.n_features)
         self._goal_detector = self._make_detector(self.params.goal_features)
         self._norm = cv2.NORM_L2 if self.params.detector == 'sift' else cv2.NORM_HAMMING
@@ -503,8 +538,29 @@ class Tracker:
         return pts.shape[0], corners.shape[0]
 
     def set_intrinsics(self, K) -> None:  # noqa: N803
-        """Use new intrinsics K, shape (3, 3), from the next frame on."""
+        """Use new intrinsics K, shape (3, 3), of a pinhole camera from the next frame on."""
         self.K = _check_k(K)
+        self.lens = None
+
+    def set_lens(self, lens: Lens) -> None:
+        """Use this lens (its K, and its distortion on the points) from the next frame on."""
+        self.K = _check_k(lens.K)
+        # A pinhole lens touches no point: None keeps the code path of plain intrinsics.
+        self.lens = None if lens.is_pinhole else lens
+
+    def set_level_rotation(self, level: np.ndarray | None) -> None:
+        """Publish the level camera's H: R (3, 3) from camera_mount.CameraMount.level_rotation.
+
+        None, or the identity, publishes the camera's own H (the code path of a level camera).
+        """
+        if level is None:
+            self.level = None
+            return
+        r = np.asarray(level, dtype=np.float64)
+        if r.shape != (3, 3) or not np.allclose(r @ r.T, np.eye(3), atol=1e-9) \
+                or not np.linalg.det(r) > 0:
+            raise ValueError(f'level rotation must be a rotation matrix (3, 3), got {level!r}')
+        self.level = None if np.array_equal(r, np.eye(3)) else r
 
     def reset(self) -> None:
         """Forget the tracks: the next frame takes the detection path."""
@@ -545,7 +601,7 @@ class Tracker:
             due = (p.anchor_interval > 0 and self._since_anchor + 1 >= p.anchor_interval) or (
                 attempt.ok and attempt.fit.rms > p.anchor_rms_px)
             if not attempt.ok or due:
-                guess = attempt.fit.G if attempt.ok else self._last_g
+                guess = attempt.g_warp if attempt.ok else self._last_g
                 t = time.perf_counter()
                 anchored = self._anchor(img, guess, 'track')
                 timings['anchor'] = (time.perf_counter() - t) * 1e3
@@ -571,7 +627,7 @@ class Tracker:
         goal_in, cur_in = attempt.pts_goal[inl], attempt.pts_cur[inl]
         keep = spread_indices(cur_in, self.params.max_tracks, img.shape[1], img.shape[0])
         self._tracks_goal, self._tracks_cur = goal_in[keep], cur_in[keep]
-        self._last_g = attempt.fit.G
+        self._last_g = attempt.g_warp
         self._since_anchor = 0 if attempt.anchored else self._since_anchor + 1
 
     def _flow(self, prev: np.ndarray, nxt: np.ndarray, pts: np.ndarray,
@@ -598,14 +654,38 @@ class Tracker:
         ok &= (cur[:, 0] >= 0) & (cur[:, 0] <= w - 1) & (cur[:, 1] >= 0) & (cur[:, 1] <= h - 1)
         return cur, ok
 
+    def _fit_points(self, pts_goal: np.ndarray, pts_cur: np.ndarray
+                    ) -> tuple[Fit | None, np.ndarray | None, np.ndarray, np.ndarray]:
+        """Fit delivered-pixel correspondences: (fit, its G in delivered pixels, the points used).
+
+        With a distorting lens the fit sees the undistorted points (a point the lens cannot
+        have produced is left out); a pinhole lens's points go to the fit as they are.
+        """
+        if self.lens is None:
+            fit = fit_homography(pts_goal, pts_cur, self.K, self.params.fit, self.level) \
+                if pts_goal.shape[0] >= 4 else None
+            return fit, None if fit is None else fit.G, pts_goal, pts_cur
+        ideal_goal = self.lens.undistort_points(pts_goal)
+        ideal_cur = self.lens.undistort_points(pts_cur)
+        ok = np.isfinite(ideal_goal).all(axis=1) & np.isfinite(ideal_cur).all(axis=1)
+        if not ok.all():
+            pts_goal, pts_cur = pts_goal[ok], pts_cur[ok]
+            ideal_goal, ideal_cur = ideal_goal[ok], ideal_cur[ok]
+        if pts_goal.shape[0] < 4:
+            return None, None, pts_goal, pts_cur
+        fit = fit_homography(ideal_goal, ideal_cur, self.K, self.params.fit, self.level)
+        if fit is None:
+            return None, None, pts_goal, pts_cur
+        return fit, _warp_homography(pts_goal[fit.inliers], pts_cur[fit.inliers], fit.G), pts_goal, pts_cur
+
     def _fit(self, pts_goal: np.ndarray, pts_cur: np.ndarray, path: str, anchored: bool = False,
              few_gate: str = 'min_inliers') -> _Attempt:
         n = pts_goal.shape[0]
-        fit = fit_homography(pts_goal, pts_cur, self.K, self.params.fit) if n >= 4 else None
+        fit, g_warp, pts_goal, pts_cur = self._fit_points(pts_goal, pts_cur)
         if fit is None:
             return _Attempt.failed(path, few_gate, f'no homography fits the {n} correspondences', n)
         gate, reason = gate_failure(fit, self.params)
-        return _Attempt(path, fit, pts_goal, pts_cur, gate, reason, anchored)
+        return _Attempt(path, fit, pts_goal, pts_cur, gate, reason, anchored, g_warp=g_warp)
 
     def _track(self, img: np.ndarray) -> _Attempt:
         """Optical flow of the tracks from the previous image, then a fit."""
@@ -640,7 +720,7 @@ class Tracker:
                 best = attempt
             if attempt.fit.n_inliers >= 0.5 * goal_pts.shape[0]:
                 break
-            g0 = attempt.fit.G
+            g0 = attempt.g_warp
         return best if best is not None else attempt
 
     def _corners_in_view(self, g0: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -711,7 +791,7 @@ class Tracker:
             q = np.flatnonzero(dist[:, 0] < p.ratio * dist[:, 1])
             t = nearest[q, 0].astype(int)
         goal_pts, cur_pts = self._goal_pts[t], pts[q]
-        coarse = fit_homography(goal_pts, cur_pts, self.K, p.fit) if len(q) >= 4 else None
+        coarse, g_coarse, _, _ = self._fit_points(goal_pts, cur_pts)
         if coarse is None or coarse.n_inliers < p.min_match_inliers:
             n_in = 0 if coarse is None else coarse.n_inliers
             return _Attempt.failed('detect', 'min_match_inliers',
@@ -719,4 +799,4 @@ class Tracker:
                                    f'(min_match_inliers = {p.min_match_inliers})', len(q))
         # The keypoint fit itself is never published: its points are quantized by the scale
         # they were found at (errors of several pixels at a distance), which no gate can see.
-        return self._anchor(img, coarse.G, 'detect')
+        return self._anchor(img, g_coarse, 'detect')

@@ -12,8 +12,12 @@ side with the matches, reliable depth 1; computed only while someone subscribes)
 The goal image comes from `goal_source`: 'topic' (camera/goal_image, the simulator publishes
 it), 'file' (`goal_image_file`, read at start: the node exits naming the file if it is
 missing, unreadable or has too few features) or 'capture' (only the service). The service
-works with every source. Intrinsics come from camera/camera_info (K; the images are taken as
-undistorted) and, until one arrives, from the `intrinsics` parameter.
+works with every source. The lens comes from camera/camera_info (K and D: plumb_bob,
+rational_polynomial or equidistant, the feature points are undistorted; with `rectified`, P's
+left 3x3 and no distortion) and, until one arrives, from the `intrinsics` parameter. A
+camera_info the tracker cannot use (an unknown distortion model, say) is named in the status
+and every image is dropped until a usable one comes. With `camera_mount`'s roll and pitch the
+published H is the level camera's (docs/camera-mount.md).
 
 The estimation is dhc_ros.core.tracking; this node only turns messages into arrays and back.
 The node's behaviour is core.tracker_pipeline.TrackerPipeline (which `dhc bag process` drives
@@ -147,13 +151,15 @@ class TrackerNode(Node):
         try:
             changed = self.pipeline.on_camera_info(msg)
         except ValueError as exc:
-            self.get_logger().warn(f'ignored camera_info: {exc}',
+            self.get_logger().warn(f'refused camera_info (images are dropped until a usable one '
+                                   f'comes): {exc}',
                                    throttle_duration_sec=self.pipeline.settings.warn_period)
             return
         if changed:
             k, cam = self.pipeline.camera.K, self.pipeline.camera
             self.get_logger().info(f'intrinsics from camera_info: fx={k[0, 0]} fy={k[1, 1]} '
-                                   f'cx={k[0, 2]} cy={k[1, 2]}, {cam.width}x{cam.height}')
+                                   f'cx={k[0, 2]} cy={k[1, 2]}, {cam.width}x{cam.height}, '
+                                   f'lens {cam.lens.describe()}')
 
     def _on_image(self, msg: Image) -> None:
         t0 = time.perf_counter()

@@ -9,9 +9,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.robust_fit import FIT_METHODS, FitParams
 from dhc_ros.core.scenario import CAMERAS
 from dhc_ros.core.tracking import DETECTORS, MATCHERS, TrackerParams
+from dhc_ros.params.common import CAMERA_MOUNT
 from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['GOAL_SOURCES', 'TABLE', 'TrackerSettings']
@@ -47,6 +49,10 @@ TABLE = ParamTable('tracker_node', (
     # camera
     Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), used until a '
           'camera_info arrives', length=4),
+    Param('rectified', False, "the images are rectified (image_proc's image_rect): intrinsics from "
+          "camera_info's P (left 3x3), its D ignored; false: raw images, K and D (plumb_bob, "
+          'rational_polynomial, equidistant)', read_only=True),
+    CAMERA_MOUNT,
     Param('warn_period', 5.0, 'throttle period of the warnings about dropped images (s)', 1e-3, 3600.0),
     Param('debug_max_lines', 80, 'most correspondence lines drawn in tracker/debug_image', 0, _MANY),
     Param('opencv_threads', 1, 'OpenCV worker threads (0: OpenCV default, all cores); also applied by '
@@ -123,6 +129,8 @@ class TrackerSettings:
     warn_period: float
     debug_max_lines: int
     opencv_threads: int
+    rectified: bool = False
+    camera_mount: CameraMount = CameraMount()
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> TrackerSettings:
@@ -131,4 +139,5 @@ class TrackerSettings:
         fit = FitParams(**{f: p['fit_' + f] for f in FIT_FIELDS})
         tracker = TrackerParams(fit=fit, **{f: p[f] for f in TRACKER_FIELDS})
         return cls(tracker, p['goal_source'], p['goal_image_file'], tuple(float(v) for v in p['intrinsics']),
-                   p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'])
+                   p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'],
+                   p['rectified'], CameraMount.from_sequence(p['camera_mount']))

@@ -11,7 +11,7 @@ import yaml
 from bag_helpers import Harness, decoded, dhc
 from rclpy.serialization import serialize_message
 
-from dhc_ros.bag.process import ControllerReplay, ProcessOptions, process_bag
+from dhc_ros.bag.process import ControllerReplay, ProcessOptions, process_bag, read_camera_info_file
 from dhc_ros.bag.storage import BagError, BagReader, BagWriter
 from dhc_ros.bag.synth import write_sim_bag
 from dhc_ros.conversions import image_to_msg, msg_to_gray
@@ -233,3 +233,24 @@ def test_offline_defaults_are_the_nodes_parameters():
             assert live == table.defaults()
     finally:
         h.close()
+
+
+def test_camera_info_file_carries_the_distortion(tmp_path):
+    calib = {'image_width': 640, 'image_height': 480, 'camera_name': 'cam',
+             'camera_matrix': {'rows': 3, 'cols': 3, 'data': [500.0, 0, 320, 0, 500, 240, 0, 0, 1]},
+             'distortion_model': 'plumb_bob',
+             'distortion_coefficients': {'rows': 1, 'cols': 5, 'data': [-0.28, 0.07, 0.0, 0.0, 0.0]},
+             'projection_matrix': {'rows': 3, 'cols': 4,
+                                   'data': [450.0, 0, 318, 0, 0, 452, 241, 0, 0, 0, 1, 0]}}
+    f = tmp_path / 'cam.yaml'
+    f.write_text(yaml.safe_dump(calib))
+    cam = read_camera_info_file(str(f))
+    assert cam.lens.model == 'plumb_bob' and cam.lens.D.tolist() == [-0.28, 0.07, 0.0, 0.0, 0.0]
+    rect = read_camera_info_file(str(f), rectified=True)
+    assert rect.lens.is_pinhole and rect.K[0, 0] == 450.0
+    for model, d, message in (('fisheye', [0.1] * 4, "unknown distortion model 'fisheye'"),
+                              ('plumb_bob', [0.1] * 4, 'takes 5 coefficients, D has 4')):
+        calib['distortion_model'], calib['distortion_coefficients']['data'] = model, d
+        f.write_text(yaml.safe_dump(calib))
+        with pytest.raises(BagError, match=f'{f}: .*{message}'):
+            read_camera_info_file(str(f))

@@ -15,6 +15,7 @@ from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import image_to_msg, msg_to_homography
 from dhc_ros.core.homography import euclidean_homography
+from dhc_ros.core.lens import Lens
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.tracker_pipeline import DROP_KINDS
@@ -245,6 +246,56 @@ def test_camera_info_sets_intrinsics_and_bad_ones_are_ignored(rig):
     rig.send_info(info)
     assert rig.h.spin_until(lambda: rig.node.pipeline.camera is not None, 2.0)
     np.testing.assert_allclose(rig.node.pipeline.tracker.K, np.reshape(info.k, (3, 3)))
+
+
+BARREL = [-0.28, 0.07, 0.0005, -0.0003, 0.0]
+
+
+@functools.cache
+def distorted(i: int) -> np.ndarray:
+    """frame(i) as a barrel lens (BARREL, k1 = -0.28) delivers it."""
+    lens = Lens.from_fields(640, 480, 'plumb_bob', BARREL, SC.camera.K.ravel())
+    mx, my = lens.distortion_maps()
+    return cv2.remap(frame(i), mx, my, cv2.INTER_LINEAR)
+
+
+def test_a_distorted_stream_is_tracked_with_d_and_an_unknown_model_publishes_nothing(rig):
+    rig.goal_pub.publish(bgr_msg(distorted(-1)))
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
+    unknown = camera_info()
+    unknown.distortion_model, unknown.d = 'kannala_brandt', [0.1, 0.0, 0.0, 0.0]
+    rig.send_info(unknown)
+    rig.send(bgr_msg(distorted(0)), wait=False)
+    assert rig.h.spin_until(lambda: rig.dropped('camera_info') >= 1, 3.0)
+    rig.h.spin_for(1.2)  # the stale status names why every image is dropped
+    st = status_values(rig.status[-1])
+    assert "unknown distortion model 'kannala_brandt'" in st['_message'], st
+    assert "unknown distortion model 'kannala_brandt'" in st['camera_error']
+    assert not rig.homographies
+    info = camera_info()
+    info.d = BARREL
+    rig.send_info(info)
+    for i, pose in enumerate(POSES):
+        st = rig.send(bgr_msg(distorted(i)))
+        assert st['state'] == 'tracking' and st['camera_error'] == '', st
+        assert st['lens'].startswith('plumb_bob [-0.28')
+        assert rig.h.spin_until(lambda: rig.homographies, 2.0)
+        h = msg_to_homography(rig.homographies[-1])
+        assert np.linalg.norm(h - euclidean_homography(SC.goal, pose, SC.plane)) < 0.01
+
+
+def test_rectified_takes_p_and_ignores_d():
+    r = Rig([Parameter('rectified', value=True)])
+    try:
+        info = camera_info()
+        info.d = BARREL
+        info.p = [600.0, 0.0, 320.0, 0.0, 0.0, 601.0, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0]
+        r.send_info(info)
+        assert r.h.spin_until(lambda: r.node.pipeline.camera is not None, 2.0)
+        assert r.node.pipeline.camera.lens.is_pinhole and r.node.pipeline.tracker.lens is None
+        np.testing.assert_array_equal(r.node.pipeline.tracker.K, [[600, 0, 320], [0, 601, 240], [0, 0, 1]])
+    finally:
+        r.close()
 
 
 def test_debug_image_is_computed_only_while_subscribed(rig, monkeypatch):

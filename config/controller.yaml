@@ -9,10 +9,15 @@
   ros__parameters:
     c1: -0.5                # translation gain (1/s), must be < 0
     c2: -0.5                # rotation gain (1/s), must be < 0
-    # Plane normal in the GOAL camera optical frame (x right, y down, z forward), pointing from the
-    # camera toward the plane; n3 > 0 (the goal camera sees the plane). Need not be unit length.
+    # Plane normal in the goal camera's LEVEL optical frame (x right, y down, z forward, with
+    # camera_mount's roll and pitch taken out), pointing from the camera toward the plane; n3 > 0
+    # (the goal camera sees the plane). Need not be unit length. docs/camera-mount.md: an example.
     n: [-0.7071067811865476, 0.0, 0.7071067811865476]
-    d: 4.242640687119285    # goal camera -> plane distance (m); 1.0 when unknown (law works up to scale)
+    d: 4.242640687119285    # goal camera's optical centre -> plane (m); 1.0 when unknown (up to scale)
+    # The camera body frame in base_link: [x, y, z, roll, pitch, yaw] (m, rad), as
+    # static_transform_publisher takes it (the same on tracker_node and sim_node). Its yaw and
+    # lever arm map the law's camera twist to the base twist, before saturation.
+    camera_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     alpha_mode: zero        # alpha_s in Eq. (10): zero (the paper's choice) or estimated (from H and n)
     policy: auto            # auto (III/IV family, Theorem 1), fused (mean of usable), or I, II, III, IV
     min_denominator: 0.05   # a solution whose Eq. (10) denominators fall below this (in |n|) is not used

@@ -122,3 +122,21 @@ class CameraMount:
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         v_cam = np.array([c * vx_c - s * vy_c, s * vx_c + c * vy_c])
         return np.array([v_cam[0] + wz * self.y, v_cam[1] - wz * self.x, wz])
+
+    def camera_pose(self, base_pose: Sequence[float]) -> np.ndarray:
+        """The level camera's planar pose (x, y, psi) in the world for the base at (x, y, psi).
+
+        The optical centre is the base pose plus the mount's (x, y) turned by the base's yaw;
+        the level camera looks along the base's x axis turned by the mount's yaw. (The
+        mount's z only sets the camera's height, which the planar law does not see.)
+        """
+        bx, by, psi = (float(v) for v in base_pose)
+        c, s = math.cos(psi), math.sin(psi)
+        return np.array([bx + c * self.x - s * self.y, by + s * self.x + c * self.y, psi + self.yaw])
+
+    def base_pose(self, camera_pose: Sequence[float]) -> np.ndarray:
+        """The base pose (x, y, psi) whose level camera is at camera_pose (camera_pose's inverse)."""
+        cx, cy, psi_c = (float(v) for v in camera_pose)
+        psi = psi_c - self.yaw
+        c, s = math.cos(psi), math.sin(psi)
+        return np.array([cx - c * self.x + s * self.y, cy - s * self.x - c * self.y, psi])

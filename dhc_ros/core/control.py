@@ -34,6 +34,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.homography import alpha_estimate
 from dhc_ros.core.vehicle import Limits
 
@@ -46,6 +47,8 @@ __all__ = [
     'check_homography',
     'direct_command',
     'homography_error',
+    'law_twist',
+    'mounted_command',
     'saturate_fast',
     'select_solution',
     'solutions',
@@ -247,8 +250,9 @@ class Command(NamedTuple):
 ZERO = Command(0.0, 0.0, 0.0, 'none', False)
 
 
-def direct_command(h, cfg: ControllerConfig, alpha_s: float | None = None) -> Command:
-    """The saturated direct-homography command for H (Eq. 10 with the corrected Eq. 8).
+def law_twist(h, cfg: ControllerConfig, alpha_s: float | None = None
+              ) -> tuple[tuple[float, float, float], str] | None:
+    """The camera's body twist (vx, vy, wz) of Eq. (10) for H, before saturation, and its solution.
 
     Args:
         h: Euclidean homography goal -> current, shape (3, 3), normalized (homography.py).
@@ -256,26 +260,26 @@ def direct_command(h, cfg: ControllerConfig, alpha_s: float | None = None) -> Co
         alpha_s: alpha used in the law; None takes cfg.alpha_mode.
 
     Returns:
-        The command; ZERO (solution 'none') when no solution is usable or the result is not
-        finite, so nothing unsafe leaves this function.
+        ((vx, vy, wz), solution name(s)), finite; None when no solution is usable or the
+        twist is not finite.
     """
     if alpha_s is None:
         alpha_s = 0.0 if cfg.alpha_mode == 'zero' else alpha_estimate(h, cfg.n)
     n = cfg.n
     names = _select(n, float(alpha_s), cfg.policy, cfg.min_denominator)
     if not names:
-        return ZERO
+        return None
     dh = _delta(h)
     ca, sa = math.cos(alpha_s), math.sin(alpha_s)
     if len(names) == 1:
         sol = _solve(names[0], *dh, n[0], n[2], cfg.d, ca, sa)
         if sol is None:
-            return ZERO
+            return None
         t1, t3, w = sol
     else:
         picked = [p for p in (_solve(s, *dh, n[0], n[2], cfg.d, ca, sa) for s in names) if p is not None]
         if not picked:
-            return ZERO
+            return None
         k = len(picked)
         t1 = sum(p[0] for p in picked) / k
         t3 = sum(p[1] for p in picked) / k
@@ -283,9 +287,49 @@ def direct_command(h, cfg: ControllerConfig, alpha_s: float | None = None) -> Co
     # Corrected Eq. (8): vx = -dt3/dt, vy = dt1/dt, wz = dalpha/dt; C = diag(c1, c1, c2).
     raw = (-cfg.c1 * t3, cfg.c1 * t1, cfg.c2 * w)
     if not (math.isfinite(raw[0]) and math.isfinite(raw[1]) and math.isfinite(raw[2])):
-        return ZERO
+        return None
+    return raw, '+'.join(names)
+
+
+def _saturated(raw: tuple[float, float, float], solution: str, cfg: ControllerConfig) -> Command:
     vx, vy, wz = saturate_fast(raw[0], raw[1], raw[2], cfg.limits, cfg.keep_direction)
-    return Command(vx, vy, wz, '+'.join(names), (vx, vy, wz) != raw)
+    return Command(vx, vy, wz, solution, (vx, vy, wz) != raw)
+
+
+def direct_command(h, cfg: ControllerConfig, alpha_s: float | None = None) -> Command:
+    """The saturated direct-homography command for H (Eq. 10 with the corrected Eq. 8).
+
+    The camera is taken to be the base (the identity mount); mounted_command maps the twist
+    of a camera mounted elsewhere first.
+
+    Returns:
+        The command; ZERO (solution 'none') when no solution is usable or the result is not
+        finite, so nothing unsafe leaves this function.
+    """
+    law = law_twist(h, cfg, alpha_s)
+    if law is None:
+        return ZERO
+    return _saturated(law[0], law[1], cfg)
+
+
+def mounted_command(h, cfg: ControllerConfig, mount: CameraMount | None,
+                    alpha_s: float | None = None) -> Command:
+    """The saturated BASE command for the level camera's H, with the camera on `mount`.
+
+    The law gives the level camera's body twist; the mount's yaw and lever arm map it to the
+    base twist that moves the camera so (CameraMount.camera_twist_to_base, docs/camera-mount.md),
+    and only then is it saturated: the limits are the base's. With the identity mount (or
+    None) this is direct_command, bit for bit.
+    """
+    if mount is None or mount.is_identity:
+        return direct_command(h, cfg, alpha_s)
+    law = law_twist(h, cfg, alpha_s)
+    if law is None:
+        return ZERO
+    vx, vy, wz = mount.camera_twist_to_base(law[0]).tolist()
+    if not (math.isfinite(vx) and math.isfinite(vy) and math.isfinite(wz)):
+        return ZERO
+    return _saturated((vx, vy, wz), law[1], cfg)
 
 
 def homography_error(h) -> float:

@@ -11,7 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dhc_ros.core.control import Command, ControllerConfig, direct_command
+from dhc_ros.core.camera_mount import CameraMount
+from dhc_ros.core.control import Command, ControllerConfig, direct_command, mounted_command
 from dhc_ros.core.homography import Plane, euclidean_homography, wrap_angle
 from dhc_ros.core.vehicle import integrate_twist
 
@@ -49,19 +50,26 @@ class LoopResult:
 
 def run_analytic(goal, start, plane: Plane, cfg: ControllerConfig, *, dt: float = 1.0 / 30.0,
                  t_max: float = 60.0, tolerance: float = L_E,
-                 law: Callable[[np.ndarray, ControllerConfig], Command] | None = None) -> LoopResult:
+                 law: Callable[[np.ndarray, ControllerConfig], Command] | None = None,
+                 mount: CameraMount | None = None) -> LoopResult:
     """Drive the kinematic vehicle from start to goal with H computed from the true poses.
 
     Args:
-        goal, start: poses (x, y, psi).
+        goal, start: poses (x, y, psi) of the base.
         plane: the scene plane.
         cfg: controller configuration (its n and d may differ from the truth on purpose).
         dt: control period; the command is held over it (exact integration).
         t_max: time limit in seconds.
-        tolerance: arrival radius on (x, y, psi).
-        law: H, cfg -> Command; the direct law by default.
+        tolerance: arrival radius on (x, y, psi) of the base.
+        law: H, cfg -> base Command; the direct law by default, mounted_command with a mount.
+        mount: the camera's mount: H is then the level camera's (between its poses at the
+            base's goal and current poses, CameraMount.camera_pose), as tracker_node
+            publishes it. None: the camera is the base.
     """
-    law = law or direct_command
+    if law is None:
+        law = direct_command if mount is None else (lambda h, c: mounted_command(h, c, mount))
+    if mount is not None:
+        cam_goal = mount.camera_pose(goal)
     pose = np.asarray(start, dtype=float)
     poses, cmds = [pose], []
     steps = int(round(t_max / dt))
@@ -70,7 +78,11 @@ def run_analytic(goal, start, plane: Plane, cfg: ControllerConfig, *, dt: float 
         if np.linalg.norm(err) < tolerance or k == steps:
             return LoopResult(bool(np.linalg.norm(err) < tolerance), k * dt, np.array(poses),
                               np.array(cmds).reshape(-1, 3), err)
-        u = law(euclidean_homography(goal, pose, plane), cfg).as_array()
+        if mount is None:
+            h = euclidean_homography(goal, pose, plane)
+        else:
+            h = euclidean_homography(cam_goal, mount.camera_pose(pose), plane)
+        u = law(h, cfg).as_array()
         pose = integrate_twist(pose, u, dt)
         poses.append(pose)
         cmds.append(u)

@@ -18,8 +18,8 @@ from dhc_ros.core.control import (
     Command,
     GoalDetector,
     check_homography,
-    direct_command,
     homography_error,
+    mounted_command,
 )
 
 if TYPE_CHECKING:
@@ -93,7 +93,8 @@ class CommandSupervisor:
         resumed, self.timed_out = self.timed_out, False
         self.last_error = homography_error(h)
         reached = self.goal.update(h)
-        cmd = ZERO if (reached and s.stop_at_goal) else direct_command(h, s.law)
+        # The law's level-camera twist, mapped to the base by the mount, then saturated.
+        cmd = ZERO if (reached and s.stop_at_goal) else mounted_command(h, s.law, s.camera_mount)
         self.last_cmd = cmd
         return Update(cmd, reached, resumed)
 

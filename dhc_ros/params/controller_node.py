@@ -10,8 +10,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.control import ALPHA_MODES, POLICIES, ControllerConfig
 from dhc_ros.core.vehicle import Limits
+from dhc_ros.params.common import CAMERA_MOUNT
 from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['TABLE', 'ControllerSettings']
@@ -21,10 +23,12 @@ _LAW = ControllerConfig()
 TABLE = ParamTable('controller_node', (
     Param('c1', _LAW.c1, 'translation gain (1/s); < 0 (Theorem 1 with the corrected Eq. 8)', -100.0, -1e-6),
     Param('c2', _LAW.c2, 'rotation gain (1/s); < 0 (Theorem 1, Eq. 15)', -100.0, -1e-6),
-    Param('n', _LAW.n, 'plane normal (n1, n2, n3) in the goal camera optical frame, pointing toward '
-          'the plane; n3 > 0; need not be unit length', length=3),
-    Param('d', _LAW.d, 'distance goal camera -> plane (m); 1.0 if unknown (the law then works up to '
-          'scale)', 1e-6, 1e6),
+    Param('n', _LAW.n, "plane normal (n1, n2, n3) in the goal camera's LEVEL optical frame (camera_mount's "
+          'roll and pitch taken out), pointing toward the plane; n3 > 0; need not be unit length',
+          length=3),
+    Param('d', _LAW.d, "distance goal camera's optical centre -> plane (m); 1.0 if unknown (the law then "
+          'works up to scale)', 1e-6, 1e6),
+    CAMERA_MOUNT,
     Param('alpha_mode', _LAW.alpha_mode, 'alpha_s in Eq. (10): zero (the paper) or estimated from H and n',
           choices=ALPHA_MODES),
     Param('policy', _LAW.policy, 'solution of Eq. (10): auto (III/IV, Theorem 1), fused (mean of the '
@@ -67,6 +71,7 @@ class ControllerSettings:
     input_max_planar_residual: float
     use_stamped_cmd_vel: bool = False
     cmd_frame_id: str = 'base_link'
+    camera_mount: CameraMount = CameraMount()
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> ControllerSettings:
@@ -78,4 +83,5 @@ class ControllerSettings:
             keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
         return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
                    p['rate'], p['input_max_condition'], p['input_max_planar_residual'],
-                   p['use_stamped_cmd_vel'], p['cmd_frame_id'])
+                   p['use_stamped_cmd_vel'], p['cmd_frame_id'],
+                   camera_mount=CameraMount.from_sequence(p['camera_mount']))

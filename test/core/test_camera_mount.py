@@ -6,6 +6,11 @@ import numpy as np
 import pytest
 
 from dhc_ros.core.camera_mount import R_BODY_OPTICAL, CameraMount
+from dhc_ros.core.control import ControllerConfig, direct_command, law_twist, mounted_command
+from dhc_ros.core.homography import euclidean_homography, plane_in_camera, wrap_angle
+from dhc_ros.core.loop import run_analytic
+from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.core.vehicle import Limits, integrate_twist, saturate
 
 RNG = np.random.default_rng(3)
 
@@ -76,3 +81,115 @@ def test_the_identity_mount_changes_nothing():
     np.testing.assert_array_equal(m.camera_twist_to_base([0.1, 0.2, 0.3]), [0.1, 0.2, 0.3])
     with pytest.raises(ValueError, match='camera_mount'):
         CameraMount.from_sequence([0.0] * 5)
+
+
+# -- planar poses, the law through the mount, and the closed loop (docs/camera-mount.md) ------
+
+MOUNTS = [CameraMount(0.3, 0.1, 0.4, 0.0, 0.17, 0.3), CameraMount(-0.5, 0.2, 0.0, 0.0, 0.0, -0.4),
+          CameraMount(1.0)]
+
+
+@pytest.mark.parametrize('mount', MOUNTS)
+def test_camera_pose_is_the_rigid_mount_and_the_twist_map_its_derivative(mount):
+
+    for _ in range(10):
+        base = RNG.normal(size=3)
+        np.testing.assert_allclose(mount.base_pose(mount.camera_pose(base)), base, atol=1e-12)
+        twist = RNG.normal(size=3)
+        # The camera pose moves with the body twist base_twist_to_camera (a finite difference).
+        dt = 1e-6
+        a, b = mount.camera_pose(base), mount.camera_pose(integrate_twist(base, twist, dt))
+        c, s = math.cos(a[2]), math.sin(a[2])
+        d_world = (b[:2] - a[:2]) / dt
+        d_body = [c * d_world[0] + s * d_world[1], -s * d_world[0] + c * d_world[1],
+                  wrap_angle(b[2] - a[2]) / dt]
+        np.testing.assert_allclose(d_body, mount.base_twist_to_camera(twist), atol=1e-5)
+
+
+def test_mounted_command_is_direct_command_bit_for_bit_with_the_identity_mount():
+
+    sc = paper_scenario()
+    for cfg in (ControllerConfig(), ControllerConfig(policy='fused', keep_direction=True)):
+        for _ in range(50):
+            pose = np.array(sc.goal) + RNG.normal(scale=[2.0, 2.0, 0.3])
+            h = euclidean_homography(sc.goal, pose, sc.plane)
+            assert mounted_command(h, cfg, CameraMount()) == direct_command(h, cfg)
+            assert mounted_command(h, cfg, None) == direct_command(h, cfg)
+
+
+@pytest.mark.parametrize('mount', MOUNTS)
+def test_the_mount_maps_the_law_then_the_base_command_is_saturated(mount):
+
+    sc = paper_scenario()
+    limits = Limits(0.3, 0.2, 0.4)
+    cfg = ControllerConfig(limits=limits)
+    saturated = 0
+    for _ in range(50):
+        pose = np.array(sc.goal) + RNG.normal(scale=[2.0, 2.0, 0.3])
+        h = euclidean_homography(mount.camera_pose(sc.goal), mount.camera_pose(pose), sc.plane)
+        raw, _ = law_twist(h, cfg)
+        base = mount.camera_twist_to_base(raw)
+        cmd = mounted_command(h, cfg, mount)
+        np.testing.assert_array_equal(cmd.as_array(), saturate(base, limits))
+        assert np.all(np.abs(cmd.as_array()) <= limits.as_array())
+        saturated += cmd.saturated
+    assert saturated > 5  # the saturation was exercised
+
+
+def _loop(mount, start, cfg, law=None):
+
+    sc = paper_scenario()
+    return run_analytic(sc.goal, start, sc.plane, cfg, mount=mount, law=law, t_max=60.0)
+
+
+def _goal_cfg(mount, **kw):
+
+    sc = paper_scenario()
+    # n and d in the goal camera's level frame (the controller's n and d with this mount).
+    n, d = plane_in_camera(sc.plane, mount.camera_pose(sc.goal))
+    return ControllerConfig(n=tuple(n), d=float(d), **kw)
+
+
+STARTS = [(-4.0, -4.0, math.pi / 4), (-3.0, 1.0, 0.3), (0.0, -2.0, 0.6), (1.0, 3.0, -0.3),
+          (3.5, 4.0, 0.2)]
+
+
+def _camera_path_deviation(mount, law, start):
+    """Largest distance of the mounted camera's path from the camera-at-the-base loop's (m)."""
+    sc = paper_scenario()
+    cfg = _goal_cfg(mount, limits=Limits(100.0, 100.0, 100.0))  # unsaturated
+    mounted = _loop(mount, start, cfg, law)
+    # The reference: the identity mount driven from the camera's start toward the camera's goal.
+    ref = run_analytic(mount.camera_pose(sc.goal), mount.camera_pose(start), sc.plane, cfg,
+                       t_max=float(len(mounted.poses) - 1) / 30.0, tolerance=0.0)
+    cams = np.array([mount.camera_pose(p) for p in mounted.poses])
+    n = min(len(cams), len(ref.poses))
+    assert n > 100 and mounted.reached
+    diff = cams[:n] - ref.poses[:n]
+    diff[:, 2] = [wrap_angle(a) for a in diff[:, 2]]
+    return float(np.max(np.linalg.norm(diff[:, :2], axis=1))), float(np.max(np.abs(diff[:, 2])))
+
+
+@pytest.mark.parametrize('mount', MOUNTS[:2])
+def test_with_the_lever_arm_the_camera_follows_the_level_cameras_loop_exactly(mount):
+    """Unsaturated, the mounted camera moves exactly as a camera-at-the-base vehicle would.
+
+    So Theorem 1's convergence, proved for the camera, holds for it; the base follows rigidly.
+    """
+    start = STARTS[1]
+    dist, yaw = _camera_path_deviation(mount, None, start)
+    assert dist < 1e-9 and yaw < 1e-9
+    # With the yaw but without the lever arm the camera leaves that path: by 3.6 cm for the
+    # 0.32 m offset, 6.5 cm for the 0.54 m one from this start (2.4 to 18 cm over STARTS); it
+    # still converges (the next test).
+    yaw_only = CameraMount(yaw=mount.yaw)
+    dist, _ = _camera_path_deviation(mount, lambda h, c: mounted_command(h, c, yaw_only), start)
+    assert dist > 0.01
+
+
+@pytest.mark.parametrize('mount', MOUNTS)
+@pytest.mark.parametrize('start', STARTS)
+def test_a_mounted_camera_converges_from_several_starts_with_saturation(mount, start):
+    cfg = _goal_cfg(mount)
+    res = _loop(mount, start, cfg)
+    assert res.reached, (res.time, res.final_error)

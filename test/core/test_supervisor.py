@@ -149,3 +149,18 @@ def test_alpha_mode_parameter_reaches_the_law():
     sup = make(alpha_mode='estimated', vx_max=5.0)
     assert sup.on_homography(h, 0).command == direct_command(h, sup.settings.law)
     assert sup.on_homography(h, 0).command != direct_command(h, make(vx_max=5.0).settings.law)
+
+
+def test_camera_mount_maps_the_law_to_the_base_before_saturation():
+    from dhc_ros.core.camera_mount import CameraMount
+    from dhc_ros.core.control import mounted_command
+
+    mount = [0.4, -0.1, 0.3, 0.0, 0.17, 0.25]
+    sup = CommandSupervisor(ControllerSettings.from_parameters(dict(PARAMS, camera_mount=mount)))
+    cmd = sup.on_homography(H, 0).command
+    law = sup.settings.law
+    assert cmd == mounted_command(H, law, CameraMount.from_sequence(mount))
+    assert cmd != direct_command(H, law)
+    # The identity mount (the default) is today's command, bit for bit.
+    plain = CommandSupervisor(ControllerSettings.from_parameters(PARAMS))
+    assert plain.on_homography(H, 0).command == direct_command(H, law)

@@ -193,3 +193,66 @@ def test_a_mounted_camera_converges_from_several_starts_with_saturation(mount, s
     cfg = _goal_cfg(mount)
     res = _loop(mount, start, cfg)
     assert res.reached, (res.time, res.final_error)
+
+
+def _actual_camera(mount: CameraMount, base_pose):
+    """The mounted camera's optical frame in the world: (R_world_optical, centre), in 3D."""
+    from dhc_ros.core.camera_mount import rot_z
+
+    bx, by, psi = base_pose
+    r_wb = rot_z(psi)
+    return r_wb @ mount.rotation_optical(), np.array([bx, by, 0.0]) + r_wb @ mount.translation
+
+
+def _actual_homography(mount, plane, goal, cur):
+    """H of the mounted (tilted, offset) camera goal -> current, from 3D geometry (Eq. 3)."""
+    r_g, c_g = _actual_camera(mount, goal)
+    r_c, c_c = _actual_camera(mount, cur)
+    # X_cur = R X_goal + t; n, d: the plane in the goal camera's frame, n toward the plane.
+    rot = r_c.T @ r_g
+    t = r_c.T @ (c_g - c_c)
+    dist = plane.signed_distance(c_g)
+    n = r_g.T @ (-np.sign(dist) * np.asarray(plane.normal_w))
+    return rot + np.outer(t, n) / abs(dist), n, abs(dist)
+
+
+def test_the_worked_example_of_docs_camera_mount():
+    """docs/camera-mount.md: pitched 10 degrees down, 0.3 m ahead, 0.4 m up, a wall at 30 degrees."""
+    from dhc_ros.core.homography import Plane, camera_rotation
+
+    np.testing.assert_allclose(R_BODY_OPTICAL, camera_rotation(0.0), atol=1e-15)
+    mount = CameraMount.from_sequence([0.3, 0.0, 0.4, 0.0, math.radians(10.0), 0.0])
+    # The base at its goal pose (0, 0, 0); the wall 2.5 m from the base origin, its normal
+    # (toward the wall) 30 degrees left of the base's heading.
+    a = math.radians(30.0)
+    wall = Plane.from_coefficients(math.cos(a), math.sin(a), -2.5)
+    goal = (0.0, 0.0, 0.0)
+    # What goes into the controller: n and d of the goal camera's LEVEL frame.
+    n, d = plane_in_camera(wall, mount.camera_pose(goal))
+    np.testing.assert_allclose(n, [-0.5, 0.0, 0.8660254], atol=1e-7)
+    assert d == pytest.approx(2.5 - 0.3 * math.cos(a)) and d == pytest.approx(2.2402, abs=1e-4)
+    # Not the mounted camera's own frame: there the normal has a vertical part.
+    _, n_actual, d_actual = _actual_homography(mount, wall, goal, (-0.5, -0.2, 0.1))
+    np.testing.assert_allclose(n_actual, [-0.5, -0.1503837, 0.8528685], atol=1e-7)
+    np.testing.assert_allclose(mount.level_normal(n_actual), n, atol=1e-12)  # n_level = R n
+    assert d_actual == pytest.approx(d)  # d unchanged: the same optical centre
+    # And H: the level camera's H (what tracker_node publishes) is R H R^T of the camera's.
+    for cur in [(-0.5, -0.2, 0.1), (-1.5, 0.4, -0.3), (0.2, 0.1, 0.05)]:
+        h_actual, _, _ = _actual_homography(mount, wall, goal, cur)
+        h_level = euclidean_homography(mount.camera_pose(goal), mount.camera_pose(cur), wall)
+        np.testing.assert_allclose(mount.level_homography(h_actual), h_level, atol=1e-12)
+        assert np.linalg.norm(h_level[1] - [0, 1, 0]) < 1e-12  # planar motion: Eq. (7)'s middle row
+        assert np.linalg.norm(h_actual[1] - [0, 1, 0]) > 0.01  # which the camera's own H lacks
+
+
+@pytest.mark.parametrize('mount', MOUNTS + [CameraMount(0.2, -0.3, 0.6, 0.05, -0.12, 0.5)])
+def test_level_homography_from_3d_geometry_for_any_mount(mount):
+    sc = paper_scenario()
+    for _ in range(5):
+        cur = np.array(sc.goal) + RNG.normal(scale=[1.0, 1.0, 0.2])
+        h_actual, n_actual, d_actual = _actual_homography(mount, sc.plane, sc.goal, cur)
+        h_level = euclidean_homography(mount.camera_pose(sc.goal), mount.camera_pose(cur), sc.plane)
+        np.testing.assert_allclose(mount.level_homography(h_actual), h_level, atol=1e-12)
+        n, d = plane_in_camera(sc.plane, mount.camera_pose(sc.goal))
+        np.testing.assert_allclose(mount.level_normal(n_actual), n, atol=1e-12)
+        assert d_actual == pytest.approx(d, abs=1e-12)

@@ -45,3 +45,12 @@
     odom_frame: odom                      # frame of odom and goal_pose
     base_frame: base_link                 # child frame of odom (the vehicle, REP-103: x forward, y left)
     camera_frame: camera_optical_frame    # frame_id of images and camera_info (x right, y down, z forward)
+    # The base's dynamics (docs/simulator.md, "The base"). The defaults are the ideal base: the
+    # velocity is the command, at once. `dhc demo --realistic-base` sets values of a small
+    # omnidirectional base (dhc_ros/demo.py, REALISTIC_BASE). A stale command (cmd_timeout) means a
+    # zero target, reached through these dynamics, as a base driver's watchdog does.
+    actuation_delay: 0.0    # s: a command takes effect this long after it arrives
+    velocity_time_constant: [0.0, 0.0, 0.0]  # s (run time), first-order lag [x, y, yaw]; 0 = none
+    # m/s^2, m/s^2, rad/s^2 (run time): largest |dv/dt| [x, y, yaw]; 1.0e+9 = unlimited
+    max_accel: [1.0e+9, 1.0e+9, 1.0e+9]
+    velocity_noise_std: [0.0, 0.0, 0.0]  # m/s, m/s, rad/s (run time): velocity disturbance; 0 = off

@@ -3,10 +3,16 @@
 Time is always passed in (seconds, any epoch, e.g. ROS time), never read from a clock, so a
 test drives the simulator deterministically. Physics runs in fixed steps of 1/physics_rate:
 `advance(now)` integrates every whole step up to `now`, each with the command that was in
-force at the start of that step. A command is in force from the step after its arrival until
-it is `cmd_timeout` old; after that the vehicle stands still. A command with NaN or Inf is
-dropped and counted, so the previous command keeps running into its own timeout, exactly as
-if the bad message had never come.
+force at the start of that step. A command is in force from the step in progress at its
+arrival until it is `cmd_timeout` old; after that the target is zero. A command with NaN or
+Inf is dropped and counted, so the previous command keeps running into its own timeout,
+exactly as if the bad message had never come.
+
+The base (SimConfig.base, vehicle.BaseDynamics) turns that target into the actual velocity:
+the whole target signal, timeout included, is delayed by `actuation_delay`, and each step
+the velocity loop (vehicle.VelocityLoop: lag, noise, acceleration limit) updates the actual
+velocity, which is then held over the step to move the pose (exact SE(2) integration). The
+defaults are the ideal base: the velocity is the command, bit for bit.
 
 The camera (`capture`) renders the pose at the capture time, optionally adds Gaussian pixel
 noise and drops frames with a probability, both drawn from one seeded generator.
@@ -22,7 +28,7 @@ import numpy as np
 
 from dhc_ros.core.render import PlaneRenderer
 from dhc_ros.core.scenario import Scenario
-from dhc_ros.core.vehicle import Limits, integrate_twist, saturate
+from dhc_ros.core.vehicle import BaseDynamics, Limits, VelocityLoop, integrate_twist, saturate
 
 __all__ = ['Frame', 'SimConfig', 'Simulator']
 
@@ -44,7 +50,10 @@ class SimConfig:
         occlude_target: render the background only, as if the target were covered.
         max_catch_up: longest gap (s) that advance() integrates; a longer gap (a stalled
             process, a clock jump) restarts the physics clock instead of replaying it.
-        seed: seed of the noise and frame-drop generator.
+        seed: seed of the noise and frame-drop generator; the base's velocity noise draws from
+            a second stream of the same seed, so the camera's stream is the same with it on.
+        base: dynamics of the base (delay, lag, acceleration limits, velocity noise); the
+            default is the ideal base.
     """
 
     physics_rate: float = 100.0
@@ -55,6 +64,7 @@ class SimConfig:
     occlude_target: bool = False
     max_catch_up: float = 1.0
     seed: int = 0
+    base: BaseDynamics = field(default_factory=BaseDynamics)
 
     def __post_init__(self):
         checks = {
@@ -69,6 +79,8 @@ class SimConfig:
                 raise ValueError(f'{name} out of range: {getattr(self, name)}')
         if not isinstance(self.limits, Limits):
             raise ValueError(f'limits must be a Limits, got {type(self.limits).__name__}')
+        if not isinstance(self.base, BaseDynamics):
+            raise ValueError(f'base must be a BaseDynamics, got {type(self.base).__name__}')
 
 
 @dataclass(frozen=True)
@@ -84,6 +96,11 @@ class Frame:
     image: np.ndarray
     pose: np.ndarray
     stamp: float
+
+
+def _base_rng(seed: int) -> np.random.Generator:
+    """The base's noise stream: child 1 of the seed (the camera keeps default_rng(seed))."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,)))
 
 
 class Simulator:
@@ -102,6 +119,8 @@ class Simulator:
         self.renderer = PlaneRenderer(scenario, texture, background)
         self.config = config or SimConfig()
         self._rng = np.random.default_rng(self.config.seed)
+        self._base_rng = _base_rng(self.config.seed)
+        self._loop = VelocityLoop(self.config.base, self.dt)
         self._noise_pool: np.ndarray | None = None
         self._noise_pool_std = 0.0
         self.rejected_commands = 0
@@ -114,16 +133,19 @@ class Simulator:
         """Replace the run-time settings, keeping the vehicle state and the command.
 
         A new physics rate takes effect from the current physics time; a new seed restarts
-        the random generator.
+        the random generators. New base dynamics act from the next step on, on the actual
+        velocity reached so far.
         """
         if config.seed != self.config.seed:
             self._rng = np.random.default_rng(config.seed)
+            self._base_rng = _base_rng(config.seed)
             self._noise_pool = None
+            self._w_next = None
         if self._t0 is not None and config.physics_rate != self.config.physics_rate:
             self._t0, self._steps = self.time, 0
         self.config = config
-        if self._cmd is not None:
-            self._cmd_sat = saturate(self._cmd, config.limits)
+        self._loop = VelocityLoop(config.base, self.dt)
+        self._cmds = [(t, u, saturate(u, config.limits)) for t, u, _ in self._cmds]
 
     @property
     def dt(self) -> float:
@@ -136,14 +158,19 @@ class Simulator:
         return None if self._t0 is None else self._t0 + self._steps * self.dt
 
     def reset(self, start=None, now: float | None = None) -> None:
-        """Put the vehicle at `start` (default: the scenario's start) at rest, no command."""
+        """Put the vehicle at `start` (default: the scenario's start) at rest, no command.
+
+        Commands still in the actuation delay are dropped too.
+        """
         pose = np.asarray(self.scenario.start if start is None else start, dtype=float)
         if pose.shape != (3,) or not np.all(np.isfinite(pose)):
             raise ValueError(f'a start pose is a finite (x, y, psi), got {start!r}')
         self.pose = pose.copy()
-        self._cmd: np.ndarray | None = None  # as received
-        self._cmd_sat = np.zeros(3)  # saturated once, not at every physics step
-        self._cmd_time = -math.inf
+        self.velocity = np.zeros(3)  # actual body twist (vx, vy, wz), held over the last step
+        # (arrival time, as received, saturated once rather than at every step), oldest first:
+        # the command in force and those still in the actuation delay.
+        self._cmds: list[tuple[float, np.ndarray, np.ndarray]] = []
+        self._w_next: np.ndarray | None = None  # the next step's noise draw, once drawn
         self._t0 = None if now is None else float(now)
         self._steps = 0
 
@@ -161,21 +188,58 @@ class Simulator:
         if not np.all(np.isfinite(u)):
             self.rejected_commands += 1
             return False
-        self._cmd, self._cmd_time = u.copy(), float(now)
-        self._cmd_sat = saturate(u, self.config.limits)
+        if self._cmds and self.time is not None:
+            # Older commands than the one in force at the physics time can never act again.
+            del self._cmds[:max(self._in_force(self.time), 0)]
+        self._cmds.append((float(now), u.copy(), saturate(u, self.config.limits)))
         return True
 
+    def _in_force(self, t: float) -> int:
+        """Index in _cmds of the command in force in the step starting at t, -1 for none."""
+        delay = self.config.base.actuation_delay
+        if delay == 0.0:
+            return len(self._cmds) - 1  # received is in force (advance() ran up to its arrival)
+        # In force in the step [t, t + dt) if it takes effect before the step ends; the
+        # tolerance is advance()'s own, so a zero-ish delay means what a zero one means.
+        end = t + self.dt * (1.0 - 1e-9)
+        for i in range(len(self._cmds) - 1, -1, -1):
+            if self._cmds[i][0] + delay < end:
+                return i
+        return -1
+
     def twist_at(self, t: float) -> np.ndarray:
-        """The saturated twist (vx, vy, wz) in force at time t (zeros after the timeout)."""
-        if self._cmd is None or t - self._cmd_time > self.config.cmd_timeout:
+        """The target of the base in the step starting at t.
+
+        That is the saturated command in force, delayed by the actuation delay, or zeros (none
+        yet, or `cmd_timeout` old at t - delay).
+        """
+        i = self._in_force(t)
+        if i < 0:
             return np.zeros(3)
-        return self._cmd_sat.copy()
+        arrival, _, sat = self._cmds[i]
+        if t - self.config.base.actuation_delay - arrival > self.config.cmd_timeout:
+            return np.zeros(3)
+        return sat.copy()
 
     @property
     def twist(self) -> np.ndarray:
-        """The twist applied in the current physics step, shape (3,)."""
+        """The target of the base in the current physics step, shape (3,).
+
+        `velocity` is what the base actually does.
+        """
         t = self.time
         return np.zeros(3) if t is None else self.twist_at(t)
+
+    def _noise(self) -> np.ndarray | None:
+        """The next step's standard normal draws (the same until that step is taken)."""
+        if not self._loop.noisy:
+            return None
+        if self._w_next is None:
+            self._w_next = self._base_rng.standard_normal(3)
+        return self._w_next
+
+    def _next_velocity(self, t: float) -> np.ndarray:
+        return self._loop.step(self.velocity, self.twist_at(t), self._noise())
 
     def advance(self, now: float) -> int:
         """Integrate all whole physics steps up to `now`; returns how many were taken."""
@@ -195,20 +259,24 @@ class Simulator:
         # The 1e-9 absorbs rounding when the caller's timer fires exactly on a step.
         n = max(0, int(math.floor(gap / dt + 1e-9)))
         for _ in range(n):
-            t = self.time
-            self.pose = integrate_twist(self.pose, self.twist_at(t), dt)
+            # The velocity reached at the end of the step moves the pose over the whole step
+            # (with the ideal base: the command, held, as before the base had dynamics).
+            self.velocity = self._next_velocity(self.time)
+            self._w_next = None
+            self.pose = integrate_twist(self.pose, self.velocity, dt)
             self._steps += 1
         return n
 
     def pose_at(self, now: float) -> np.ndarray:
-        """Pose at time `now` within the current step (exact: the step's twist is constant).
+        """Pose at time `now` within the current step (exact: the step's velocity is constant).
 
-        Call advance(now) first; the physics state itself is not changed.
+        Call advance(now) first; the physics state itself is not changed (the step's noise
+        draw is kept for the step).
         """
         t = self.time
         if t is None or now <= t:
             return self.pose.copy()
-        return integrate_twist(self.pose, self.twist_at(t), min(float(now) - t, self.dt))
+        return integrate_twist(self.pose, self._next_velocity(t), min(float(now) - t, self.dt))
 
     # --- camera ---------------------------------------------------------------------------
     def render(self, pose=None, mono: bool = False) -> np.ndarray:

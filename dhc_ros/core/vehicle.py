@@ -1,4 +1,4 @@
-"""Holonomic vehicle kinematics with actuator saturation (the paper's control interface).
+"""Holonomic vehicle kinematics with actuator saturation, and the dynamics of a real base.
 
 The command is a body-frame twist (vx forward, vy left, yaw rate about +z), the interface of
 Eq. (8). Integration is exact for a twist held constant over the step, so the result does not
@@ -13,7 +13,7 @@ import numpy as np
 
 from dhc_ros.core.homography import wrap_angle
 
-__all__ = ['Limits', 'integrate_twist', 'saturate']
+__all__ = ['UNLIMITED_ACCEL', 'BaseDynamics', 'Limits', 'VelocityLoop', 'integrate_twist', 'saturate']
 
 
 @dataclass(frozen=True)
@@ -90,3 +90,89 @@ def integrate_twist(pose, twist, dt: float) -> np.ndarray:
         y + s * dx_b + c * dy_b,
         float(wrap_angle(psi + th)),
     ])
+
+
+# A max_accel element at least this large never binds (see BaseDynamics): it is the default,
+# so that the ideal base is the one of the kinematic model above, bit for bit.
+UNLIMITED_ACCEL = 1e9
+
+
+def _triple(name: str, value, low: float, high: float) -> tuple[float, float, float]:
+    vals = tuple(float(v) for v in value)
+    if len(vals) != 3 or not all(np.isfinite(v) and low <= v <= high for v in vals):
+        raise ValueError(f'{name} must be three finite numbers in [{low}, {high}] ([x, y, yaw]), '
+                         f'got {value!r}')
+    return vals
+
+
+@dataclass(frozen=True)
+class BaseDynamics:
+    """How the actual velocity of a base follows its command, per axis [x, y, yaw].
+
+    The defaults are the ideal base: the velocity is the command, at once.
+
+    Attributes:
+        actuation_delay: a command takes effect this long after it arrives (s), a pure
+            transport delay (driver, bus, motor controller).
+        time_constant: first-order lag of the velocity loop (s): after a step of the target,
+            the velocity covers 1 - 1/e (63 %) of it in one time constant; 0: no lag.
+        max_accel: the largest |dv/dt| (m/s^2, m/s^2, rad/s^2), speeding up and slowing down
+            alike; UNLIMITED_ACCEL (the default) or more never binds.
+        velocity_noise: standard deviation of the velocity's random deviation from the
+            response to its command (m/s, m/s, rad/s): a disturbance of the velocity loop, with
+            the loop's time constant as its correlation time (white per physics step if 0).
+    """
+
+    actuation_delay: float = 0.0
+    time_constant: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    max_accel: tuple[float, float, float] = (UNLIMITED_ACCEL,) * 3
+    velocity_noise: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        d = float(self.actuation_delay)
+        if not (np.isfinite(d) and d >= 0):
+            raise ValueError(f'actuation_delay must be finite and >= 0 (s), got {self.actuation_delay!r}')
+        object.__setattr__(self, 'actuation_delay', d)
+        for name in ('time_constant', 'max_accel', 'velocity_noise'):
+            object.__setattr__(self, name, _triple(name, getattr(self, name), 0.0, np.inf))
+
+
+class VelocityLoop:
+    """One physics step of BaseDynamics' velocity loop, for a fixed step dt.
+
+    With target u held over the step, the lag is integrated exactly (v' = (u - v) / tau gives
+    v + (u - v)(1 - exp(-dt/tau))), the noise w ~ N(0, 1) per axis enters with the standard
+    deviation that keeps the deviation's stationary standard deviation at velocity_noise (an
+    exact Ornstein-Uhlenbeck step: sigma sqrt(1 - exp(-2 dt/tau))), and then the change of
+    the velocity is clipped to max_accel dt, so |dv/dt| <= max_accel holds for the velocity
+    that moves the base, noise included. The delay is the caller's (it picks the target).
+    """
+
+    def __init__(self, dynamics: BaseDynamics, dt: float):
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f'dt must be finite and > 0, got {dt}')
+        tau = np.array(dynamics.time_constant)
+        lagged = tau > 0
+        # exp(-dt/tau) for tau > 0; 0 (the target at once) without lag.
+        self._decay = np.where(lagged, np.exp(-dt / np.where(lagged, tau, 1.0)), 0.0)
+        self._lagged = lagged
+        sigma = np.array(dynamics.velocity_noise)
+        self._noise_scale = sigma * np.sqrt(1.0 - self._decay ** 2)
+        self.noisy = bool(np.any(sigma > 0))
+        self._dv_max = np.array(dynamics.max_accel) * dt
+
+    def step(self, v: np.ndarray, u: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+        """The velocity at the end of a step that starts at velocity v with target u.
+
+        Args:
+            v: velocity at the start of the step (vx, vy, wz).
+            u: target velocity held over the step.
+            w: standard normal draws, shape (3,), used when the loop is noisy.
+        """
+        # Without lag the target itself, not u + (v - u) * 0: the ideal base stays bit for bit.
+        new = np.where(self._lagged, u + (v - u) * self._decay, u)
+        if self.noisy:
+            new = new + self._noise_scale * w
+        dv = new - v
+        # Within the limit: the value itself (v + dv can differ from it in the last bit).
+        return np.where(np.abs(dv) <= self._dv_max, new, v + np.sign(dv) * self._dv_max)

@@ -4,9 +4,9 @@ Subscribes `cmd_vel` (geometry_msgs/Twist, or TwistStamped with use_stamped_cmd_
 frame: linear.x forward, linear.y left, angular.z yaw rate). Publishes `camera/image_raw`
 (sensor_msgs/Image, sensor-data QoS), `camera/camera_info` (same stamp and QoS),
 `camera/goal_image` (the view from the goal pose, transient-local), ground truth `odom`
-(nav_msgs/Odometry, odom -> base_link) and `goal_pose` (geometry_msgs/PoseStamped,
-transient-local). Service `reset` (std_srvs/Trigger): back to the `start_pose` parameter, at
-rest, and the goal image is published again.
+(nav_msgs/Odometry, odom -> base_link; its twist is the base's actual velocity) and
+`goal_pose` (geometry_msgs/PoseStamped, transient-local). Service `reset` (std_srvs/Trigger):
+back to the `start_pose` parameter, at rest, and the goal image is published again.
 
 The physics and the camera live in dhc_ros.core.simulator; this node only feeds it the ROS clock and
 messages. The odom frame is the world frame of the scenario (x_W, y_W on the ground).
@@ -29,6 +29,7 @@ from std_srvs.srv import Trigger
 from dhc_ros.conversions import image_to_msg
 from dhc_ros.core.render import load_texture
 from dhc_ros.core.simulator import Simulator
+from dhc_ros.core.vehicle import BaseDynamics
 from dhc_ros.fastdds import large_sample_warning
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
 from dhc_ros.params.sim_node import TABLE, SimNodeSettings
@@ -85,7 +86,8 @@ class SimNode(Node):
             f'cy={cam.cy} at {s.camera_rate} Hz ({s.encoding}), physics {s.sim.physics_rate} Hz, '
             f'odom {s.odom_rate} Hz, '
             f'texture {s.texture!r}, start {s.start}, goal {s.scenario.goal}, '
-            f'cmd_vel={"TwistStamped" if self._stamped else "Twist"}')
+            f'cmd_vel={"TwistStamped" if self._stamped else "Twist"}, '
+            f'base {"ideal" if s.sim.base == BaseDynamics() else s.sim.base}')
 
     # -- parameters ---------------------------------------------------------------------
     def _on_settings(self, old: SimNodeSettings, new: SimNodeSettings) -> None:
@@ -177,7 +179,7 @@ class SimNode(Node):
 
     def _publish_odom(self) -> None:
         x, y, psi = self.sim.pose
-        vx, vy, wz = self.sim.twist
+        vx, vy, wz = self.sim.velocity  # what the base does, not what it was told
         odom = self._odom  # reused: only the moving parts change
         # Stamped with the physics time of the pose, not the (later) time of publishing.
         odom.header.stamp = _stamp(self._ns(self.sim.time))

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from dhc_ros.core.render import DEFAULT_TEXTURE
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 from dhc_ros.core.simulator import SimConfig
-from dhc_ros.core.vehicle import Limits
+from dhc_ros.core.vehicle import UNLIMITED_ACCEL, BaseDynamics, Limits
 from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['CAMERA_CHOICES', 'ENCODINGS', 'TABLE', 'SimNodeSettings']
@@ -16,6 +16,7 @@ __all__ = ['CAMERA_CHOICES', 'ENCODINGS', 'TABLE', 'SimNodeSettings']
 ENCODINGS = ('mono8', 'bgr8')
 CAMERA_CHOICES = tuple(CAMERAS) + ('custom',)
 _SC, _CFG = paper_scenario(), SimConfig()
+_BASE = _CFG.base
 _CAM = CAMERAS['tum_freiburg1']
 
 
@@ -75,6 +76,17 @@ TABLE = ParamTable('sim_node', (
           read_only=True),
     Param('camera_frame', 'camera_optical_frame', 'frame_id of the images and camera_info (x right, '
           'y down, z forward)', read_only=True),
+    # The base's dynamics (docs/simulator.md, "The base"); the defaults are the ideal base.
+    Param('actuation_delay', _BASE.actuation_delay, 'a command takes effect this long after it arrives '
+          '(s); the timeout is delayed with it', 0.0, 10.0, read_only=True),
+    Param('velocity_time_constant', _BASE.time_constant, 'first-order lag of the velocity [x, y, yaw] (s): '
+          '63 % of a step after one time constant; 0: none', 0.0, 100.0, length=3),
+    Param('max_accel', _BASE.max_accel, 'acceleration limit of the base [x, y, yaw] (m/s^2, rad/s^2), '
+          f'speeding up and slowing down alike; {UNLIMITED_ACCEL:g}: unlimited', 0.0, UNLIMITED_ACCEL,
+          length=3),
+    Param('velocity_noise_std', _BASE.velocity_noise, 'random deviation of the velocity from its response '
+          '[x, y, yaw], standard deviation (m/s, rad/s), correlated over the time constant; 0: off',
+          0.0, 10.0, length=3),
 ), rules=(_names_rule, _custom_camera_rule))
 
 
@@ -116,7 +128,9 @@ class SimNodeSettings:
         sim = SimConfig(physics_rate=p['physics_rate'], cmd_timeout=p['cmd_timeout'],
                         limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
                         noise_std=p['noise_std'], drop_probability=p['drop_probability'],
-                        occlude_target=p['occlude_target'], seed=p['seed'])
+                        occlude_target=p['occlude_target'], seed=p['seed'],
+                        base=BaseDynamics(p['actuation_delay'], floats('velocity_time_constant'),
+                                          floats('max_accel'), floats('velocity_noise_std')))
         return cls(scenario, sim, scenario.start, p['camera_rate'], p['odom_rate'], p['encoding'],
                    p['texture'], p['background'], p['odom_frame'], p['base_frame'], p['camera_frame'],
                    p['use_stamped_cmd_vel'])

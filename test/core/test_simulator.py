@@ -9,7 +9,7 @@ import pytest
 from dhc_ros.core.render import load_texture
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.simulator import SimConfig, Simulator
-from dhc_ros.core.vehicle import Limits, integrate_twist
+from dhc_ros.core.vehicle import BaseDynamics, Limits, integrate_twist, saturate
 
 SC = paper_scenario()
 TEXTURE = load_texture('motorcycle_left')
@@ -198,3 +198,235 @@ def test_new_limits_apply_to_the_command_in_force():
     np.testing.assert_allclose(sim.twist, [0.8, 0.0, 0.0])
     sim.configure(dataclasses.replace(sim.config, limits=Limits(0.3, 1.0, 1.0)))
     np.testing.assert_allclose(sim.twist, [0.3, 0.0, 0.0])
+
+
+# --- the base's dynamics (SimConfig.base) ---------------------------------------------------
+def based(**dyn) -> Simulator:
+    return make(SimConfig(base=BaseDynamics(**dyn)))
+
+
+def velocities(sim, t_end, dt=0.01):
+    """Velocity after every physics step up to t_end: [(physics time, (vx, vy, wz)), ...]."""
+    out = []
+    while sim.time < t_end - 1e-9:
+        sim.advance(sim.time + dt)
+        out.append((sim.time, sim.velocity.copy()))
+    return out
+
+
+def ideal_reference(events, dt=0.01, timeout=0.5, limits=Limits()):  # noqa: B008 (frozen)
+    """Today's ideal base, written out: fixed steps, each holding the last finite command
+    (saturated) while it is at most `timeout` old at the step's start, zero otherwise."""
+    pose, t0, steps, cmd, cmd_t = np.array(SC.start, dtype=float), None, 0, None, -math.inf
+    held, trace = np.zeros(3), []
+    for kind, t, u in events:
+        if t0 is None:
+            t0 = t
+        else:
+            n = max(0, int(math.floor((t - (t0 + steps * dt)) / dt + 1e-9)))
+            for _ in range(n):
+                ts = t0 + steps * dt
+                held = np.zeros(3) if cmd is None or ts - cmd_t > timeout else saturate(cmd, limits)
+                pose = integrate_twist(pose, held, dt)
+                steps += 1
+        if kind == 'cmd' and np.all(np.isfinite(u)):
+            cmd, cmd_t = np.asarray(u, dtype=float), t
+        trace.append((pose.copy(), held.copy()))
+    return trace
+
+
+def test_default_base_is_todays_ideal_base_bit_for_bit():
+    rng = np.random.default_rng(11)
+    t, events = 5.0, [('advance', 5.0, None)]
+    for _ in range(1500):
+        t += float(rng.uniform(0.0, 0.07)) + (0.6 if rng.random() < 0.02 else 0.0)  # some timeouts
+        r = rng.random()
+        if r < 0.4:
+            events.append(('cmd', t, rng.uniform(-0.8, 0.8, 3)))
+        elif r < 0.43:
+            events.append(('cmd', t, np.array([np.nan, 0.1, 0.0])))
+        else:
+            events.append(('advance', t, None))
+    sim = make()
+    assert sim.config.base == BaseDynamics()
+    for (kind, t, u), (pose, held) in zip(events, ideal_reference(events), strict=True):
+        sim.command(u, t) if kind == 'cmd' else sim.advance(t)
+        np.testing.assert_array_equal(sim.pose, pose)
+        np.testing.assert_array_equal(sim.velocity, held)  # what odom reports
+    assert np.linalg.norm(sim.pose[:2] - SC.start[:2]) > 1.0  # it did move
+
+
+def test_a_command_acts_only_after_the_actuation_delay():
+    sim = based(actuation_delay=0.08)
+    sim.advance(0.0)
+    trace = velocities(sim, 0.01)
+    sim.command((0.5, 0.0, 0.2), 0.013)  # takes effect at 0.093
+    trace += velocities(sim, 0.21)
+    sim.command((0.1, 0.0, 0.0), 0.213)  # takes effect at 0.293
+    trace += velocities(sim, 0.5)
+    assert len(trace) == 50
+    for t, v in trace:
+        if t <= 0.093:
+            np.testing.assert_array_equal(v, [0.0, 0.0, 0.0])  # not before the delay
+        elif 0.1 - 1e-9 <= t <= 0.29 + 1e-9:
+            np.testing.assert_array_equal(v, [0.5, 0.0, 0.2])  # the first, past its successor's arrival
+        elif t >= 0.3 - 1e-9:
+            np.testing.assert_array_equal(v, [0.1, 0.0, 0.0])
+    np.testing.assert_array_equal(trace[9][1], [0.5, 0.0, 0.2])  # the step [0.09, 0.10) has it
+    np.testing.assert_array_equal(trace[29][1], [0.1, 0.0, 0.0])  # and [0.29, 0.30) the second
+
+
+def test_the_timeout_is_delayed_with_the_command():
+    sim = make(SimConfig(cmd_timeout=0.5, base=BaseDynamics(actuation_delay=0.1)))
+    sim.advance(0.0)
+    sim.command((0.4, 0.0, 0.0), 0.0)
+    moving = [t for t, v in velocities(sim, 1.5) if v[0] > 0]
+    # In force from the step [0.1, 0.11) in which it takes effect to the one starting 0.5 s
+    # after that (without the delay: [0.0, 0.01) to [0.5, 0.51)); times are the steps' ends.
+    assert moving[0] == pytest.approx(0.11) and moving[-1] == pytest.approx(0.61)
+
+
+def test_lag_covers_63_percent_of_a_step_in_one_time_constant_at_any_rate():
+    for rate in (100.0, 1000.0):
+        sim = make(SimConfig(physics_rate=rate, base=BaseDynamics(time_constant=(0.1, 0.2, 0.4))))
+        sim.advance(0.0)
+        target = np.array([0.4, -0.3, 0.2])
+        sim.command(target, 0.0)
+        for tau, axis in ((0.1, 0), (0.2, 1), (0.4, 2)):
+            sim.advance(tau)
+            assert sim.time == pytest.approx(tau)
+            assert sim.velocity[axis] / target[axis] == pytest.approx(1 - math.exp(-1.0), rel=1e-9)
+        np.testing.assert_array_equal(sim.twist, target)  # the command itself is unchanged
+
+
+def test_lag_displacement_is_the_integral_of_the_step_response():
+    sim = based(time_constant=(0.2, 0.2, 0.2))
+    sim.advance(0.0)
+    sim.command((0.5, 0.0, 0.0), 0.0)
+    sim.advance(0.4)
+    # Each step holds its end velocity: sum of 0.5 (1 - e^(-k dt/tau)) dt, k = 1..40;
+    # within dt/2 of the continuous 0.5 (T - tau (1 - e^(-T/tau))).
+    held = sum(0.5 * (1 - math.exp(-0.01 * k / 0.2)) * 0.01 for k in range(1, 41))
+    moved = np.hypot(*(sim.pose[:2] - np.array(SC.start[:2])))
+    assert moved == pytest.approx(held, rel=1e-9)
+    assert abs(moved - 0.5 * (0.4 - 0.2 * (1 - math.exp(-2.0)))) < 0.5 * 0.01
+
+
+def test_acceleration_never_exceeds_the_limit_and_the_target_is_reached():
+    limit = np.array([1.0, 0.5, 2.0])
+    sim = make(SimConfig(limits=Limits(1.0, 1.0, 1.0), cmd_timeout=0.5,
+                         base=BaseDynamics(time_constant=(0.05, 0.0, 0.1), max_accel=tuple(limit),
+                                           velocity_noise=(0.05, 0.05, 0.05), actuation_delay=0.03)))
+    rng = np.random.default_rng(2)
+    sim.advance(0.0)
+    v_prev, t, checked = np.zeros(3), 0.0, 0
+    for _ in range(200):  # steps, reversals and timeouts (no command for up to 1 s)
+        sim.command(rng.uniform(-1.0, 1.0, 3), t)
+        t += float(rng.choice([0.05, 0.3, 1.0]))
+        for _, v in velocities(sim, t):
+            assert np.all(np.abs(v - v_prev) <= limit * 0.01 * (1 + 1e-12)), (v, v_prev)
+            v_prev, checked = v, checked + 1
+    assert checked > 9000
+    ramp = make(SimConfig(cmd_timeout=10.0, base=BaseDynamics(max_accel=(1.0, 1.0, 2.0))))
+    ramp.advance(0.0)
+    ramp.command((0.5, -0.5, 0.5), 0.0)
+    ramp.advance(0.25)
+    np.testing.assert_allclose(ramp.velocity, [0.25, -0.25, 0.5], atol=1e-12)  # yaw already there
+    ramp.advance(0.8)
+    np.testing.assert_array_equal(ramp.velocity, [0.5, -0.5, 0.5])  # exactly, not within rounding
+
+
+def test_a_stale_command_ramps_down_to_zero_through_the_dynamics():
+    sim = make(SimConfig(cmd_timeout=0.5, base=BaseDynamics(max_accel=(1.0, 1.0, 1.0))))
+    sim.advance(0.0)
+    sim.command((0.5, 0.0, 0.0), 0.0)
+    trace = dict((round(t, 2), v[0]) for t, v in velocities(sim, 1.5))
+    assert trace[0.5] == pytest.approx(0.5)
+    assert trace[0.76] == pytest.approx(0.25)  # timed out after 0.51: braking at 1 m/s^2
+    assert trace[1.01] == 0.0 and trace[1.5] == 0.0
+
+
+def noise_run(seed=0, tau=0.1, std=(0.02, 0.01, 0.05), seconds=60.0):
+    sim = make(SimConfig(seed=seed, cmd_timeout=1000.0,
+                         base=BaseDynamics(time_constant=(tau,) * 3, velocity_noise=std)))
+    sim.advance(0.0)
+    sim.command((0.2, 0.0, 0.0), 0.0)
+    return sim, np.array([v for _, v in velocities(sim, seconds)])
+
+
+@pytest.mark.parametrize('tau', [0.0, 0.1])
+def test_velocity_noise_has_the_set_deviation_and_the_lags_correlation(tau):
+    std = np.array([0.02, 0.01, 0.05])
+    _, v = noise_run(tau=tau, std=tuple(std))
+    dev = v[100:] - [0.2, 0.0, 0.0]  # after 10 time constants
+    # 5900 samples, ~300 independent ones at tau = 0.1 s: a few % error of the deviation.
+    np.testing.assert_allclose(dev.std(axis=0), std, rtol=0.15)
+    assert np.all(np.abs(dev.mean(axis=0)) < 0.25 * std)
+    rho = [np.corrcoef(dev[:-1, i], dev[1:, i])[0, 1] for i in range(3)]
+    np.testing.assert_allclose(rho, math.exp(-0.01 / tau) if tau else 0.0, atol=0.05)
+
+
+def test_velocity_noise_repeats_with_the_seed_and_leaves_the_camera_stream_alone():
+    a, va = noise_run(seed=3, seconds=2.0)
+    b, vb = noise_run(seed=3, seconds=2.0)
+    c, vc = noise_run(seed=4, seconds=2.0)
+    np.testing.assert_array_equal(va, vb)
+    np.testing.assert_array_equal(a.pose, b.pose)
+    assert not np.array_equal(va, vc)
+    # Looking at the pose between steps (a camera frame) does not change the run.
+    d = make(SimConfig(seed=3, cmd_timeout=1000.0,
+                       base=BaseDynamics(time_constant=(0.1,) * 3, velocity_noise=(0.02, 0.01, 0.05))))
+    d.advance(0.0)
+    d.command((0.2, 0.0, 0.0), 0.0)
+    for k in range(1, 41):
+        t = 0.05 * k + 0.004
+        d.advance(t)
+        p = d.pose_at(t)  # draws the next step's noise ...
+        np.testing.assert_array_equal(d.pose_at(t), p)  # ... once
+    d.advance(2.0)
+    np.testing.assert_array_equal(d.pose, a.pose)
+    # The frame drops draw from the seed's own stream, the same with the base's noise on.
+    drops = []
+    for base in (BaseDynamics(), BaseDynamics(velocity_noise=(0.1, 0.1, 0.1))):
+        sim = make(SimConfig(seed=3, drop_probability=0.5, base=base), SMALL)
+        sim.advance(0.0)
+        sim.command((0.2, 0.0, 0.0), 0.0)
+        drops.append([sim.capture(0.033 * k, mono=True) is None for k in range(60)])
+    assert drops[0] == drops[1]
+
+
+def test_a_frame_between_steps_shows_the_pose_on_the_steps_own_motion():
+    sim = based(time_constant=(0.2, 0.3, 0.1), velocity_noise=(0.05, 0.05, 0.05))
+    sim.advance(0.0)
+    sim.command((0.5, 0.2, 0.4), 0.0)
+    sim.advance(0.255)
+    before, mid = sim.pose.copy(), sim.capture(0.255, mono=True).pose
+    sim.advance(0.26)
+    # The step [0.25, 0.26) holds the velocity it ends with; the frame saw half of it.
+    np.testing.assert_allclose(mid, integrate_twist(before, sim.velocity, 0.005), atol=1e-15)
+    np.testing.assert_allclose(sim.pose, integrate_twist(before, sim.velocity, 0.01), atol=1e-15)
+
+
+def test_reset_stops_the_base_and_forgets_delayed_commands():
+    sim = based(actuation_delay=0.1, time_constant=(0.2, 0.2, 0.2))
+    sim.advance(0.0)
+    sim.command((0.5, 0.0, 0.0), 0.0)
+    sim.advance(0.5)
+    sim.command((0.3, 0.0, 0.0), 0.5)  # still in the delay at the reset
+    assert sim.velocity[0] > 0.3
+    sim.reset(now=0.55)
+    np.testing.assert_array_equal(sim.velocity, [0.0, 0.0, 0.0])
+    sim.advance(1.0)
+    np.testing.assert_array_equal(sim.pose, SC.start)
+
+
+def test_new_dynamics_act_on_the_velocity_reached():
+    sim = based(time_constant=(0.2, 0.2, 0.2))
+    sim.advance(0.0)
+    sim.command((0.5, 0.0, 0.0), 0.0)
+    sim.advance(0.2)
+    v = sim.velocity[0]
+    sim.configure(dataclasses.replace(sim.config, base=BaseDynamics()))
+    np.testing.assert_array_equal(sim.velocity[0], v)  # no jump on configure
+    sim.advance(0.21)
+    assert sim.velocity[0] == 0.5

@@ -5,7 +5,14 @@ import math
 import numpy as np
 import pytest
 
-from dhc_ros.core.vehicle import Limits, integrate_twist, saturate
+from dhc_ros.core.vehicle import (
+    UNLIMITED_ACCEL,
+    BaseDynamics,
+    Limits,
+    VelocityLoop,
+    integrate_twist,
+    saturate,
+)
 
 HEADINGS = [0.0, 0.7, -2.0, math.pi - 0.1]
 
@@ -94,3 +101,33 @@ def test_saturation_refuses_unsafe_values():
     for bad in (0.0, -1.0, float('nan')):
         with pytest.raises(ValueError):
             Limits(vx_max=bad)
+
+
+@pytest.mark.parametrize('kwargs, name', [
+    ({'actuation_delay': -0.01}, 'actuation_delay'), ({'actuation_delay': float('nan')}, 'actuation_delay'),
+    ({'time_constant': (0.1, 0.1)}, 'time_constant'), ({'time_constant': (0.1, -0.1, 0.0)}, 'time_constant'),
+    ({'max_accel': (1.0, float('inf'), 1.0)}, 'max_accel'), ({'max_accel': (-1.0, 1.0, 1.0)}, 'max_accel'),
+    ({'velocity_noise': (0.0, 0.0, float('nan'))}, 'velocity_noise'),
+])
+def test_base_dynamics_refuses_bad_values_by_name(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        BaseDynamics(**kwargs)
+
+
+def test_the_ideal_velocity_loop_returns_the_target_itself():
+    loop = VelocityLoop(BaseDynamics(), 0.01)
+    rng = np.random.default_rng(0)
+    v = np.zeros(3)
+    for _ in range(1000):
+        u = rng.uniform(-100.0, 100.0, 3)
+        v = loop.step(v, u)
+        np.testing.assert_array_equal(v, u)
+    assert not loop.noisy
+
+
+def test_velocity_loop_lag_then_limit_per_axis():
+    dyn = BaseDynamics(time_constant=(0.1, 0.0, 0.1), max_accel=(UNLIMITED_ACCEL, 1.0, 0.5))
+    loop = VelocityLoop(dyn, 0.01)
+    v = loop.step(np.zeros(3), np.array([1.0, 1.0, 1.0]))
+    # x: lag alone; y: no lag, so the limit (1 m/s^2 * 0.01 s); yaw: the lag's step exceeds the limit.
+    np.testing.assert_allclose(v, [1 - math.exp(-0.1), 0.01, 0.005], rtol=1e-12)

@@ -248,3 +248,20 @@ def test_bgr8_frames_all_arrive_with_the_large_images_profile(monkeypatch):
     span = (got[-1].sec - got[0].sec) + (got[-1].nanosec - got[0].nanosec) * 1e-9
     published = round(span * 30.0) + 1
     assert len(got) >= 0.95 * published and published >= 80, (len(got), published)
+
+
+@pytest.mark.parametrize('rig', [[Parameter('max_accel', value=[1.0, 1.0, 1.0]),
+                                  Parameter('actuation_delay', value=0.1)]], indirect=True)
+def test_odom_reports_the_bases_actual_velocity(rig):
+    h, sim, _, pub, got = rig
+    got['odom'].clear()
+    drive(h, pub, (0.4, 0.0, 0.0), 1.0)
+    h.spin_for(1.0)  # timed out: ramps down at 1 m/s^2
+    msgs = [(m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.twist.twist.linear.x)
+            for m in got['odom']]
+    speeds = [v for _, v in msgs]
+    assert max(speeds) == pytest.approx(0.4) and speeds[-1] == 0.0
+    ramps = [v for v in speeds if 0.0 < v < 0.4]
+    assert len(ramps) >= 6  # up and down, at 30 Hz over 0.4 s each
+    for (ta, va), (tb, vb) in zip(msgs, msgs[1:], strict=False):
+        assert abs(vb - va) <= 1.0 * (tb - ta) * 1e-9 + 1e-9  # 1 m/s^2, stamps in ns

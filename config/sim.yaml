@@ -53,4 +53,6 @@
     velocity_time_constant: [0.0, 0.0, 0.0]  # s (run time), first-order lag [x, y, yaw]; 0 = none
     # m/s^2, m/s^2, rad/s^2 (run time): largest |dv/dt| [x, y, yaw]; 1.0e+9 = unlimited
     max_accel: [1.0e+9, 1.0e+9, 1.0e+9]
-    velocity_noise_std: [0.0, 0.0, 0.0]  # m/s, m/s, rad/s (run time): velocity disturbance; 0 = off
+    # m/s, m/s, rad/s (run time): random deviation of the velocity on the axes with a non-zero target,
+    # correlated over velocity_time_constant; 0 = off
+    velocity_noise_std: [0.0, 0.0, 0.0]

@@ -120,7 +120,8 @@ class BaseDynamics:
             alike; UNLIMITED_ACCEL (the default) or more never binds.
         velocity_noise: standard deviation of the velocity's random deviation from the
             response to its command (m/s, m/s, rad/s): a disturbance of the velocity loop, with
-            the loop's time constant as its correlation time (white per physics step if 0).
+            the loop's time constant as its correlation time (white per physics step if 0),
+            on the axes whose target is not zero (a base told to stand still stands still).
     """
 
     actuation_delay: float = 0.0
@@ -172,7 +173,9 @@ class VelocityLoop:
         # Without lag the target itself, not u + (v - u) * 0: the ideal base stays bit for bit.
         new = np.where(self._lagged, u + (v - u) * self._decay, u)
         if self.noisy:
-            new = new + self._noise_scale * w
+            # Only where the base is driven: at a zero target, brakes, holding torque and static
+            # friction keep a real wheel still, and the deviation decays through the lag.
+            new = new + np.where(u != 0.0, self._noise_scale * w, 0.0)
         dv = new - v
         # Within the limit: the value itself (v + dv can differ from it in the last bit).
         return np.where(np.abs(dv) <= self._dv_max, new, v + np.sign(dv) * self._dv_max)

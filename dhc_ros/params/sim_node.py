@@ -85,7 +85,8 @@ TABLE = ParamTable('sim_node', (
           f'speeding up and slowing down alike; {UNLIMITED_ACCEL:g}: unlimited', 0.0, UNLIMITED_ACCEL,
           length=3),
     Param('velocity_noise_std', _BASE.velocity_noise, 'random deviation of the velocity from its response '
-          '[x, y, yaw], standard deviation (m/s, rad/s), correlated over the time constant; 0: off',
+          '[x, y, yaw], standard deviation (m/s, rad/s), correlated over the time constant, on axes with a '
+          'non-zero target; 0: off',
           0.0, 10.0, length=3),
 ), rules=(_names_rule, _custom_camera_rule))
 

@@ -346,11 +346,14 @@ def test_a_stale_command_ramps_down_to_zero_through_the_dynamics():
     assert trace[1.01] == 0.0 and trace[1.5] == 0.0
 
 
+NOISE_TARGET = (0.2, -0.1, 0.3)
+
+
 def noise_run(seed=0, tau=0.1, std=(0.02, 0.01, 0.05), seconds=60.0):
     sim = make(SimConfig(seed=seed, cmd_timeout=1000.0,
                          base=BaseDynamics(time_constant=(tau,) * 3, velocity_noise=std)))
     sim.advance(0.0)
-    sim.command((0.2, 0.0, 0.0), 0.0)
+    sim.command(NOISE_TARGET, 0.0)
     return sim, np.array([v for _, v in velocities(sim, seconds)])
 
 
@@ -358,7 +361,7 @@ def noise_run(seed=0, tau=0.1, std=(0.02, 0.01, 0.05), seconds=60.0):
 def test_velocity_noise_has_the_set_deviation_and_the_lags_correlation(tau):
     std = np.array([0.02, 0.01, 0.05])
     _, v = noise_run(tau=tau, std=tuple(std))
-    dev = v[100:] - [0.2, 0.0, 0.0]  # after 10 time constants
+    dev = v[100:] - NOISE_TARGET  # after 10 time constants
     # 5900 samples, ~300 independent ones at tau = 0.1 s: a few % error of the deviation.
     np.testing.assert_allclose(dev.std(axis=0), std, rtol=0.15)
     assert np.all(np.abs(dev.mean(axis=0)) < 0.25 * std)
@@ -377,7 +380,7 @@ def test_velocity_noise_repeats_with_the_seed_and_leaves_the_camera_stream_alone
     d = make(SimConfig(seed=3, cmd_timeout=1000.0,
                        base=BaseDynamics(time_constant=(0.1,) * 3, velocity_noise=(0.02, 0.01, 0.05))))
     d.advance(0.0)
-    d.command((0.2, 0.0, 0.0), 0.0)
+    d.command(NOISE_TARGET, 0.0)
     for k in range(1, 41):
         t = 0.05 * k + 0.004
         d.advance(t)
@@ -430,3 +433,18 @@ def test_new_dynamics_act_on_the_velocity_reached():
     np.testing.assert_array_equal(sim.velocity[0], v)  # no jump on configure
     sim.advance(0.21)
     assert sim.velocity[0] == 0.5
+
+
+def test_a_noisy_base_told_to_stand_still_stands_still():
+    for tau in (0.0, 0.15):
+        sim = make(SimConfig(cmd_timeout=0.5, base=BaseDynamics(time_constant=(tau,) * 3,
+                                                                velocity_noise=(0.05, 0.05, 0.1))))
+        sim.advance(0.0)
+        sim.command((0.3, 0.0, 0.2), 0.0)  # y is not driven: no noise on it
+        trace = velocities(sim, 0.5)
+        assert np.std([v[0] for _, v in trace[20:]]) > 0.01
+        assert all(v[1] == 0.0 for _, v in trace)
+        velocities(sim, 3.0)  # timed out at 0.5 s; the deviation has decayed through the lag
+        still = sim.pose.copy()
+        velocities(sim, 4.0)
+        assert np.abs(sim.pose - still).max() < 1e-6 and np.abs(sim.velocity).max() < 1e-6

@@ -21,6 +21,18 @@ import sys
 import time
 from pathlib import Path
 
+# sim_node overrides for a base with the dynamics of a small omnidirectional base (assumed,
+# typical values; docs/simulator.md, "The base", says why each): 80 ms from command to wheels,
+# a 0.15 s velocity loop, nav2-style acceleration limits below nav2's defaults, and speed
+# ripple of a few % of the 0.5 m/s saturation. `--realistic-base` applies them; a switch for
+# more realism can combine them with others in one line ({**REALISTIC_BASE, **OTHER}).
+REALISTIC_BASE = {
+    'actuation_delay': 0.08,  # s
+    'velocity_time_constant': [0.15, 0.15, 0.15],  # s
+    'max_accel': [1.0, 1.0, 2.0],  # m/s^2, m/s^2, rad/s^2
+    'velocity_noise_std': [0.01, 0.01, 0.02],  # m/s, m/s, rad/s
+}
+
 
 def _pose(text: str) -> tuple[float, float, float]:
     try:
@@ -63,6 +75,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='Gaussian pixel noise of the camera (grey levels, default 0)')
     parser.add_argument('--drop', type=_fraction, default=0.0, metavar='P',
                         help='probability that a camera frame is dropped (default 0)')
+    parser.add_argument('--realistic-base', action='store_true',
+                        help='a base with dynamics (delay, lag, acceleration limits, velocity noise: '
+                             'demo.REALISTIC_BASE) instead of the ideal one')
     parser.add_argument('--c1', type=_negative, default=None, help='translation gain (< 0)')
     parser.add_argument('--c2', type=_negative, default=None, help='rotation gain (< 0)')
     parser.add_argument('--t-max', type=_non_negative, default=120.0, help='time limit in seconds')
@@ -75,6 +90,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the demo; exit status 0 only if the goal was reached."""
     if args.law_only:
+        if args.realistic_base:
+            print('dhc demo: --realistic-base needs sim_node; --law-only has no base to slow down',
+                  file=sys.stderr)
+            return 2
         return _run_law_only(args)
     return _run_closed_loop(args)
 
@@ -105,6 +124,8 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
     opts.sim.update({'start_pose': list(start), 'noise_std': args.noise, 'drop_probability': args.drop})
     if args.texture:
         opts.sim['texture'] = args.texture
+    if args.realistic_base:
+        opts.sim.update(REALISTIC_BASE)
     for name in ('c1', 'c2'):
         if getattr(args, name) is not None:
             opts.controller[name] = getattr(args, name)
@@ -140,7 +161,7 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
     summary['interrupted'] = interrupted
     summary['options'] = {'start': list(start), 'texture': args.texture, 'noise_std': args.noise,
                           'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2,
-                          't_max': args.t_max}
+                          't_max': args.t_max, 'realistic_base': args.realistic_base}
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=2)
     poses = np.array(loop.monitor.rec.poses)

@@ -97,6 +97,27 @@ def test_target_hidden_for_two_seconds_stops_then_continues(tmp_path):
         assert loop.run_to_goal(), loop.summary(False)
 
 
+def test_converges_on_a_base_with_dynamics(tmp_path):
+    """`dhc demo --realistic-base`'s base: 80 ms delay, 0.15 s lag, 1 m/s^2 and 2 rad/s^2, noise."""
+    from nav_msgs.msg import Odometry
+
+    from dhc_ros.demo import REALISTIC_BASE
+
+    with ClosedLoop(fast_loop(**REALISTIC_BASE), log_dir=tmp_path) as loop:
+        twists = []  # (physics time in ns, body velocity): what the base actually did
+        loop.monitor.create_subscription(Odometry, 'odom', lambda m: twists.append((
+            m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+            (m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.angular.z))), 100)
+        assert loop.run_to_goal(), loop.summary(False)
+    assert 'actuation_delay=0.08' in (tmp_path / 'sim_node.log').read_text()
+    v = np.array([u for _, u in twists])
+    assert len(v) > 100 and np.abs(v[:, 0]).max() > 0.4  # it drove (saturation 0.5 m/s)
+    dt = np.diff([t for t, _ in twists]) * 1e-9
+    dv = np.abs(np.diff(v, axis=0))
+    limit = np.array(REALISTIC_BASE['max_accel'])
+    assert np.all(dv <= limit * dt[:, None] + 1e-9), (dv / dt[:, None]).max(axis=0)
+
+
 def malformed_images():
     good = dict(height=480, width=640, encoding='bgr8', is_bigendian=0, step=640 * 3)
     kinds = [

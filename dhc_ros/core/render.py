@@ -2,8 +2,13 @@
 
 The wall is a rectangle on the scenario's vertical plane, centred at `wall_center` with size
 `wall_size` = (width, height) in metres, carrying a photograph as its texture. A pinhole
-camera with the scenario's intrinsics K sits at the vehicle origin at height z = 0 and looks
-along the vehicle's x axis (frames as in dhc_ros.core.homography).
+camera with the scenario's intrinsics K is rigidly mounted on the vehicle (a CameraMount, see
+dhc_ros.core.camera_mount): with the identity mount (the default) it sits at the vehicle origin
+at height z = 0 and looks along the vehicle's x axis (frames as in dhc_ros.core.homography).
+World z = 0 is the height of the vehicle's origin (base_link), so a mount with z > 0 puts the
+optical centre that far above it, and `wall_center`'s z is measured from the same origin.
+The camera pose in the world is the vehicle pose (x, y, psi on the ground) composed with the
+mount: R_world_optical = Rz(psi) R_base_optical, c = (x, y, 0) + Rz(psi) t_mount.
 
 Each texture pixel (u, v) maps to a wall point by an affine map A, and a wall point to an
 image pixel by K [R^T | -R^T c]; together they form the plane-induced homography
@@ -23,10 +28,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from dhc_ros.core.camera_mount import CameraMount, rot_z
 from dhc_ros.core.homography import camera_rotation
-from dhc_ros.core.scenario import Scenario
+from dhc_ros.core.scenario import CameraModel, Scenario
 
-__all__ = ['DEFAULT_TEXTURE', 'PHOTOS', 'PlaneRenderer', 'load_texture']
+__all__ = ['DEFAULT_TEXTURE', 'PHOTOS', 'RESOLUTIONS', 'PlaneRenderer', 'load_texture', 'resized_camera']
+
+# Image sizes sim_node offers besides the camera's own (`resolution` parameter).
+RESOLUTIONS = {'1280x720': (1280, 720), '1920x1080': (1920, 1080)}
 
 # Photographs that scikit-image ships inside its wheel (no download), with the function and
 # the item of its result. Licences are stated in each function's docstring in skimage.data.
@@ -92,6 +101,23 @@ def load_texture(name_or_path: str) -> np.ndarray:
     return np.ascontiguousarray(bgr)
 
 
+def resized_camera(camera: CameraModel, width: int, height: int) -> CameraModel:
+    """The camera at another image size with the same horizontal field of view.
+
+    The image is scaled by s = width / camera.width about its edges (pixel centres at integer
+    coordinates, so a continuous coordinate is u + 0.5: fx' = s fx, cx' = s (cx + 0.5) - 0.5),
+    then cropped (or extended) symmetrically to `height` rows: a 4:3 camera at 16:9 keeps its
+    horizontal field of view and loses the top and bottom, as a 16:9 sensor behind the same lens.
+    """
+    if int(width) < 2 or int(height) < 2:
+        raise ValueError(f'an image size is at least 2x2, got {width}x{height}')
+    s = int(width) / camera.width
+    crop = (s * camera.height - int(height)) / 2.0
+    return CameraModel(s * camera.fx, s * camera.fy, s * (camera.cx + 0.5) - 0.5,
+                       s * (camera.cy + 0.5) - 0.5 - crop, int(width), int(height),
+                       f'{camera.name}@{int(width)}x{int(height)}')
+
+
 def _clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
     """Sutherland-Hodgman: the part of a convex polygon (N, D) with normal . p >= offset."""
     if len(poly) == 0:
@@ -111,13 +137,18 @@ def _clip_polygon(poly: np.ndarray, normal: np.ndarray, offset: float) -> np.nda
 class PlaneRenderer:
     """Renders the scenario's textured wall as the scenario's pinhole camera sees it.
 
+    The methods taking `pose` take the vehicle pose (x, y, psi) and look through the mounted
+    camera; render_camera() takes any full camera pose.
+
     Args:
         scenario: plane, wall rectangle, goal (which fixes the textured side) and camera.
         texture: BGR uint8 image, shape (H, W, 3), stretched over the wall rectangle.
         background: grey level 0..255 of everything that is not the wall.
+        mount: the camera's pose on the vehicle (default: the identity mount).
     """
 
-    def __init__(self, scenario: Scenario, texture: np.ndarray, background: int = 0):
+    def __init__(self, scenario: Scenario, texture: np.ndarray, background: int = 0,
+                 mount: CameraMount | None = None):
         tex = np.asarray(texture)
         if tex.ndim != 3 or tex.shape[2] != 3 or tex.dtype != np.uint8:
             raise ValueError(f'texture must be uint8 (H, W, 3), got {tex.dtype} {tex.shape}')
@@ -128,6 +159,11 @@ class PlaneRenderer:
         width, height = (float(v) for v in scenario.wall_size)
         if not (np.isfinite(width) and np.isfinite(height) and width > 0 and height > 0):
             raise ValueError(f'wall_size must be positive, got {scenario.wall_size}')
+        if mount is not None and not isinstance(mount, CameraMount):
+            raise ValueError(f'mount must be a CameraMount, got {type(mount).__name__}')
+        self.mount = mount or CameraMount()
+        self._r_base_optical = self.mount.rotation_optical()
+        self._t_base = self.mount.translation
         self.scenario = scenario
         self.texture = np.ascontiguousarray(tex)
         self.background = int(background)
@@ -172,15 +208,37 @@ class PlaneRenderer:
         self._image_rect = [(np.array([1.0, 0.0]), -0.5), (np.array([-1.0, 0.0]), -(w - 0.5)),
                             (np.array([0.0, 1.0]), -0.5), (np.array([0.0, -1.0]), -(h - 0.5))]
 
-    def _camera(self, pose) -> tuple[np.ndarray, np.ndarray]:
+    def camera_pose(self, pose) -> tuple[np.ndarray, np.ndarray]:
+        """The mounted camera at vehicle pose (x, y, psi): (R_world_optical, optical centre).
+
+        R_world_optical (3, 3) has the optical axes (x right, y down, z forward) as columns in
+        world coordinates; the centre is a world point (3,).
+        """
         p = np.asarray(pose, dtype=float)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError(f'a pose is a finite (x, y, psi), got {pose!r}')
-        return camera_rotation(p[2]), np.array([p[0], p[1], 0.0])
+        if self.mount.is_identity:
+            # The identity mount keeps the original arithmetic: the same images bit for bit.
+            return camera_rotation(p[2]), np.array([p[0], p[1], 0.0])
+        rz = rot_z(p[2])
+        return rz @ self._r_base_optical, np.array([p[0], p[1], 0.0]) + rz @ self._t_base
+
+    @staticmethod
+    def _checked(rotation, centre) -> tuple[np.ndarray, np.ndarray]:
+        rot = np.asarray(rotation, dtype=float)
+        c = np.asarray(centre, dtype=float)
+        if rot.shape != (3, 3) or not np.all(np.isfinite(rot)) or not np.allclose(
+                rot.T @ rot, np.eye(3), atol=1e-6) or np.linalg.det(rot) < 0:
+            raise ValueError(f'a camera rotation is a finite proper rotation (3, 3), got {rotation!r}')
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise ValueError(f'a camera centre is a finite (x, y, z), got {centre!r}')
+        return rot, c
 
     def faces_texture(self, pose) -> bool:
         """Whether the camera centre is on the textured side of the wall plane."""
-        _, c = self._camera(pose)
+        return self._faces(self.camera_pose(pose)[1])
+
+    def _faces(self, c: np.ndarray) -> bool:
         return float(np.dot(self._front, c) - np.dot(self._front, self.corners_w[0])) > 1e-9
 
     def texture_homography(self, pose) -> np.ndarray:
@@ -189,7 +247,9 @@ class PlaneRenderer:
         Valid for wall points in front of the camera; normalised so that T[2, 2] is the depth
         of the texture's pixel (0, 0) centre (its sign tells front from behind).
         """
-        rot, c = self._camera(pose)
+        return self._texture_homography(*self.camera_pose(pose))
+
+    def _texture_homography(self, rot: np.ndarray, c: np.ndarray) -> np.ndarray:
         a = self._affine.copy()
         a[:, 2] -= c
         return self.K @ rot.T @ a
@@ -199,9 +259,11 @@ class PlaneRenderer:
 
         Empty (0, 2) when nothing of the textured face is visible.
         """
-        if not self.faces_texture(pose):
+        return self._visible_polygon(*self.camera_pose(pose))
+
+    def _visible_polygon(self, rot: np.ndarray, c: np.ndarray) -> np.ndarray:
+        if not self._faces(c):
             return np.zeros((0, 2))
-        rot, c = self._camera(pose)
         cam = (self.corners_w - c) @ rot  # rows: corners in the camera frame
         cam = _clip_polygon(cam, np.array([0.0, 0.0, 1.0]), _NEAR)
         if len(cam) < 3:
@@ -228,19 +290,25 @@ class PlaneRenderer:
         return np.ascontiguousarray(self._blank[..., 0]) if mono else self._blank.copy()
 
     def render(self, pose, mono: bool = False) -> np.ndarray:
-        """The camera image at vehicle pose (x, y, psi).
+        """The image of the mounted camera at vehicle pose (x, y, psi).
 
         Returns:
             uint8 BGR of shape (height, width, 3), or grey (height, width) if mono (rendered
             from the grey texture; within one grey level of converting the colour image).
         """
-        if not self.faces_texture(pose):
+        return self._render(*self.camera_pose(pose), mono)
+
+    def render_camera(self, rotation, centre, mono: bool = False) -> np.ndarray:
+        """The image of a camera at any pose: R_world_optical (3, 3) and its centre (3,)."""
+        return self._render(*self._checked(rotation, centre), mono)
+
+    def _render(self, rot: np.ndarray, c: np.ndarray, mono: bool) -> np.ndarray:
+        if not self._faces(c):
             return self.blank(mono)
-        rot, c = self._camera(pose)
         depth = (self.corners_w - c) @ rot[:, 2]
         if np.all(depth <= _NEAR):
             return self.blank(mono)
-        t = self.texture_homography(pose)
+        t = self._texture_homography(rot, c)
         tex = self._textures[mono]
         bg = (self.background,) * (1 if mono else 3)
         if not np.all(depth > _NEAR):

@@ -10,16 +10,25 @@ if the bad message had never come.
 
 The camera (`capture`) renders the pose at the capture time, optionally adds Gaussian pixel
 noise and drops frames with a probability, both drawn from one seeded generator.
+
+The camera can be made to look like a real one (docs/simulator.md, "Camera realism"; all off
+by default, and then the images are the ideal pinhole renders bit for bit): a mount on the
+vehicle (offset and tilt, core/camera_mount.py), lens distortion (core/lens.py's model, by
+remapping a pinhole render with maps computed once), Gaussian blur and vignetting (the optics:
+also in the goal image), and a slow exposure drift and sensor noise (per frame only).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
 
+from dhc_ros.core.camera_mount import CameraMount
+from dhc_ros.core.lens import Lens
 from dhc_ros.core.render import PlaneRenderer
 from dhc_ros.core.scenario import Scenario
 from dhc_ros.core.vehicle import Limits, integrate_twist, saturate
@@ -29,6 +38,13 @@ __all__ = ['Frame', 'SimConfig', 'Simulator']
 # Noise is drawn once into a pool this many frames long and each frame reads a window at a
 # random offset: per frame it costs one saturating add instead of ~10 ms of normal draws.
 _NOISE_POOL_FRAMES = 4
+# The pinhole canvas that a distorted image is remapped from covers at most this many times
+# the image's width and height (a strong fisheye sees far beyond its pinhole view; the rest
+# of its view is background).
+_MAX_CANVAS = 3.0
+# The offset drifts with a period this many times the gain's (the golden ratio: the two never
+# lock into one pattern).
+_OFFSET_PERIOD_RATIO = (1 + 5 ** 0.5) / 2
 
 
 @dataclass(frozen=True)
@@ -45,6 +61,12 @@ class SimConfig:
         max_catch_up: longest gap (s) that advance() integrates; a longer gap (a stalled
             process, a clock jump) restarts the physics clock instead of replaying it.
         seed: seed of the noise and frame-drop generator.
+        blur_sigma: standard deviation of a Gaussian blur of the image (px; 0: off).
+        vignetting: darkening of the image corners, as a fraction (0: off): brightness falls
+            as 1 - vignetting (r / r_corner)^2 with r the distance from the principal point.
+        exposure_gain: amplitude of the slow gain drift, as a fraction (0: off).
+        exposure_offset: amplitude of the slow offset drift, grey levels (0: off).
+        exposure_period: period of the gain drift (s); the offset's is 1.618 times as long.
     """
 
     physics_rate: float = 100.0
@@ -55,6 +77,12 @@ class SimConfig:
     occlude_target: bool = False
     max_catch_up: float = 1.0
     seed: int = 0
+    # --- camera realism (issue 14 item 7): all off by default -------------------------------
+    blur_sigma: float = 0.0
+    vignetting: float = 0.0
+    exposure_gain: float = 0.0
+    exposure_offset: float = 0.0
+    exposure_period: float = 10.0
 
     def __post_init__(self):
         checks = {
@@ -64,6 +92,13 @@ class SimConfig:
             'drop_probability': 0 <= self.drop_probability <= 1,
             'max_catch_up': math.isfinite(self.max_catch_up) and self.max_catch_up > 0,
         }
+        checks.update({  # camera realism
+            'blur_sigma': math.isfinite(self.blur_sigma) and 0 <= self.blur_sigma <= 50,
+            'vignetting': math.isfinite(self.vignetting) and 0 <= self.vignetting <= 1,
+            'exposure_gain': math.isfinite(self.exposure_gain) and 0 <= self.exposure_gain < 1,
+            'exposure_offset': math.isfinite(self.exposure_offset) and 0 <= self.exposure_offset <= 255,
+            'exposure_period': math.isfinite(self.exposure_period) and self.exposure_period > 0,
+        })
         for name, ok in checks.items():
             if not ok:
                 raise ValueError(f'{name} out of range: {getattr(self, name)}')
@@ -90,16 +125,22 @@ class Simulator:
     """Holonomic vehicle with a camera looking at the scenario's textured wall.
 
     Args:
-        scenario: start, goal, wall and camera.
+        scenario: start, goal, wall and camera (its K and image size are the delivered image's).
         texture: BGR uint8 texture of the wall, shape (H, W, 3).
         config: run-time settings (changeable later with configure()).
         background: grey level of everything that is not the wall.
+        mount: the camera's pose on the vehicle (default: at its origin, level, looking along x).
+        lens: the camera's distortion (default: none); its K must be the scenario camera's.
     """
 
     def __init__(self, scenario: Scenario, texture: np.ndarray, config: SimConfig | None = None,
-                 background: int = 0):
+                 background: int = 0, mount: CameraMount | None = None, lens: Lens | None = None):
         self.scenario = scenario
-        self.renderer = PlaneRenderer(scenario, texture, background)
+        self.renderer = PlaneRenderer(scenario, texture, background, mount)
+        self.lens = lens
+        self._distortion = None if lens is None or lens.is_pinhole else self._distortion_canvas(
+            scenario, texture, background, mount, lens)
+        self._vignette: tuple | None = None  # (key, uint8 map)
         self.config = config or SimConfig()
         self._rng = np.random.default_rng(self.config.seed)
         self._noise_pool: np.ndarray | None = None
@@ -211,9 +252,74 @@ class Simulator:
         return integrate_twist(self.pose, self.twist_at(t), min(float(now) - t, self.dt))
 
     # --- camera ---------------------------------------------------------------------------
+    def _distortion_canvas(self, scenario, texture, background, mount, lens):
+        """A pinhole renderer wide enough for the distorted view, and the remap maps (fixed point)."""
+        cam = scenario.camera
+        if not np.allclose(lens.K, cam.K):
+            raise ValueError(f'the lens K {lens.K.tolist()} is not the camera K {cam.K.tolist()}')
+        map_x, map_y = lens.distortion_maps(cam.width, cam.height)
+        valid = (map_x != -1.0) | (map_y != -1.0)
+        if not valid.any():
+            raise ValueError(f'the lens {lens.describe()} maps no pixel into the ideal image')
+        # The canvas: the bounding box of where the distorted pixels look, within _MAX_CANVAS.
+        lo_x = max(math.floor(map_x[valid].min()) - 1, -(_MAX_CANVAS - 1) / 2 * cam.width)
+        lo_y = max(math.floor(map_y[valid].min()) - 1, -(_MAX_CANVAS - 1) / 2 * cam.height)
+        hi_x = min(math.ceil(map_x[valid].max()) + 2, (_MAX_CANVAS + 1) / 2 * cam.width)
+        hi_y = min(math.ceil(map_y[valid].max()) + 2, (_MAX_CANVAS + 1) / 2 * cam.height)
+        ox, oy = int(min(lo_x, 0)), int(min(lo_y, 0))
+        width, height = int(max(hi_x, cam.width)) - ox, int(max(hi_y, cam.height)) - oy
+        canvas_cam = dataclasses.replace(cam, cx=cam.cx - ox, cy=cam.cy - oy, width=width, height=height)
+        canvas = PlaneRenderer(dataclasses.replace(scenario, camera=canvas_cam), texture, background, mount)
+        mx = np.where(valid, map_x - ox, -1.0).astype(np.float32)
+        my = np.where(valid, map_y - oy, -1.0).astype(np.float32)
+        # Fixed-point maps: half the remap time of float maps, 1/32 px resolution.
+        return canvas, cv2.convertMaps(mx, my, cv2.CV_16SC2)
+
     def render(self, pose=None, mono: bool = False) -> np.ndarray:
-        """Noise-free image at pose (default: the current pose), BGR or grey if mono."""
-        return self.renderer.render(self.pose if pose is None else pose, mono)
+        """Noise-free image at pose (default: the current pose), BGR or grey if mono.
+
+        The optics are in it (mount, distortion, blur, vignetting); the exposure drift and the
+        noise, which change from frame to frame, are not.
+        """
+        pose = self.pose if pose is None else pose
+        cfg = self.config
+        if self._distortion is None:
+            img = self.renderer.render(pose, mono)
+        else:
+            canvas, (m1, m2) = self._distortion
+            bg = (self.renderer.background,) * (1 if mono else 3)
+            img = cv2.remap(canvas.render(pose, mono), m1, m2, cv2.INTER_LINEAR,
+                            borderMode=cv2.BORDER_CONSTANT, borderValue=bg)
+        if cfg.blur_sigma > 0:
+            img = cv2.GaussianBlur(img, (0, 0), cfg.blur_sigma)
+        if cfg.vignetting > 0:
+            img = cv2.multiply(img, self._vignette_map(mono, cfg.vignetting), scale=1.0 / 255.0)
+        return img
+
+    def _vignette_map(self, mono: bool, strength: float) -> np.ndarray:
+        key = (mono, strength)
+        if self._vignette is None or self._vignette[0] != key:
+            cam = self.scenario.camera
+            w, h = self.renderer.size
+            u, v = np.meshgrid(np.arange(w) - cam.cx, np.arange(h) - cam.cy)
+            corners = np.array([[-cam.cx, -cam.cy], [w - 1 - cam.cx, -cam.cy],
+                                [-cam.cx, h - 1 - cam.cy], [w - 1 - cam.cx, h - 1 - cam.cy]])
+            r2 = (u * u + v * v) / float(np.max(np.sum(corners ** 2, axis=1)))
+            gain = np.rint(255.0 * np.clip(1.0 - strength * r2, 0.0, 1.0)).astype(np.uint8)
+            self._vignette = (key, gain if mono else cv2.merge([gain] * 3))
+        return self._vignette[1]
+
+    def exposure(self, t: float) -> tuple[float, float]:
+        """(gain, offset) of the exposure drift at time t: pixel -> gain * pixel + offset."""
+        cfg = self.config
+        w = 2 * math.pi * float(t) / cfg.exposure_period
+        return (1.0 + cfg.exposure_gain * math.sin(w),
+                cfg.exposure_offset * math.sin(w / _OFFSET_PERIOD_RATIO + 1.0))
+
+    def _expose(self, img: np.ndarray, t: float) -> np.ndarray:
+        gain, offset = self.exposure(t)
+        lut = np.clip(np.rint(np.arange(256) * gain + offset), 0, 255).astype(np.uint8)
+        return cv2.LUT(img, lut)
 
     def goal_image(self, mono: bool = False) -> np.ndarray:
         """The noise-free view from the goal pose: the controller's reference image."""
@@ -231,6 +337,8 @@ class Simulator:
             img = self.renderer.blank(mono)
         else:
             img = self.render(pose, mono=mono)
+        if cfg.exposure_gain > 0 or cfg.exposure_offset > 0:
+            img = self._expose(img, now)
         if cfg.noise_std > 0:
             img = self._add_noise(img, cfg.noise_std)
         return Frame(img, pose, float(now))

@@ -3,9 +3,12 @@
 import dataclasses
 import math
 
+import cv2
 import numpy as np
 import pytest
 
+from dhc_ros.core.camera_mount import CameraMount
+from dhc_ros.core.lens import Lens
 from dhc_ros.core.render import load_texture
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.simulator import SimConfig, Simulator
@@ -198,3 +201,122 @@ def test_new_limits_apply_to_the_command_in_force():
     np.testing.assert_allclose(sim.twist, [0.8, 0.0, 0.0])
     sim.configure(dataclasses.replace(sim.config, limits=Limits(0.3, 1.0, 1.0)))
     np.testing.assert_allclose(sim.twist, [0.3, 0.0, 0.0])
+
+
+# --- camera realism ---------------------------------------------------------------------------
+BARREL = Lens(SC.camera.K, 640, 480, 'plumb_bob', [-0.28, 0.07, 0.0, 0.0, 0.0])
+LENSES = {
+    'plumb_bob': BARREL,
+    'rational_polynomial': Lens(SC.camera.K, 640, 480, 'rational_polynomial',
+                                [-0.3, 0.1, 0.001, -0.001, 0.0, 0.02, 0.0, 0.0]),
+    'equidistant': Lens(SC.camera.K, 640, 480, 'equidistant', [0.05, -0.02, 0.0, 0.0]),
+}
+UNIFORM = np.full((60, 80, 3), 200, np.uint8)
+WALL_POSE = (2.0, 2.0, math.pi / 4)  # 4.2 m from the wall, facing it: wall in every pixel
+
+
+def dot_centre(img):
+    g = img.astype(float) if img.ndim == 2 else img.astype(float).mean(axis=2)
+    ys, xs = np.nonzero(g > 0)
+    w = g[ys, xs]
+    return np.array([np.sum(xs * w), np.sum(ys * w)]) / w.sum()
+
+
+@pytest.mark.parametrize('name', list(LENSES))
+def test_distorted_render_puts_points_where_the_lens_model_does(name):
+    lens = LENSES[name]
+    # Dots near the image corners and edges (strongest distortion) and near the centre.
+    rng = np.random.default_rng(5)
+    checked = 0
+    for tu, tv in [(20, 20), (140, 20), (80, 60), (20, 100), (140, 100), (60, 40)]:
+        tex = np.zeros((120, 160, 3), np.uint8)
+        tex[tv:tv + 3, tu:tu + 3] = 255
+        pose = np.array(SC.start) + rng.uniform(-0.3, 0.3, 3) * [1, 1, 0.1]
+        ideal = Simulator(SC, tex).render(pose, mono=True)
+        inside = ideal[2:-2, 2:-2].sum() == ideal.sum()
+        if not ideal.any() or not inside:
+            continue  # the dot must be wholly inside the pinhole view
+        expected = lens.distort_points(dot_centre(ideal)[None])[0]
+        got = Simulator(SC, tex, lens=lens).render(pose, mono=True)
+        # Within 0.25 px: the dot is a few pixels wide and distortion bends its shape a little.
+        assert np.linalg.norm(dot_centre(got) - expected) < 0.25, (name, tu, tv)
+        checked += 1
+    assert checked >= 4
+
+
+def test_barrel_distortion_sees_beyond_the_pinhole_view():
+    # The distorted image's corners look outside the pinhole image: the canvas renders them.
+    sim = Simulator(SC, UNIFORM, lens=BARREL)
+    img = sim.render(WALL_POSE, mono=True)
+    assert img.shape == (480, 640)
+    assert img[0, 0] == 200 and img[-1, -1] == 200 and img[0, -1] == 200
+    corner = BARREL.undistort_points([[0.0, 0.0]])[0]
+    assert corner[0] < -10 and corner[1] < -10  # really outside the 640x480 pinhole image
+    assert sim.goal_image().shape == (480, 640, 3)
+    with pytest.raises(ValueError, match='lens K'):
+        Simulator(SMALL, TEXTURE, lens=BARREL)
+
+
+def test_pinhole_lens_and_zero_effects_keep_todays_images():
+    plain = make()
+    same = Simulator(SC, TEXTURE, SimConfig(), lens=Lens(SC.camera.K, 640, 480))
+    for pose in (SC.start, SC.goal):
+        np.testing.assert_array_equal(same.render(pose), plain.renderer.render(pose))
+        np.testing.assert_array_equal(same.capture(1.0, mono=True).image, plain.capture(1.0, mono=True).image)
+
+
+def test_blur_is_a_gaussian_of_the_set_sigma():
+    sim = make(SimConfig(blur_sigma=1.2), SMALL)
+    ideal = sim.renderer.render(SMALL.start)
+    np.testing.assert_array_equal(sim.capture(0.0).image, cv2.GaussianBlur(ideal, (0, 0), 1.2))
+    goal = sim.renderer.render(SMALL.goal)
+    np.testing.assert_array_equal(sim.goal_image(), cv2.GaussianBlur(goal, (0, 0), 1.2))
+    # It really smooths: less gradient energy than the ideal image.
+    assert np.abs(np.diff(sim.capture(0.0).image.astype(int), axis=1)).mean() < \
+        0.8 * np.abs(np.diff(ideal.astype(int), axis=1)).mean()
+
+
+def test_vignetting_darkens_the_corners_by_the_set_fraction():
+    sim = Simulator(SMALL, UNIFORM, SimConfig(vignetting=0.4))
+    sim.reset(WALL_POSE)
+    img = sim.capture(0.0, mono=True).image.astype(float)
+    cam = SMALL.camera
+    assert img[int(round(cam.cy)), int(round(cam.cx))] == pytest.approx(200, abs=1)
+    # The farthest corner from the principal point: 1 - 0.4.
+    assert min(img[0, 0], img[0, -1], img[-1, 0], img[-1, -1]) == pytest.approx(200 * 0.6, abs=1.5)
+    # Monotone in the distance from the principal point along the middle row.
+    row = img[int(round(cam.cy)), int(round(cam.cx)):]
+    assert np.all(np.diff(row) <= 1)
+    # An optical effect: in the goal image too.
+    assert sim.render(WALL_POSE, mono=True)[0, 0] == img[0, 0] and sim.goal_image(mono=True)[0, 0] < 125
+
+
+def test_exposure_drifts_slowly_with_the_set_amplitudes():
+    sim = Simulator(SMALL, UNIFORM, SimConfig(exposure_gain=0.2, exposure_offset=10.0, exposure_period=8.0))
+    sim.reset(WALL_POSE)
+    ts = np.arange(0.0, 40.0, 1.0 / 30.0)
+    levels = np.array([float(sim.capture(t, mono=True).image[60, 80]) for t in ts])
+    for t, level in zip(ts[::50], levels[::50], strict=True):
+        gain, offset = sim.exposure(t)
+        assert level == pytest.approx(np.clip(200 * gain + offset, 0, 255), abs=0.5)
+    # The gain swings +-20 %, the offset +-10 levels: from about 150 to 250 over the run.
+    assert levels.max() > 235 and levels.min() < 165
+    # Slow: consecutive frames at 30 Hz differ by at most a few grey levels.
+    assert np.abs(np.diff(levels)).max() <= 4
+    # Not in the goal image (a reference taken once, noise-free).
+    np.testing.assert_array_equal(sim.goal_image(mono=True), Simulator(SMALL, UNIFORM).goal_image(mono=True))
+
+
+@pytest.mark.parametrize('field,value', [('blur_sigma', -1.0), ('vignetting', 1.5), ('exposure_gain', 1.0),
+                                         ('exposure_offset', float('nan')), ('exposure_period', 0.0)])
+def test_bad_realism_settings_are_refused(field, value):
+    with pytest.raises(ValueError, match=field):
+        SimConfig(**{field: value})
+
+
+def test_the_mounted_camera_renders_the_mounted_view():
+    mount = CameraMount(0.2, 0.0, 0.3, 0.0, 0.12, 0.0)
+    sim = Simulator(SC, TEXTURE, mount=mount)
+    rot, c = sim.renderer.camera_pose(SC.goal)
+    np.testing.assert_array_equal(sim.goal_image(), sim.renderer.render_camera(rot, c))
+    assert not np.array_equal(sim.goal_image(), make().goal_image())

@@ -20,7 +20,9 @@
     start_pose: [-4.0, -4.0, 0.7853981633974483]  # (x, y, psi) (run time): used at start and by `reset`
     goal_pose: [2.0, 2.0, 0.0]       # (x, y, psi): where camera/goal_image is taken
     plane: [1.0, 1.0, -10.0]         # target wall a x + b y + c = 0 (vertical), [a, b, c]
-    wall_center: [6.0, 4.0, 0.0]     # centre of the textured rectangle, on the wall (m); z = 0 is camera height
+    # centre of the textured rectangle, on the wall (m); z = 0 is the height of base_link's origin
+    # (the camera's with camera_mount z = 0)
+    wall_center: [6.0, 4.0, 0.0]
     wall_size: [16.0, 12.0]          # width, height of the textured rectangle (m)
     # A photo that scikit-image ships (motorcycle_left: Middlebury 2014 stereo set; astronaut: NASA,
     # public domain; coffee: CC0; chelsea, rocket, immunohistochemistry, hubble_deep_field, ...) or the
@@ -45,3 +47,23 @@
     odom_frame: odom                      # frame of odom and goal_pose
     base_frame: base_link                 # child frame of odom (the vehicle, REP-103: x forward, y left)
     camera_frame: camera_optical_frame    # frame_id of images and camera_info (x right, y down, z forward)
+    # --- camera realism (docs/simulator.md, "Camera realism"); all off by default ---
+    # Camera body frame (REP-103) in base_link: [x, y, z, roll, pitch, yaw] (m, rad), as
+    # static_transform_publisher takes it (yaw, then pitch, then roll; positive pitch looks down).
+    # Give tracker_node and controller_node the same value (one `/**` file section sets all three).
+    camera_mount: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    # Lens distortion rendered and published in camera_info (d; k unchanged; p = [K 0], the
+    # rectified image's intrinsics): none, plumb_bob [k1, k2, p1, p2, k3], rational_polynomial
+    # [k1, k2, p1, p2, k3, k4, k5, k6] or equidistant [k1, k2, k3, k4] (fisheye)
+    distortion_model: none
+    distortion: [0.0, 0.0, 0.0, 0.0, 0.0]
+    resolution: native        # native (the camera's size), 1280x720 or 1920x1080 (same horizontal field of view)
+    blur_sigma: 0.0           # (run time) Gaussian blur, standard deviation in px; 0 = off
+    vignetting: 0.0           # (run time) darkening of the farthest corner, fraction; 0 = off
+    exposure_gain: 0.0        # (run time) amplitude of the slow gain drift, fraction; 0 = off
+    exposure_offset: 0.0      # (run time) amplitude of the slow offset drift, grey levels; 0 = off
+    exposure_period: 10.0     # (run time) s, period of the gain drift (the offset's is 1.618 times longer)
+    publish_compressed: true  # also camera/image_raw/compressed (encoded only while someone subscribes)
+    compressed_codec: jpeg    # (run time) jpeg or png
+    jpeg_quality: 95          # (run time) 1..100 (image_transport's default)
+    png_level: 3              # (run time) 0..9 (image_transport's default)

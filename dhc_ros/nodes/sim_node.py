@@ -2,7 +2,9 @@
 
 Subscribes `cmd_vel` (geometry_msgs/Twist, or TwistStamped with use_stamped_cmd_vel; body
 frame: linear.x forward, linear.y left, angular.z yaw rate). Publishes `camera/image_raw`
-(sensor_msgs/Image, sensor-data QoS), `camera/camera_info` (same stamp and QoS),
+(sensor_msgs/Image, sensor-data QoS), `camera/image_raw/compressed` (sensor_msgs/CompressedImage,
+as image_transport's compressed publisher; encoded only while someone subscribes),
+`camera/camera_info` (same stamp and QoS; the rendered distortion in distortion_model and d),
 `camera/goal_image` (the view from the goal pose, transient-local), ground truth `odom`
 (nav_msgs/Odometry, odom -> base_link) and `goal_pose` (geometry_msgs/PoseStamped,
 transient-local). Service `reset` (std_srvs/Trigger): back to the `start_pose` parameter, at
@@ -23,10 +25,11 @@ from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import image_to_msg
+from dhc_ros.core.image_compression import compress
 from dhc_ros.core.render import load_texture
 from dhc_ros.core.simulator import Simulator
 from dhc_ros.fastdds import large_sample_warning
@@ -56,7 +59,8 @@ class SimNode(Node):
                                       on_change=self._on_settings)
         s = self._settings = self._params.settings
         self._stamped = s.use_stamped_cmd_vel
-        self.sim = Simulator(s.scenario, load_texture(s.texture), s.sim, background=s.background)
+        self.sim = Simulator(s.scenario, load_texture(s.texture), s.sim, background=s.background,
+                             mount=s.mount, lens=s.lens)
         # Simulator time is seconds since this epoch, so that float seconds keep ns precision.
         self._epoch_ns = self.get_clock().now().nanoseconds
         self.sim.reset(s.start, now=0.0)
@@ -64,6 +68,9 @@ class SimNode(Node):
 
         self._image_pub = self.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
         self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+        self._compressed_pub = self.create_publisher(
+            CompressedImage, 'camera/image_raw/compressed',
+            qos_profile_sensor_data) if s.publish_compressed else None
         self._goal_image_pub = self.create_publisher(Image, 'camera/goal_image', LATCHED)
         self._goal_pose_pub = self.create_publisher(PoseStamped, 'goal_pose', LATCHED)
         self._odom_pub = self.create_publisher(Odometry, 'odom', 10)
@@ -85,13 +92,17 @@ class SimNode(Node):
             f'cy={cam.cy} at {s.camera_rate} Hz ({s.encoding}), physics {s.sim.physics_rate} Hz, '
             f'odom {s.odom_rate} Hz, '
             f'texture {s.texture!r}, start {s.start}, goal {s.scenario.goal}, '
-            f'cmd_vel={"TwistStamped" if self._stamped else "Twist"}')
+            f'cmd_vel={"TwistStamped" if self._stamped else "Twist"}, '
+            f'camera_mount {list(s.mount.translation) + [s.mount.roll, s.mount.pitch, s.mount.yaw]}, '
+            f'lens {s.lens.describe() if s.lens else "pinhole"}, '
+            f'compressed {s.compressed_codec if s.publish_compressed else "off"}')
 
     # -- parameters ---------------------------------------------------------------------
     def _on_settings(self, old: SimNodeSettings, new: SimNodeSettings) -> None:
         self._settings = new
         self.sim.configure(new.sim)
-        if new.encoding != old.encoding:
+        optics = (new.sim.blur_sigma, new.sim.vignetting) != (old.sim.blur_sigma, old.sim.vignetting)
+        if new.encoding != old.encoding or optics:  # the goal image shows the optics too
             self._publish_goal()
             self._warn_frame_size()
 
@@ -132,8 +143,16 @@ class SimNode(Node):
         if frame is None:
             return
         stamp = _stamp(ns)
-        self._image_pub.publish(image_to_msg(frame.image, self._settings.encoding, stamp,
-                                             self._settings.camera_frame))
+        s = self._settings
+        self._image_pub.publish(image_to_msg(frame.image, s.encoding, stamp, s.camera_frame))
+        # Encoding costs ~2-4 ms a frame: only for a listener, as image_transport does.
+        if self._compressed_pub is not None and self._compressed_pub.get_subscription_count() > 0:
+            msg = CompressedImage()
+            msg.header.stamp, msg.header.frame_id = stamp, s.camera_frame
+            msg.format, data = compress(frame.image, s.encoding, s.compressed_codec, s.jpeg_quality,
+                                        s.png_level)
+            msg.data = data
+            self._compressed_pub.publish(msg)
         self._camera_info.header.stamp = stamp
         self._info_pub.publish(self._camera_info)
 
@@ -155,8 +174,12 @@ class SimNode(Node):
         info = CameraInfo()
         info.header.frame_id = self._settings.camera_frame
         info.width, info.height = int(cam.width), int(cam.height)
-        info.distortion_model = 'plumb_bob'
-        info.d = [0.0] * 5
+        s = self._settings
+        # No distortion: plumb_bob with D = 0, as camera drivers publish an ideal camera.
+        info.distortion_model = 'plumb_bob' if s.distortion_model == 'none' else s.distortion_model
+        info.d = [0.0] * 5 if s.distortion_model == 'none' else [float(v) for v in s.distortion]
+        # K describes the raw (distorted) image; P = [K 0] is the rectified image's projection:
+        # image_proc's rectification with this P gives back the ideal pinhole render.
         info.k = k.reshape(-1).tolist()
         info.r = np.eye(3).reshape(-1).tolist()
         info.p = np.hstack([k, np.zeros((3, 1))]).reshape(-1).tolist()

@@ -2,18 +2,26 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
-from dhc_ros.core.render import DEFAULT_TEXTURE
+from dhc_ros.core.camera_mount import CameraMount
+from dhc_ros.core.image_compression import CODECS, DEFAULT_JPEG_QUALITY, DEFAULT_PNG_LEVEL
+from dhc_ros.core.lens import DISTORTION_MODELS, Lens
+from dhc_ros.core.render import DEFAULT_TEXTURE, RESOLUTIONS, resized_camera
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 from dhc_ros.core.simulator import SimConfig
 from dhc_ros.core.vehicle import Limits
+from dhc_ros.params.common import CAMERA_MOUNT
 from dhc_ros.params.table import Param, ParamTable
 
-__all__ = ['CAMERA_CHOICES', 'ENCODINGS', 'TABLE', 'SimNodeSettings']
+__all__ = ['CAMERA_CHOICES', 'DISTORTION_CHOICES', 'ENCODINGS', 'RESOLUTION_CHOICES', 'TABLE',
+           'SimNodeSettings']
 
 ENCODINGS = ('mono8', 'bgr8')
+DISTORTION_CHOICES = ('none',) + tuple(DISTORTION_MODELS)
+RESOLUTION_CHOICES = ('native',) + tuple(RESOLUTIONS)
 CAMERA_CHOICES = tuple(CAMERAS) + ('custom',)
 _SC, _CFG = paper_scenario(), SimConfig()
 _CAM = CAMERAS['tum_freiburg1']
@@ -29,6 +37,16 @@ def _names_rule(p) -> str | None:
 def _custom_camera_rule(p) -> str | None:
     if p['camera'] == 'custom' and (p['intrinsics'][0] <= 0 or p['intrinsics'][1] <= 0):
         return f'intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got {list(p["intrinsics"])}'
+    return None
+
+
+def _distortion_rule(p) -> str | None:
+    model, d = p['distortion_model'], list(p['distortion'])
+    if model != 'none' and len(d) != DISTORTION_MODELS[model]:
+        return (f'distortion_model {model} takes {DISTORTION_MODELS[model]} coefficients, '
+                f'distortion has {len(d)}: {d}')
+    if not all(math.isfinite(v) for v in d):
+        return f'distortion coefficients must be finite, got {d}'
     return None
 
 
@@ -50,7 +68,8 @@ TABLE = ParamTable('sim_node', (
     Param('plane', _SC.plane_coefficients, 'target wall a x + b y + c = 0 (vertical), [a, b, c]',
           length=3, read_only=True),
     Param('wall_center', _SC.wall_center, 'centre of the textured rectangle, on the wall (m); z = 0 is '
-          'the camera height', length=3, read_only=True),
+          "the height of base_link's origin (the camera's when camera_mount z is 0)", length=3,
+          read_only=True),
     Param('wall_size', _SC.wall_size, 'width and height of the textured rectangle (m)', 0.001, 10000.0,
           length=2, read_only=True),
     Param('texture', DEFAULT_TEXTURE, 'a photo that scikit-image ships (motorcycle_left, astronaut, '
@@ -75,7 +94,27 @@ TABLE = ParamTable('sim_node', (
           read_only=True),
     Param('camera_frame', 'camera_optical_frame', 'frame_id of the images and camera_info (x right, '
           'y down, z forward)', read_only=True),
-), rules=(_names_rule, _custom_camera_rule))
+    # --- camera realism (issue 14 item 7; docs/simulator.md "Camera realism"): all off by default
+    CAMERA_MOUNT,
+    Param('distortion_model', 'none', 'lens distortion rendered and published in camera_info: none (ideal '
+          'pinhole), plumb_bob (5 coefficients), rational_polynomial (8), equidistant (4)',
+          choices=DISTORTION_CHOICES, read_only=True),
+    Param('distortion', (0.0,) * 5, 'the distortion coefficients D of distortion_model (camera_info d)',
+          read_only=True),
+    Param('resolution', 'native', "image size: native (the camera's) or a 16:9 size with the camera's "
+          'horizontal field of view', choices=RESOLUTION_CHOICES, read_only=True),
+    Param('blur_sigma', 0.0, 'Gaussian blur of the image, standard deviation (px; 0: off)', 0.0, 50.0),
+    Param('vignetting', 0.0, 'darkening of the farthest image corner (fraction; 0: off)', 0.0, 1.0),
+    Param('exposure_gain', 0.0, 'amplitude of the slow gain drift (fraction; 0: off)', 0.0, 0.99),
+    Param('exposure_offset', 0.0, 'amplitude of the slow offset drift (grey levels; 0: off)', 0.0, 255.0),
+    Param('exposure_period', 10.0, 'period of the gain drift (s); the offset drifts 1.618 times slower',
+          0.1, 3600.0),
+    Param('publish_compressed', True, 'also publish camera/image_raw/compressed (encoded only while '
+          'someone subscribes)', read_only=True),
+    Param('compressed_codec', 'jpeg', 'codec of camera/image_raw/compressed', choices=CODECS),
+    Param('jpeg_quality', DEFAULT_JPEG_QUALITY, 'JPEG quality of the compressed images', 1, 100),
+    Param('png_level', DEFAULT_PNG_LEVEL, 'PNG compression level of the compressed images', 0, 9),
+), rules=(_names_rule, _custom_camera_rule, _distortion_rule))
 
 
 @dataclass(frozen=True)
@@ -94,6 +133,15 @@ class SimNodeSettings:
     base_frame: str
     camera_frame: str
     use_stamped_cmd_vel: bool
+    # --- camera realism
+    mount: CameraMount = CameraMount()
+    lens: Lens | None = None  # None: the ideal pinhole
+    distortion_model: str = 'none'
+    distortion: tuple[float, ...] = (0.0,) * 5
+    publish_compressed: bool = True
+    compressed_codec: str = 'jpeg'
+    jpeg_quality: int = DEFAULT_JPEG_QUALITY
+    png_level: int = DEFAULT_PNG_LEVEL
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> SimNodeSettings:
@@ -105,6 +153,8 @@ class SimNodeSettings:
             camera = CameraModel(fx, fy, cx, cy, width, height, 'custom')
         else:
             camera = CAMERAS[p['camera']]
+        if p['resolution'] != 'native':
+            camera = resized_camera(camera, *RESOLUTIONS[p['resolution']])
 
         def floats(name):
             return tuple(float(v) for v in p[name])
@@ -116,7 +166,19 @@ class SimNodeSettings:
         sim = SimConfig(physics_rate=p['physics_rate'], cmd_timeout=p['cmd_timeout'],
                         limits=Limits(p['vx_max'], p['vy_max'], p['wz_max']),
                         noise_std=p['noise_std'], drop_probability=p['drop_probability'],
-                        occlude_target=p['occlude_target'], seed=p['seed'])
+                        occlude_target=p['occlude_target'], seed=p['seed'],
+                        blur_sigma=p['blur_sigma'], vignetting=p['vignetting'],
+                        exposure_gain=p['exposure_gain'], exposure_offset=p['exposure_offset'],
+                        exposure_period=p['exposure_period'])
+        model, d = p['distortion_model'], tuple(float(v) for v in p['distortion'])
+        # All-zero coefficients are the pinhole (nothing remapped), as core/lens.py reads them.
+        lens = None if model == 'none' else Lens.from_fields(
+            camera.width, camera.height, model, d, camera.K.reshape(-1))
         return cls(scenario, sim, scenario.start, p['camera_rate'], p['odom_rate'], p['encoding'],
                    p['texture'], p['background'], p['odom_frame'], p['base_frame'], p['camera_frame'],
-                   p['use_stamped_cmd_vel'])
+                   p['use_stamped_cmd_vel'],
+                   mount=CameraMount.from_sequence(p['camera_mount']),
+                   lens=None if lens is None or lens.is_pinhole else lens,
+                   distortion_model=model, distortion=d, publish_compressed=p['publish_compressed'],
+                   compressed_codec=p['compressed_codec'], jpeg_quality=p['jpeg_quality'],
+                   png_level=p['png_level'])

@@ -1,6 +1,7 @@
 import math
 import os
 
+import cv2
 import numpy as np
 import pytest
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
@@ -8,11 +9,16 @@ from nav_msgs.msg import Odometry
 from rclpy.parameter import Parameter
 from rclpy.qos import qos_profile_sensor_data
 from rclpy_harness import Harness
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
 from dhc_ros.conversions import msg_to_gray
+from dhc_ros.core.camera_mount import CameraMount
+from dhc_ros.core.lens import Lens
+from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture, resized_camera
 from dhc_ros.core.scenario import CAMERAS, paper_scenario
+from dhc_ros.core.simulator import Simulator
+from dhc_ros.nodes import sim_node as sim_node_module
 from dhc_ros.nodes.sim_node import SimNode
 from dhc_ros.qos import LATCHED
 
@@ -248,3 +254,95 @@ def test_bgr8_frames_all_arrive_with_the_large_images_profile(monkeypatch):
     span = (got[-1].sec - got[0].sec) + (got[-1].nanosec - got[0].nanosec) * 1e-9
     published = round(span * 30.0) + 1
     assert len(got) >= 0.95 * published and published >= 80, (len(got), published)
+
+
+# --- camera realism -------------------------------------------------------------------------
+BARREL_D = [-0.28, 0.07, 0.0005, -0.0003, 0.0]
+REALISTIC = [Parameter('camera_mount', value=[0.2, 0.0, 0.3, 0.0, 0.12, 0.0]),
+             Parameter('distortion_model', value='plumb_bob'), Parameter('distortion', value=BARREL_D),
+             Parameter('resolution', value='1280x720'), Parameter('blur_sigma', value=0.7)]
+
+
+@pytest.mark.parametrize('rig', [REALISTIC], indirect=True)
+def test_camera_info_carries_the_rendered_distortion_and_the_resized_camera(rig):
+    h, sim, _, _, got = rig
+    assert h.spin_until(lambda: got['info'] and got['goal'], 3.0)
+    info = got['info'][-1]
+    assert info.distortion_model == 'plumb_bob'
+    assert list(info.d) == BARREL_D
+    assert (info.width, info.height) == (1280, 720)
+    k = np.array(info.k).reshape(3, 3)
+    np.testing.assert_allclose(k, resized_camera(CAMERAS['tum_freiburg1'], 1280, 720).K)
+    # P = [K 0]: image_proc's rectified image is the ideal pinhole view with K.
+    np.testing.assert_array_equal(np.array(info.p).reshape(3, 4), np.hstack([k, np.zeros((3, 1))]))
+    np.testing.assert_array_equal(np.array(info.r).reshape(3, 3), np.eye(3))
+    img = got['image'][-1]
+    assert (img.width, img.height) == (1280, 720)
+    # What is published is the distorted, blurred render of the mounted camera.
+    lens = Lens.from_camera_info(info)
+    expected = Simulator(sim.sim.scenario, load_texture(DEFAULT_TEXTURE), sim.sim.config,
+                         mount=CameraMount(0.2, 0.0, 0.3, 0.0, 0.12, 0.0), lens=lens)
+    np.testing.assert_array_equal(msg_to_gray(img), expected.render(SC.start, mono=True))
+
+
+def test_default_camera_info_is_the_ideal_pinhole(rig):
+    h, _, _, _, got = rig
+    assert h.spin_until(lambda: got['info'], 2.0)
+    info = got['info'][-1]
+    assert info.distortion_model == 'plumb_bob' and list(info.d) == [0.0] * 5
+
+
+def test_compressed_frames_only_while_someone_listens(rig, monkeypatch):
+    h, sim, peer, _, got = rig
+    calls = []
+    real = sim_node_module.compress
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(sim_node_module, 'compress', counting)
+    h.spin_for(0.4)
+    assert not calls  # no subscriber: nothing encoded
+    frames = []
+    sub = peer.create_subscription(CompressedImage, 'camera/image_raw/compressed', frames.append,
+                                   qos_profile_sensor_data)
+    got['image'].clear()
+    assert h.spin_until(lambda: len(frames) >= 3, 3.0)
+    msg = frames[-1]
+    assert msg.format == 'mono8; jpeg compressed mono8'
+    assert msg.header.frame_id == 'camera_optical_frame'
+    decoded = cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8), cv2.IMREAD_UNCHANGED)
+    raw = next(m for m in got['image'] if m.header.stamp == msg.header.stamp)  # the same frame
+    assert cv2.PSNR(decoded, msg_to_gray(raw)) > 35.0
+    # png, set at run time: lossless.
+    assert sim.set_parameters([Parameter('compressed_codec', value='png')])[0].successful
+    frames.clear()
+    assert h.spin_until(lambda: frames and frames[-1].format == 'mono8; png compressed mono8', 3.0)
+    msg = frames[-1]
+    raw = None
+    assert h.spin_until(lambda: any(m.header.stamp == msg.header.stamp for m in got['image']), 1.0)
+    raw = next(m for m in got['image'] if m.header.stamp == msg.header.stamp)
+    np.testing.assert_array_equal(cv2.imdecode(np.frombuffer(bytes(msg.data), np.uint8),
+                                               cv2.IMREAD_UNCHANGED), msg_to_gray(raw))
+    peer.destroy_subscription(sub)
+    bad = sim.set_parameters([Parameter('jpeg_quality', value=0)])[0]
+    assert not bad.successful and 'jpeg_quality' in bad.reason
+
+
+@pytest.mark.parametrize('rig', [[Parameter('publish_compressed', value=False)]], indirect=True)
+def test_compressed_topic_can_be_switched_off(rig):
+    h, sim, _, _, _ = rig
+    assert sim.count_publishers('camera/image_raw/compressed') == 0
+    assert sim.count_publishers('camera/image_raw') == 1
+
+
+def test_distortion_coefficients_must_match_the_model():
+    h = Harness()
+    try:
+        with pytest.raises(ValueError, match='rational_polynomial takes 8'):
+            SimNode(context=h.context, parameter_overrides=[
+                Parameter('distortion_model', value='rational_polynomial'),
+                Parameter('distortion', value=BARREL_D)])
+    finally:
+        h.close()

@@ -8,7 +8,9 @@ folder gets summary.json, fig5.png (path and psi over time, like the paper's Fig
 MCAP rosbag of the run. Exit status 0 only when the goal was reached.
 
 With --law-only, the loop is closed on the kinematic model with analytic homographies instead
-(the law alone: no images, no DDS).
+(the law alone: no images, no DDS). With --realistic, the simulated camera looks like a real one
+(REALISTIC: a tilted, offset camera, lens distortion, compressed transport, 1280x720, exposure
+drift, noise, blur, vignetting; docs/simulator.md "Camera realism").
 """
 
 from __future__ import annotations
@@ -20,6 +22,66 @@ import os
 import sys
 import time
 from pathlib import Path
+
+# The camera of --realistic: 0.2 m ahead of and 0.3 m above the rotation centre, pitched
+# 0.12 rad (6.9 degrees) down. One value, given to the three nodes (their camera_mount).
+REALISTIC_MOUNT = [0.2, 0.0, 0.3, 0.0, 0.12, 0.0]
+
+# Every camera realism feature at once, as sim/tracker/controller parameter overrides.
+REALISTIC_CAMERA = {
+    'sim': {
+        'camera_mount': REALISTIC_MOUNT,
+        # Barrel distortion of a wide webcam lens (k1 = -0.28, the issue's example).
+        'distortion_model': 'plumb_bob',
+        'distortion': [-0.28, 0.07, 0.0005, -0.0003, 0.0],
+        'resolution': '1280x720',
+        'blur_sigma': 0.7,
+        'vignetting': 0.3,
+        'exposure_gain': 0.15,
+        'exposure_offset': 8.0,
+        'exposure_period': 12.0,
+        'noise_std': 2.0,
+        'publish_compressed': True,
+        'compressed_codec': 'jpeg',
+        'jpeg_quality': 90,
+    },
+    'tracker': {
+        'camera_mount': REALISTIC_MOUNT,
+        # From branch cam-img (tracker_node's image_transport parameter): until it is merged,
+        # tracker_node does not declare it, ignores this override and subscribes raw images.
+        'image_transport': 'compressed',
+    },
+    'controller': {
+        'camera_mount': REALISTIC_MOUNT,
+        # n and d of the paper's wall in the level goal camera's frame (core/camera_mount.py):
+        # its optical centre is 0.2 m ahead of the goal (2.2, 2.0), heading 0, so n is the
+        # paper's and d = (10 - 2.2 - 2.0) / sqrt(2) (test/test_demo.py checks both).
+        'n': [-0.7071067811865476, 0.0, 0.7071067811865476],
+        'd': 4.101219330881975,
+    },
+}
+
+
+def combine_presets(*presets: dict) -> dict:
+    """One preset of sim/tracker/controller overrides from several; later ones win per name."""
+    out: dict = {'sim': {}, 'tracker': {}, 'controller': {}}
+    for preset in presets:
+        unknown = set(preset) - set(out)
+        if unknown:
+            raise ValueError(f'a preset holds sim, tracker and controller overrides, not {sorted(unknown)}')
+        for node, overrides in preset.items():
+            out[node].update(overrides)
+    return out
+
+
+# What --realistic turns on (the base dynamics preset joins here when it exists).
+REALISTIC = combine_presets(REALISTIC_CAMERA)
+
+
+def apply_preset(opts, preset: dict) -> None:
+    """Add a preset's overrides to LoopOptions (sim, tracker, controller dicts)."""
+    for node, overrides in combine_presets(preset).items():
+        getattr(opts, node).update(overrides)
 
 
 def _pose(text: str) -> tuple[float, float, float]:
@@ -59,10 +121,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start pose in the world frame (default: the paper's -4,-4,0.785)")
     parser.add_argument('--texture', default=None,
                         help='texture of the wall: a scikit-image photo name or an image file')
-    parser.add_argument('--noise', type=_non_negative, default=0.0, metavar='STD',
+    parser.add_argument('--noise', type=_non_negative, default=None, metavar='STD',
                         help='Gaussian pixel noise of the camera (grey levels, default 0)')
     parser.add_argument('--drop', type=_fraction, default=0.0, metavar='P',
                         help='probability that a camera frame is dropped (default 0)')
+    parser.add_argument('--realistic', action='store_true',
+                        help='a camera like a real one: tilted and offset, distorted, compressed, 1280x720, '
+                             'exposure drift, noise, blur (--noise still overrides its noise)')
     parser.add_argument('--c1', type=_negative, default=None, help='translation gain (< 0)')
     parser.add_argument('--c2', type=_negative, default=None, help='rotation gain (< 0)')
     parser.add_argument('--t-max', type=_non_negative, default=120.0, help='time limit in seconds')
@@ -102,7 +167,12 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
     sc = paper_scenario()
     opts = LoopOptions(t_max=args.t_max)
     start = args.start or sc.start
-    opts.sim.update({'start_pose': list(start), 'noise_std': args.noise, 'drop_probability': args.drop})
+    realistic = getattr(args, 'realistic', False)
+    if realistic:
+        apply_preset(opts, REALISTIC)
+    opts.sim.update({'start_pose': list(start), 'drop_probability': args.drop})
+    if args.noise is not None or not realistic:
+        opts.sim['noise_std'] = args.noise or 0.0
     if args.texture:
         opts.sim['texture'] = args.texture
     for name in ('c1', 'c2'):
@@ -138,9 +208,13 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
             summary['bag'] = {'path': str(recorder.path), 'messages': recorder.counts}
     summary['exit_codes'] = loop.exit_codes
     summary['interrupted'] = interrupted
-    summary['options'] = {'start': list(start), 'texture': args.texture, 'noise_std': args.noise,
+    summary['options'] = {'start': list(start), 'texture': args.texture,
+                          'noise_std': opts.sim.get('noise_std', 0.0),
                           'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2,
-                          't_max': args.t_max}
+                          't_max': args.t_max, 'realistic': realistic}
+    if realistic:
+        summary['options']['overrides'] = {'sim': opts.sim, 'tracker': opts.tracker,
+                                           'controller': opts.controller}
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=2)
     poses = np.array(loop.monitor.rec.poses)

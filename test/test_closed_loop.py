@@ -220,3 +220,46 @@ def test_drain_takes_every_queued_message_not_one_per_subscription():
         assert got == {'a': list(range(20)), 'b': list(range(20))}
     finally:
         h.close()
+
+
+# --- a camera like a real one (issue 14) ------------------------------------------------------
+# The tracker compensates the mount's tilt (the level homography) and reads compressed images
+# only with branches cam-geo and cam-img merged; detected from its parameter table, so these
+# tests run by themselves once the parameters are declared.
+def _tracker_lacks(*names: str) -> list[str]:
+    from dhc_ros.params.controller_node import TABLE as CONTROLLER
+    from dhc_ros.params.tracker_node import TABLE as TRACKER
+
+    missing = [f'tracker_node {n}' for n in names if n not in TRACKER.names]
+    return missing + ([] if 'camera_mount' in CONTROLLER.names else ['controller_node camera_mount'])
+
+
+def _realistic(only_mount: bool) -> LoopOptions:
+    from dhc_ros.demo import REALISTIC
+
+    opts = LoopOptions(t_max=90.0, controller=dict(FAST))
+    if only_mount:
+        mount = REALISTIC['sim']['camera_mount']
+        opts.sim['camera_mount'] = opts.tracker['camera_mount'] = mount
+        opts.controller.update({k: REALISTIC['controller'][k] for k in ('camera_mount', 'n', 'd')})
+    else:
+        for node in ('sim', 'tracker', 'controller'):
+            getattr(opts, node).update(REALISTIC[node])
+        opts.controller.update(FAST)
+    return opts
+
+
+@pytest.mark.skipif(bool(_tracker_lacks('camera_mount')),
+                    reason=f'needs the level homography of branch cam-geo: {_tracker_lacks("camera_mount")} '
+                           'not declared')
+def test_tilted_and_offset_camera_converges(tmp_path):
+    with ClosedLoop(_realistic(only_mount=True), log_dir=tmp_path) as loop:
+        assert loop.run_to_goal(), loop.summary(False)
+
+
+@pytest.mark.skipif(bool(_tracker_lacks('camera_mount', 'image_transport')),
+                    reason='needs branches cam-geo and cam-img: '
+                           f'{_tracker_lacks("camera_mount", "image_transport")} not declared')
+def test_every_camera_realism_feature_at_once_converges(tmp_path):
+    with ClosedLoop(_realistic(only_mount=False), log_dir=tmp_path) as loop:
+        assert loop.run_to_goal(), loop.summary(False)

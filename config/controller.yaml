@@ -25,8 +25,16 @@
     goal_tolerance: 0.005   # ||H - I||_F below this ...
     goal_consecutive: 5     # ... for this many consecutive valid homographies
     stop_at_goal: true      # publish zero while the goal counts as reached
-    timeout: 0.5            # s without a valid homography -> zero velocity
-    rate: 20.0              # Hz, watchdog (zero commands repeated at this rate while timed out)
+    timeout: 0.5            # s without a valid homography -> ramp to zero velocity
+    rate: 20.0              # Hz, watchdog: ramps and zeros at this rate while stopped
+    # Acceleration limits [x m/s^2, y m/s^2, yaw rad/s^2], as nav2's velocity_smoother names them:
+    # max_accel while a speed grows, max_decel while it shrinks toward zero (positive here; nav2
+    # writes max_decel negative). 1e6 is no limit in practice (the paper's ideal base); a real base
+    # wants its own figures, e.g. nav2's [2.5, 2.5, 3.2]. Stopping distance: docs/controller.md.
+    max_accel: [1000000.0, 1000000.0, 1000000.0]
+    max_decel: [1000000.0, 1000000.0, 1000000.0]
+    zero_hold: 1.0          # s of zero after a stop, then silence (twist_mux/teleop take over); -1.0: for ever
+    start_enabled: true     # false: wait for `ros2 service call /enable std_srvs/srv/SetBool "{data: true}"`
     input_max_condition: 10000.0  # drop homographies with a larger condition number
     input_max_planar_residual: 0.2  # drop H whose middle row is farther than this from [0, 1, 0]
     use_stamped_cmd_vel: false  # true: geometry_msgs/TwistStamped (as Nav2 in Jazzy)

@@ -6,7 +6,9 @@ core.tracker_pipeline.TrackerPipeline, as tracker_node's callbacks send them, fr
 frame, so that its state (tracks from the previous frame, re-anchoring, re-detection) evolves
 as it did live. Each homography then goes to controller_node's core.supervisor.
 CommandSupervisor; between messages the node's watchdog is replayed on the recorded clock
-(zero velocity at `rate` Hz while no valid homography is younger than `timeout`).
+(ramps, then zero velocity at `rate` Hz for `zero_hold` while no valid homography is younger
+than `timeout`). A bag has no enable service or e-stop: the replay runs with `start_enabled`
+and the e-stop clear.
 
 Parameters are the nodes' own tables (dhc_ros/params): their defaults, overridden by ROS
 parameter files matched to `/tracker_node` and `/controller_node` as rcl matches them (`/**`
@@ -127,8 +129,11 @@ class ControllerReplay:
     """controller_node's data path (core.supervisor.CommandSupervisor) on the recorded clock.
 
     The node calls the same supervisor from its homography callback and its watchdog timer;
-    here the watchdog ticks every 1/rate s of recorded time from t0_ns. Outputs are
-    (t_ns, Command, goal_reached, source) with source 'homography' or 'watchdog'.
+    here the watchdog ticks every 1/rate s of recorded time from t0_ns. A bag has no enable
+    service and no e-stop: the replay runs with `start_enabled` and the e-stop clear.
+    Outputs are (t_ns, Command or None, goal_reached or None, source) with source
+    'homography' or the supervisor's state for a tick ('timed_out', 'ramping', ...): what the
+    node would publish on cmd_vel and goal_reached at t_ns (None: nothing).
     """
 
     def __init__(self, settings, t0_ns: int):
@@ -140,20 +145,24 @@ class ControllerReplay:
         self._next_tick = int(t0_ns)
 
     def advance(self, t_ns: int) -> list[tuple]:
-        """Watchdog ticks up to and including t_ns."""
+        """Watchdog ticks up to and including t_ns that publish a command."""
         out = []
         while self._next_tick <= t_ns:
             now = self._next_tick
             self._next_tick += self._period_ns
-            tick = self._sup.on_tick(now)
-            if tick is not None:
-                out.append((now, tick[0], False, 'watchdog'))
+            up = self._sup.on_tick(now)
+            if up.command is not None:
+                out.append((now, up.command, up.goal_reached, up.state))
         return out
 
     def on_homography(self, h: np.ndarray, t_ns: int) -> tuple[tuple | None, str | None]:
-        """One homography (3, 3) at t_ns: (output or None, drop reason or None)."""
+        """One homography (3, 3) at t_ns: (output or None, drop reason or None).
+
+        An accepted H always gives an output (goal_reached is published with every valid H);
+        its command is None while cmd_vel is silent (after zero_hold at the goal).
+        """
         up = self._sup.on_homography(h, t_ns)
-        if up.command is None:
+        if up.dropped is not None:
             return None, up.dropped
         return (t_ns, up.command, up.goal_reached, 'homography'), None
 
@@ -398,16 +407,20 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                 writer.add_topic('/goal_reached', 'std_msgs/msg/Bool', [_qos()])
 
                 def emit_cmd(t_ns, cmd, reached, base: dict):
-                    writer.write('/cmd_vel', t_ns, enc.twist(cmd, stamped, t_ns, cmd_frame))
-                    writer.write('/goal_reached', t_ns, enc.boolean(reached))
-                    base.update(vx=_g(cmd.vx), vy=_g(cmd.vy), wz=_g(cmd.wz), solution=cmd.solution,
-                                saturated=str(bool(cmd.saturated)).lower(),
-                                goal_reached=str(bool(reached)).lower())
+                    # What the node publishes: cmd_vel unless silent, goal_reached when given.
+                    if cmd is not None:
+                        writer.write('/cmd_vel', t_ns, enc.twist(cmd, stamped, t_ns, cmd_frame))
+                        base.update(vx=_g(cmd.vx), vy=_g(cmd.vy), wz=_g(cmd.wz), solution=cmd.solution,
+                                    saturated=str(bool(cmd.saturated)).lower())
+                    if reached is not None:
+                        writer.write('/goal_reached', t_ns, enc.boolean(reached))
+                        base['goal_reached'] = str(bool(reached)).lower()
 
                 def watchdog_until(t_ns):
-                    for tw, cmd, reached, _src in ctrl.advance(t_ns):
+                    for tw, cmd, reached, state in ctrl.advance(t_ns):
                         row = dict.fromkeys(CSV_FIELDS, '')
-                        row.update(event='watchdog', time_s=_g((tw - t0) * 1e-9), controller='timeout')
+                        row.update(event='watchdog', time_s=_g((tw - t0) * 1e-9),
+                                   controller='timeout' if state == 'timed_out' else state)
                         emit_cmd(tw, cmd, reached, row)
                         rows.append(row)
 

@@ -1,13 +1,14 @@
 """controller_node: Euclidean homography in, saturated body twist out (direct homography control).
 
 Subscribes `homography` (std_msgs/Float64MultiArray, 3x3 row-major, see conversions.py) and
-publishes `cmd_vel` (geometry_msgs/Twist, or TwistStamped with use_stamped_cmd_vel),
-`goal_reached` (std_msgs/Bool) and `controller/status` (diagnostic_msgs/DiagnosticArray, 1 Hz).
+`estop` (std_msgs/Bool, reliable, transient-local: a latched e-stop is honoured); publishes
+`cmd_vel` (geometry_msgs/Twist, or TwistStamped with use_stamped_cmd_vel), `goal_reached`
+(std_msgs/Bool) and `controller/status` (diagnostic_msgs/DiagnosticArray, 1 Hz); serves
+`enable` (std_srvs/SetBool).
 
-Safety: a homography that is malformed, non-finite, singular, ill-conditioned or inconsistent
-with planar motion is dropped and counted; no NaN or Inf is ever published; when no valid
-homography has arrived for `timeout` seconds the node publishes zero velocity at `rate` Hz
-until valid input returns.
+The behaviour is core.supervisor.CommandSupervisor's (input checks, law, acceleration limits,
+watchdog, enable, e-stop, zero hold then silence); this shell turns messages, the timer and
+the service into its calls and publishes what it returns.
 """
 
 from __future__ import annotations
@@ -18,14 +19,18 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import SetBool
 
 from dhc_ros.conversions import msg_to_homography
 from dhc_ros.core.control import Command
-from dhc_ros.core.supervisor import CommandSupervisor
+from dhc_ros.core.supervisor import CommandSupervisor, Update
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
 from dhc_ros.params.controller_node import TABLE, ControllerSettings
+from dhc_ros.qos import LATCHED
 
 __all__ = ['ControllerNode', 'main']
+
+_LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN}
 
 
 class ControllerNode(Node):
@@ -47,13 +52,23 @@ class ControllerNode(Node):
         self._goal_pub = self.create_publisher(Bool, 'goal_reached', 10)
         self._status_pub = self.create_publisher(DiagnosticArray, 'controller/status', 10)
         self.create_subscription(Float64MultiArray, 'homography', self._on_homography, 10)
+        # Two e-stop subscriptions, both reliable: a transient-local one (LATCHED) receives the
+        # last sample of a latched publisher that was there first, but DDS does not match it
+        # with a volatile publisher (`ros2 topic pub` by default); the volatile one matches
+        # every publisher. A latched publisher's messages then come twice: on_estop is
+        # idempotent, and a late duplicate of a false cannot restart servoing (only enable can).
+        self.create_subscription(Bool, 'estop', self._on_estop, LATCHED)
+        self.create_subscription(Bool, 'estop', self._on_estop, 10)
+        self.create_service(SetBool, 'enable', self._on_enable)
         self._timer = self.create_timer(1.0 / s.rate, self._on_timer)
         self._status_timer = self.create_timer(1.0, self._on_status_timer)
         law = s.law
         self.get_logger().info(
             f'ready: c1={law.c1} c2={law.c2} n={law.n} d={law.d} policy={law.policy} '
             f'alpha_mode={law.alpha_mode} limits=({law.limits.vx_max}, {law.limits.vy_max}, '
-            f'{law.limits.wz_max}) timeout={s.timeout}s '
+            f'{law.limits.wz_max}) max_accel={list(s.accel.accel)} max_decel={list(s.accel.decel)} '
+            f'timeout={s.timeout}s zero_hold={s.zero_hold}s '
+            f'{"enabled" if s.start_enabled else "disabled until enable(true)"} '
             f'cmd_vel={"TwistStamped" if s.use_stamped_cmd_vel else "Twist"}')
 
     def _on_settings(self, _old: ControllerSettings, new: ControllerSettings) -> None:
@@ -65,31 +80,51 @@ class ControllerNode(Node):
     def _warn_drop(self, reason: str) -> None:
         self.get_logger().warn(f'dropped homography: {reason}', throttle_duration_sec=2.0)
 
+    def _now(self) -> int:
+        return self.get_clock().now().nanoseconds
+
     def _on_homography(self, msg: Float64MultiArray) -> None:
         try:
             h = msg_to_homography(msg)
         except ValueError as exc:
             update = self._sup.on_invalid(str(exc))
         else:
-            update = self._sup.on_homography(h, self.get_clock().now().nanoseconds)
-        if update.command is None:
-            self._warn_drop(update.dropped)
-            return
-        if update.resumed:
-            self.get_logger().info('valid homographies: control running')
-        self._publish(update.command)
-        self._goal_pub.publish(Bool(data=update.goal_reached))
+            update = self._sup.on_homography(h, self._now())
+        self._apply(update)
 
     def _on_timer(self) -> None:
-        out = self._sup.on_tick(self.get_clock().now().nanoseconds)
-        if out is None:
-            return
-        cmd, newly = out
-        if newly:
-            self.get_logger().warn(f'no valid homography for {self._settings.timeout} s: '
-                                   'publishing zero velocity')
-        self._publish(cmd)
-        self._goal_pub.publish(Bool(data=False))
+        self._apply(self._sup.on_tick(self._now()))
+
+    def _on_estop(self, msg: Bool) -> None:
+        active = bool(msg.data)
+        if active != self._sup.estop:
+            log = self.get_logger()
+            (log.error if active else log.warn)(
+                'e-stop: zero velocity, servoing off' if active
+                else 'e-stop cleared: servoing stays off until enable(true)')
+        self._apply(self._sup.on_estop(active, self._now()))
+
+    def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
+        response.success, response.message = self._sup.set_enabled(bool(request.data))
+        (self.get_logger().info if response.success else self.get_logger().warn)(
+            f'enable({bool(request.data)}): {response.message}')
+        return response
+
+    def _apply(self, update: Update) -> None:
+        """Publish what the supervisor returned, and log what changed."""
+        log = self.get_logger()
+        if update.dropped is not None:
+            self._warn_drop(update.dropped)
+        if update.resumed:
+            log.info('valid homographies: control running')
+        if update.timed_out:
+            log.warn(f'no valid homography for {self._settings.timeout} s: ramping to zero velocity')
+        if update.silenced:
+            log.info(f'zero held for {self._settings.zero_hold} s: cmd_vel silent until servoing resumes')
+        if update.command is not None:
+            self._publish(update.command)
+        if update.goal_reached is not None:
+            self._goal_pub.publish(Bool(data=update.goal_reached))
 
     def _publish(self, cmd: Command) -> None:
         twist = Twist()
@@ -106,13 +141,10 @@ class ControllerNode(Node):
     def _on_status_timer(self) -> None:
         st = DiagnosticStatus(name='controller_node', hardware_id='dhc_ros')
         sup = self._sup
-        if sup.timed_out:
-            st.level, st.message = DiagnosticStatus.WARN, 'waiting for valid homography'
-        elif sup.goal.reached:
-            st.level, st.message = DiagnosticStatus.OK, 'goal reached'
-        else:
-            st.level, st.message = DiagnosticStatus.OK, 'controlling'
-        fields = dict(sup.counts)
+        level, state, st.message = sup.status()
+        st.level = _LEVELS[level]
+        fields = {'state': state, 'cmd_vel': sup.output, 'enabled': str(sup.enabled),
+                  'estop': str(sup.estop), **sup.counts}
         fields.update({'h_error': f'{sup.last_error:.6g}', 'solution': sup.last_cmd.solution,
                        'saturated': str(sup.last_cmd.saturated)})
         fields.update({f'dropped[{k}]': v for k, v in sup.drop_reasons.items()})

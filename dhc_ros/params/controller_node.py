@@ -11,12 +11,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from dhc_ros.core.control import ALPHA_MODES, POLICIES, ControllerConfig
+from dhc_ros.core.ramp import AccelLimits
 from dhc_ros.core.vehicle import Limits
 from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['TABLE', 'ControllerSettings']
 
 _LAW = ControllerConfig()
+# 1e6 m/s^2 changes a command by 1 m/s in 1 microsecond: no limit in practice, today's behaviour.
+# A real base wants its own figures (nav2's velocity_smoother ships 2.5 m/s^2 and 3.2 rad/s^2).
+_NO_LIMIT = AccelLimits()
 
 TABLE = ParamTable('controller_node', (
     Param('c1', _LAW.c1, 'translation gain (1/s); < 0 (Theorem 1 with the corrected Eq. 8)', -100.0, -1e-6),
@@ -40,8 +44,15 @@ TABLE = ParamTable('controller_node', (
     Param('goal_consecutive', 5, '... for this many consecutive valid homographies', 1, 10000),
     Param('stop_at_goal', True, 'publish zero while the goal counts as reached'),
     Param('timeout', 0.5, 'zero velocity after this long without a valid homography (s)', 0.001, 60.0),
-    Param('rate', 20.0, 'watchdog rate (Hz): zero commands are repeated at this rate while timed out',
-          0.1, 1000.0),
+    Param('rate', 20.0, 'watchdog rate (Hz): ramps down and zero commands are published at this rate '
+          'while stopped, and a ramp steps at most max_accel / rate per command', 0.1, 1000.0),
+    Param('max_accel', _NO_LIMIT.accel, 'acceleration limits [x (m/s^2), y (m/s^2), yaw (rad/s^2)] while a '
+          'speed grows; the default is no limit in practice', 0.001, 1e6, length=3),
+    Param('max_decel', _NO_LIMIT.decel, 'deceleration limits [x, y, yaw] while a speed shrinks toward zero, '
+          'positive (nav2 writes them negative); the e-stop alone ignores them', 0.001, 1e6, length=3),
+    Param('zero_hold', 1.0, 'after a stop (timeout, disabled, goal, e-stop) zero is published this long (s), '
+          'then nothing, so twist_mux or teleop can take over; -1.0: zero at rate for ever', -1.0, 3600.0),
+    Param('start_enabled', True, 'servo from the start; false: wait for the enable service', read_only=True),
     Param('input_max_condition', 1e4, 'drop homographies with a larger condition number', 1.0, 1e12),
     Param('input_max_planar_residual', 0.2, "drop H whose middle row is farther than this from [0, 1, 0]",
           1e-6, 10.0),
@@ -67,6 +78,9 @@ class ControllerSettings:
     input_max_planar_residual: float
     use_stamped_cmd_vel: bool = False
     cmd_frame_id: str = 'base_link'
+    accel: AccelLimits = _NO_LIMIT
+    zero_hold: float = 1.0
+    start_enabled: bool = True
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> ControllerSettings:
@@ -78,4 +92,6 @@ class ControllerSettings:
             keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
         return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
                    p['rate'], p['input_max_condition'], p['input_max_planar_residual'],
-                   p['use_stamped_cmd_vel'], p['cmd_frame_id'])
+                   p['use_stamped_cmd_vel'], p['cmd_frame_id'],
+                   AccelLimits(tuple(p['max_accel']), tuple(p['max_decel'])), p['zero_hold'],
+                   p['start_enabled'])

@@ -44,7 +44,7 @@ class ControllerNode(Node):
                                       on_change=self._on_settings)
         s = self._settings = self._params.settings
         # Nothing valid yet: the supervisor starts timed out, so the wheels stay at zero.
-        self._sup = CommandSupervisor(s)
+        self._sup = self.supervisor = CommandSupervisor(s)
         self.counts = self._sup.counts
         self.drop_reasons = self._sup.drop_reasons
 
@@ -84,34 +84,39 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds
 
     def _on_homography(self, msg: Float64MultiArray) -> None:
+        now = self._now()
         try:
             h = msg_to_homography(msg)
         except ValueError as exc:
             update = self._sup.on_invalid(str(exc))
         else:
-            update = self._sup.on_homography(h, self._now())
-        self._apply(update)
+            update = self._sup.on_homography(h, now)
+        self._apply(update, now)
 
     def _on_timer(self) -> None:
-        self._apply(self._sup.on_tick(self._now()))
+        now = self._now()
+        self._apply(self._sup.on_tick(now), now)
 
     def _on_estop(self, msg: Bool) -> None:
         active = bool(msg.data)
-        if active != self._sup.estop:
-            log = self.get_logger()
-            (log.error if active else log.warn)(
-                'e-stop: zero velocity, servoing off' if active
-                else 'e-stop cleared: servoing stays off until enable(true)')
-        self._apply(self._sup.on_estop(active, self._now()))
+        # One severity per call site: rclpy refuses to change it between calls.
+        if active and not self._sup.estop:
+            self.get_logger().error('e-stop: zero velocity, servoing off')
+        elif not active and self._sup.estop:
+            self.get_logger().warn('e-stop cleared: servoing stays off until enable(true)')
+        now = self._now()
+        self._apply(self._sup.on_estop(active, now), now)
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:
         response.success, response.message = self._sup.set_enabled(bool(request.data))
-        (self.get_logger().info if response.success else self.get_logger().warn)(
-            f'enable({bool(request.data)}): {response.message}')
+        if response.success:
+            self.get_logger().info(f'enable({bool(request.data)}): {response.message}')
+        else:
+            self.get_logger().warn(f'enable({bool(request.data)}) refused: {response.message}')
         return response
 
-    def _apply(self, update: Update) -> None:
-        """Publish what the supervisor returned, and log what changed."""
+    def _apply(self, update: Update, t_ns: int) -> None:
+        """Publish what the supervisor returned for the event at t_ns, and log what changed."""
         log = self.get_logger()
         if update.dropped is not None:
             self._warn_drop(update.dropped)
@@ -122,16 +127,18 @@ class ControllerNode(Node):
         if update.silenced:
             log.info(f'zero held for {self._settings.zero_hold} s: cmd_vel silent until servoing resumes')
         if update.command is not None:
-            self._publish(update.command)
+            self._publish(update.command, t_ns)
         if update.goal_reached is not None:
             self._goal_pub.publish(Bool(data=update.goal_reached))
 
-    def _publish(self, cmd: Command) -> None:
+    def _publish(self, cmd: Command, t_ns: int) -> None:
         twist = Twist()
         twist.linear.x, twist.linear.y, twist.angular.z = cmd.vx, cmd.vy, cmd.wz
         if self._settings.use_stamped_cmd_vel:
             out = TwistStamped()
-            out.header.stamp = self.get_clock().now().to_msg()
+            # The event's time, which the acceleration limits were applied for (as `dhc bag
+            # process` stamps it).
+            out.header.stamp.sec, out.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
             out.header.frame_id = self._settings.cmd_frame_id
             out.twist = twist
             self._cmd_pub.publish(out)

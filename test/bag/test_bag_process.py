@@ -233,3 +233,28 @@ def test_offline_defaults_are_the_nodes_parameters():
             assert live == table.defaults()
     finally:
         h.close()
+
+
+def test_controller_replay_ramps_holds_and_falls_silent_as_the_node_does():
+    """The limits, zero_hold and start_enabled replay; there is no enable service or e-stop."""
+    ms = 1_000_000
+    s = ControllerSettings.from_parameters({**controller_node.TABLE.defaults(), 'max_decel': [2.0, 2.0, 4.0],
+                                            'zero_hold': 0.2, 'goal_consecutive': 2})
+    rep = ControllerReplay(s, 0)
+    h = np.eye(3)
+    h[0, 2] = 0.3  # vy saturates at 0.5 m/s
+    out, _ = rep.on_homography(h, 10 * ms)
+    assert abs(out[1].vy) == 0.5  # default max_accel: no limit in practice
+    ticks = rep.advance(2000 * ms)
+    vy = [abs(c.vy) for t, c, _, _ in ticks if t > 10 * ms]
+    # Stale after 0.5 s: 0.1 m/s a tick down to zero, zeros for 0.2 s, then nothing.
+    assert vy == pytest.approx([0.4, 0.3, 0.2, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0])
+    assert {state for *_, state in ticks} == {'timed_out'}
+    # At the goal: goal_reached with every homography, cmd_vel silent after zero_hold.
+    outs = [rep.on_homography(np.eye(3), (2000 + 33 * k) * ms)[0] for k in range(12)]
+    assert [o[2] for o in outs] == [False] + [True] * 11
+    assert outs[-1][1] is None and outs[2][1] is not None
+    off = ControllerReplay(ControllerSettings.from_parameters(
+        {**controller_node.TABLE.defaults(), 'start_enabled': False}), 0)
+    out, _ = off.on_homography(h, 10 * ms)
+    assert out[1] is None and out[2] is False  # replayed as the node starts: disabled

@@ -3,17 +3,21 @@ import time
 
 import numpy as np
 import pytest
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Twist, TwistStamped
 from rclpy.exceptions import ParameterException
 from rclpy.parameter import Parameter
 from rclpy_harness import Harness
 from std_msgs.msg import Bool, Float64MultiArray
+from std_srvs.srv import SetBool
 
 from dhc_ros.conversions import homography_to_msg
 from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.homography import euclidean_homography
+from dhc_ros.core.ramp import min_transition_time
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.nodes.controller_node import ControllerNode
+from dhc_ros.qos import LATCHED
 
 SC = paper_scenario()
 H_START = euclidean_homography(SC.goal, (0.0, 1.0, 0.2), SC.plane)
@@ -197,3 +201,160 @@ def test_any_non_finite_h_makes_the_node_publish_only_zero():
         assert cmds and all(np.all(c == 0.0) for c in cmds)
     finally:
         h.close()
+
+
+# -- acceleration limits, enable, e-stop, zero hold (through DDS) -------------------------------
+
+H_FAR = euclidean_homography(SC.goal, (4.0, 0.0, 0.8), SC.plane)  # the law saturates every axis
+ACCEL, DECEL = [1.0, 1.0, 2.0], [2.0, 2.0, 4.0]
+LIMITS = [Parameter('max_accel', value=ACCEL), Parameter('max_decel', value=DECEL)]
+
+
+def stream(h, pub, msg, seconds, period=0.033):
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pub.publish(homography_to_msg(msg))
+        h.spin_for(period)
+
+
+def call_enable(h, peer, value: bool):
+    client = peer.create_client(SetBool, 'enable')
+    try:
+        assert h.spin_until(client.service_is_ready, 5.0)
+        future = client.call_async(SetBool.Request(data=value))
+        assert h.spin_until(future.done, 5.0)
+        return future.result()
+    finally:
+        peer.destroy_client(client)
+
+
+def stamp_ns(m):
+    return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+
+
+@pytest.mark.parametrize('rig', [LIMITS + [Parameter('use_stamped_cmd_vel', value=True)]], indirect=True)
+def test_published_commands_respect_the_limits_up_and_down(rig):
+    h, ctrl, pub, got = rig
+    stream(h, pub, H_FAR, 1.2)  # long enough to reach the saturated command (0.5 / 1 m/s^2)
+    assert h.spin_until(lambda: ctrl.supervisor.state == 'timed_out' and ctrl.supervisor.silent, 3.0)
+    msgs = [m for _, m in got['cmd']]
+    v = np.array([twist_of(m) for m in msgs])
+    t = [stamp_ns(m) for m in msgs]  # integer ns: seconds since 1970 in a float lose 0.2 us
+    law = direct_command(H_FAR, ControllerConfig()).as_array()
+    assert np.abs(v).max(axis=0) == pytest.approx(np.abs(law))  # it got there ...
+    for i in range(1, len(v)):  # ... and no two consecutive commands broke a limit, by their stamps
+        for axis in range(3):
+            need = min_transition_time(v[i - 1, axis], v[i, axis], ACCEL[axis], DECEL[axis])
+            assert need <= (t[i] - t[i - 1]) * 1e-9 * (1 + 1e-9) + 1e-12, (i, axis, v[i - 1], v[i])
+    # The ramp down after the timeout: 0.5 m/s at 2 m/s^2 and 20 Hz, at most 0.1 m/s a tick (less
+    # when the timer fires early), so at least four commands between 0.5 and 0: no jump to zero.
+    last_full = len(v) - 1 - int(np.argmax(np.abs(v[::-1, 0]) == 0.5))
+    ramp = [x for x in np.abs(v[last_full:, 0]) if 0.0 < x < 0.5]
+    assert len(ramp) >= 4 and ramp[0] >= 0.4 - 1e-12
+
+
+@pytest.mark.parametrize('rig', [LIMITS + [Parameter('zero_hold', value=0.3)]], indirect=True)
+def test_enable_service_pauses_with_a_ramp_and_resumes(rig):
+    h, ctrl, pub, got = rig
+    stream(h, pub, H_FAR, 0.8)
+    assert np.linalg.norm(twist_of(got['cmd'][-1][1])) > 0.5
+    res = call_enable(h, h.node('caller'), False)
+    assert res.success and 'disabled' in res.message
+    n0 = len(got['cmd'])
+    stream(h, pub, H_FAR, 1.2)  # valid input keeps coming: disabled is what stops it
+    after = [twist_of(m) for _, m in got['cmd'][n0:]]
+    vx = [abs(x[0]) for x in after]
+    assert vx[0] < 0.5 and vx[0] >= 0.4 - 1e-12  # one tick's worth of decel, not a jump to zero
+    assert all(b <= a for a, b in zip(vx, vx[1:], strict=False))  # only slowing down
+    assert any(0.0 < x < 0.4 for x in vx) and vx[-1] == 0.0
+    assert ctrl.supervisor.state == 'disabled' and ctrl.supervisor.silent
+    n1 = len(got['cmd'])
+    stream(h, pub, H_FAR, 0.3)
+    assert len(got['cmd']) == n1  # silent while disabled
+    assert got['goal'][-1] is False  # goal_reached still comes with each homography
+    res = call_enable(h, h.node('caller2'), True)
+    assert res.success
+    stream(h, pub, H_FAR, 0.3)
+    moving = [twist_of(m) for _, m in got['cmd'][n1:]]
+    assert moving and 0.0 < abs(moving[0][0]) <= 1.0 * 0.05 + 1e-12  # ramps up again from zero
+
+
+@pytest.mark.parametrize('rig', [[Parameter('start_enabled', value=False)]], indirect=True)
+def test_start_disabled_waits_for_the_service(rig):
+    h, ctrl, pub, got = rig
+    stream(h, pub, H_FAR, 0.5)
+    assert all(np.all(twist_of(m) == 0) for _, m in got['cmd'])
+    assert call_enable(h, h.node('caller'), True).success
+    stream(h, pub, H_FAR, 0.3)
+    assert np.linalg.norm(twist_of(got['cmd'][-1][1])) > 0
+
+
+def test_latched_estop_before_start_holds_until_cleared_and_enabled():
+    h = Harness()
+    try:
+        panel = h.node('estop_panel')
+        estop = panel.create_publisher(Bool, 'estop', LATCHED)
+        estop.publish(Bool(data=True))  # latched, before the controller exists
+        h.spin_for(0.2)
+        ctrl = h.add(ControllerNode(context=h.context, parameter_overrides=LIMITS))
+        peer = h.node('peer')
+        cmds, status = [], []
+        peer.create_subscription(Twist, 'cmd_vel', lambda m: cmds.append(twist_of(m)), 10)
+        peer.create_subscription(DiagnosticArray, 'controller/status',
+                                 lambda m: status.append({kv.key: kv.value for kv in m.status[0].values}), 10)
+        pub = peer.create_publisher(Float64MultiArray, 'homography', 10)
+        assert h.spin_until(lambda: ctrl.supervisor.estop and pub.get_subscription_count() > 0, 5.0)
+        stream(h, pub, H_FAR, 0.5)
+        assert all(np.all(c == 0) for c in cmds)
+        assert h.spin_until(lambda: status and status[-1]['state'] == 'estop', 2.5)
+        res = call_enable(h, peer, True)
+        assert not res.success and 'e-stop is active' in res.message
+        estop.publish(Bool(data=False))
+        assert h.spin_until(lambda: not ctrl.supervisor.estop, 2.0)
+        stream(h, pub, H_FAR, 0.3)
+        assert all(np.all(c == 0) for c in cmds)  # clearing alone does not restart servoing
+        assert ctrl.supervisor.state == 'disabled'
+        assert call_enable(h, peer, True).success
+        stream(h, pub, H_FAR, 0.3)
+        assert np.linalg.norm(cmds[-1]) > 0
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize('rig', [LIMITS], indirect=True)
+def test_a_volatile_estop_publisher_stops_at_once_without_a_ramp(rig):
+    h, ctrl, pub, got = rig
+    button = h.node('button').create_publisher(Bool, 'estop', 10)  # `ros2 topic pub` QoS
+    assert h.spin_until(lambda: button.get_subscription_count() > 0, 5.0)
+    stream(h, pub, H_FAR, 1.0)
+    assert abs(twist_of(got['cmd'][-1][1])[0]) == 0.5
+    n0 = len(got['cmd'])
+    button.publish(Bool(data=True))
+    assert h.spin_until(lambda: len(got['cmd']) > n0, 2.0)
+    h.spin_for(0.05)
+    first = twist_of(got['cmd'][n0][1])
+    later = [twist_of(m) for _, m in got['cmd'][n0:]]
+    # The first command after the e-stop is zero (maybe after one homography already in flight).
+    assert np.all(first == 0) or np.all(twist_of(got['cmd'][n0 + 1][1]) == 0)
+    assert all(np.all(c == 0) for c in later[1:])
+
+
+@pytest.mark.parametrize('rig', [[Parameter('zero_hold', value=0.3)]], indirect=True)
+def test_after_zero_hold_only_the_teleop_drives_cmd_vel(rig):
+    h, ctrl, pub, got = rig
+    teleop = h.node('teleop').create_publisher(Twist, 'cmd_vel', 10)
+    stream(h, pub, H_FAR, 0.5)
+    t_stop = time.monotonic()
+    joystick = Twist()
+    joystick.linear.x = 0.123
+    end = t_stop + 2.0
+    while time.monotonic() < end:  # the tracker stopped; the operator drives at 20 Hz
+        teleop.publish(joystick)
+        h.spin_for(0.05)
+    # timeout 0.5 s + one period, then 0.3 s of zeros: after ~0.9 s the controller is silent.
+    late = [twist_of(m) for t, m in got['cmd'] if t > t_stop + 0.5 + 0.05 + 0.3 + 0.15]
+    assert len(late) >= 15
+    assert all(np.all(c == [0.123, 0.0, 0.0]) for c in late), 'the controller still published'
+    early = [twist_of(m) for t, m in got['cmd'] if t_stop + 0.55 < t < t_stop + 0.8]
+    assert any(np.all(c == 0) for c in early)  # it did hold zero first
+    assert ctrl.supervisor.output == 'silent'

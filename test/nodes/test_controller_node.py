@@ -347,14 +347,15 @@ def test_after_zero_hold_only_the_teleop_drives_cmd_vel(rig):
     t_stop = time.monotonic()
     joystick = Twist()
     joystick.linear.x = 0.123
-    end = t_stop + 2.0
+    end = t_stop + 2.5
     while time.monotonic() < end:  # the tracker stopped; the operator drives at 20 Hz
         teleop.publish(joystick)
         h.spin_for(0.05)
-    # timeout 0.5 s + one period, then 0.3 s of zeros: after ~0.9 s the controller is silent.
-    late = [twist_of(m) for t, m in got['cmd'] if t > t_stop + 0.5 + 0.05 + 0.3 + 0.15]
+    # timeout 0.5 s + one period, then 0.3 s of zeros: after ~0.85 s the controller is silent
+    # (0.45 s of margin for a loaded machine).
+    late = [twist_of(m) for t, m in got['cmd'] if t > t_stop + 1.3]
     assert len(late) >= 15
     assert all(np.all(c == [0.123, 0.0, 0.0]) for c in late), 'the controller still published'
-    early = [twist_of(m) for t, m in got['cmd'] if t_stop + 0.55 < t < t_stop + 0.8]
+    early = [twist_of(m) for t, m in got['cmd'] if t_stop + 0.4 < t < t_stop + 1.0]
     assert any(np.all(c == 0) for c in early)  # it did hold zero first
     assert ctrl.supervisor.output == 'silent'

@@ -53,8 +53,8 @@
     # zero target, reached through these dynamics, as a base driver's watchdog does.
     actuation_delay: 0.0    # s: a command takes effect this long after it arrives
     velocity_time_constant: [0.0, 0.0, 0.0]  # s (run time), first-order lag [x, y, yaw]; 0 = none
-    # m/s^2, m/s^2, rad/s^2 (run time): largest |dv/dt| [x, y, yaw]; 1.0e+9 = unlimited
-    max_accel: [1.0e+9, 1.0e+9, 1.0e+9]
+    # m/s^2, m/s^2, rad/s^2 (run time): largest |dv/dt| [x, y, yaw]; 1.0e+6 = unlimited
+    max_accel: [1000000.0, 1000000.0, 1000000.0]
     # m/s, m/s, rad/s (run time): random deviation of the velocity on the axes with a non-zero target,
     # correlated over velocity_time_constant; 0 = off
     velocity_noise_std: [0.0, 0.0, 0.0]

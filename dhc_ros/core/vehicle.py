@@ -94,7 +94,9 @@ def integrate_twist(pose, twist, dt: float) -> np.ndarray:
 
 # A max_accel element at least this large never binds (see BaseDynamics): it is the default,
 # so that the ideal base is the one of the kinematic model above, bit for bit.
-UNLIMITED_ACCEL = 1e9
+# 1e6 m/s^2 changes a velocity by 1 m/s in a microsecond: no limit in practice. The same value
+# is controller_node's default max_accel and max_decel (core/ramp.py): one meaning per name.
+UNLIMITED_ACCEL = 1e6
 
 
 def _triple(name: str, value, low: float, high: float) -> tuple[float, float, float]:

@@ -101,7 +101,7 @@ TABLE = ParamTable('sim_node', (
     Param('velocity_time_constant', _BASE.time_constant, 'first-order lag of the velocity [x, y, yaw] (s): '
           '63 % of a step after one time constant; 0: none', 0.0, 100.0, length=3),
     Param('max_accel', _BASE.max_accel, 'acceleration limit of the base [x, y, yaw] (m/s^2, rad/s^2), '
-          f'speeding up and slowing down alike; {UNLIMITED_ACCEL:g}: unlimited', 0.0, UNLIMITED_ACCEL,
+          f'speeding up and slowing down alike; {UNLIMITED_ACCEL:g}: unlimited', 0.001, UNLIMITED_ACCEL,
           length=3),
     Param('velocity_noise_std', _BASE.velocity_noise, 'random deviation of the velocity from its response '
           '[x, y, yaw], standard deviation (m/s, rad/s), correlated over the time constant, on axes with a '

@@ -75,7 +75,8 @@ def test_a_name_two_nodes_declare_means_the_same_in_both():
         for p in table.params:
             if p.name in seen:
                 other = seen[p.name]
-                assert (p.type, p.default) == (other.type, other.default), p.name
+                same = ('type', 'default', 'low', 'high', 'step', 'choices', 'length')
+                assert [getattr(p, k) for k in same] == [getattr(other, k) for k in same], p.name
             seen[p.name] = p
 
 

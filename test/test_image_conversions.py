@@ -1,4 +1,7 @@
-"""sensor_msgs/Image <-> array: every supported encoding, padded rows, and each malformed kind."""
+"""sensor_msgs/Image <-> array: every supported encoding, padded rows, and each malformed kind.
+
+The encodings camera drivers emit (yuv422, mono16, Bayer) and CompressedImage are in
+test_driver_images.py."""
 
 import array
 
@@ -91,7 +94,8 @@ def test_result_owns_its_memory(enc):
 
 @pytest.mark.parametrize('mutate, kind, words', [
     (dict(encoding='16UC1'), 'encoding', 'unsupported encoding'),
-    (dict(encoding='yuv422'), 'encoding', 'unsupported encoding'),
+    (dict(encoding='yuv420'), 'encoding', "unsupported encoding 'yuv420'"),
+    (dict(encoding='bayer_rggb16'), 'encoding', "unsupported encoding 'bayer_rggb16'"),
     (dict(encoding=''), 'encoding', 'unsupported encoding'),
     (dict(height=0), 'zero_size', 'zero size'),
     (dict(width=0), 'zero_size', 'zero size'),

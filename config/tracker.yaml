@@ -1,8 +1,9 @@
 # tracker_node parameters (ros2 run dhc_ros tracker_node --ros-args --params-file config/tracker.yaml)
 # Camera images in, the Euclidean homography H (goal -> current, normalized as in README
 # "Conventions") out on `homography`; status on `tracker/status`. See docs/tracker.md.
-# Every parameter except goal_source and goal_image_file can be changed at run time
-# (`ros2 param set`); a change that would refuse the current goal image is itself refused.
+# Every parameter except goal_source, goal_image_file, image_transport and process_width can be
+# changed at run time (`ros2 param set`); a change that would refuse the current goal image is
+# itself refused.
 # `/**` applies the file to the node whatever its namespace or name (-r __ns:=/robot1,
 # -r __node:=front_tracker). A node ignores the parameters it does not declare, and a name that
 # two nodes declare means the same in both, so the files can also be given together.
@@ -14,11 +15,20 @@
                               #       if it is missing, unreadable or has too few features)
                               # capture: only the capture_goal service (which works with every source)
     goal_image_file: ''       # any image file OpenCV reads, for goal_source: file
+    goal_save_file: ''        # a .png: each successful capture_goal saves the goal there (native size)
+                              # with its calibration in the .yaml beside it; goal_source: file with
+                              # goal_image_file: the same path loads it after a restart ('': not saved)
     capture_timeout: 2.0      # s: capture_goal fails if no camera image arrives within this
     # --- camera -------------------------------------------------------------------------
     # Used until a camera/camera_info arrives (then its K wins; images are taken as undistorted).
     # Default: the TUM RGB-D freiburg1 colour camera, as the simulator's default.
     intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px)
+    # --- images -------------------------------------------------------------------------
+    image_transport: raw      # raw: sensor_msgs/Image on camera/image_raw
+                              # compressed: sensor_msgs/CompressedImage (JPEG/PNG) on
+                              #   camera/image_raw/compressed (image_transport's name, after remapping)
+    process_width: 0          # px: downscale wider images to this width (INTER_AREA; K scaled to match),
+                              # e.g. 640 for a 1280x720 or 1920x1080 camera; 0: native size
     warn_period: 5.0          # s: throttle of the warnings about dropped images
     debug_max_lines: 80       # most correspondence lines in tracker/debug_image
     # OpenCV worker threads. 1 (default): the figures of `dhc bench tracker` are for one core, and

@@ -31,6 +31,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--camera-rate', type=float, default=30.0, help='rate of those frames (Hz)')
 
 
+def camera_720p(base: str = 'tum_freiburg1'):
+    """A 1280x720 camera: the 640x480 calibration scaled by 2 (image_scale's convention), rows cropped to 720.
+
+    The horizontal field of view of the 640x480 camera, a 16:9 sensor: what a 720p USB camera
+    or a driver's 720p mode looks like to the tracker.
+    """
+    from dhc_ros.core.image_scale import scale_intrinsics
+    from dhc_ros.core.scenario import CAMERAS, CameraModel
+
+    cam = CAMERAS[base]
+    k = scale_intrinsics(cam.K, 2.0, 2.0)
+    crop = (2 * cam.height - 720) / 2  # rows dropped at the top
+    return CameraModel(float(k[0, 0]), float(k[1, 1]), float(k[0, 2]), float(k[1, 2] - crop), 1280, 720,
+                       f'{base}_720p')
+
+
 def _frames(photo: str | None, camera: str, n: int):
     import cv2
     import numpy as np

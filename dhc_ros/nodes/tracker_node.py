@@ -1,7 +1,10 @@
 """tracker_node: camera images in, the Euclidean homography to the goal image out.
 
-Subscribes `camera/image_raw` (sensor_msgs/Image, sensor-data QoS), `camera/camera_info`
-(sensor-data QoS) and `camera/goal_image` (transient-local, like /tf_static). Publishes
+Subscribes `camera/image_raw` (sensor_msgs/Image; with image_transport compressed,
+sensor_msgs/CompressedImage on the resolved name of camera/image_raw + '/compressed', as
+image_transport names it; best effort, keep last 1), `camera/camera_info` (sensor-data QoS) and
+`camera/goal_image` (sensor_msgs/Image, raw whatever image_transport says; transient-local,
+like /tf_static). Publishes
 `homography` (std_msgs/Float64MultiArray, H goal -> current, 3x3 row-major, reliable depth 10;
 only for frames that pass every quality gate), `tracker/status` (diagnostic_msgs/
 DiagnosticArray stamped with the source image's stamp: state, failed gate, inliers, RMS,
@@ -15,6 +18,13 @@ missing, unreadable or has too few features) or 'capture' (only the service). Th
 works with every source. Intrinsics come from camera/camera_info (K; the images are taken as
 undistorted) and, until one arrives, from the `intrinsics` parameter.
 
+The newest frame only: the image callback stores the message and returns; a worker thread
+processes the stored message, so the executor keeps receiving while a frame is processed. An
+image that arrives while another is still waiting replaces it and is counted in the status as
+`skipped` (frames the node received but never processed). The subscription keeps one sample,
+so a slow step never processes a backlog; samples that DDS itself overwrote in that queue, or
+that a best-effort transport lost, never reach the node and are not counted.
+
 The estimation is dhc_ros.core.tracking; this node only turns messages into arrays and back.
 The node's behaviour is core.tracker_pipeline.TrackerPipeline (which `dhc bag process` drives
 too); this shell turns messages into calls and results into messages. A malformed image
@@ -26,14 +36,15 @@ the node.
 from __future__ import annotations
 
 import sys
+import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.task import Future
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
@@ -47,6 +58,11 @@ from dhc_ros.qos import LATCHED
 
 __all__ = ['TrackerNode', 'main']
 
+# Camera images: best effort like qos_profile_sensor_data (which a reliable publisher also
+# serves), but keep last 1 instead of 5: the newest frame, never a backlog of older ones.
+IMAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT,
+                       durability=DurabilityPolicy.VOLATILE)
+
 _LEVEL = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'stale': DiagnosticStatus.STALE}
 
 
@@ -57,8 +73,21 @@ class TrackerNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
+        # The pipeline is used by the worker thread (frames) and by the executor's callbacks
+        # (camera info, goal, parameters, capture, heartbeat): one at a time.
+        self._lock = threading.RLock()
+        self._frame_ready = threading.Condition()
+        self._latest = None  # the newest image message not yet processed
+        self._stopping = False
+        self._worker = None
+        self._camera_warning = ''
+
+        def check(new):
+            with self._lock:
+                self.pipeline.check(new)
+
         self._params = NodeParameters(self, TABLE, TrackerSettings.from_parameters,
-                                      on_change=self._on_settings, check=lambda new: self.pipeline.check(new))
+                                      on_change=self._on_settings, check=check)
         s = self._params.settings
         set_opencv_threads(s.opencv_threads)
         self.pipeline = TrackerPipeline(s)
@@ -78,7 +107,14 @@ class TrackerNode(Node):
         # Reliable, depth 1: matches both best-effort and reliable subscribers (image viewers
         # ask for reliable by default; a best-effort publisher would not serve them).
         self._debug_pub = self.create_publisher(Image, 'tracker/debug_image', 1)
-        self.create_subscription(Image, 'camera/image_raw', self._on_image, qos_profile_sensor_data)
+        if s.image_transport == 'compressed':
+            # image_transport's naming: the compressed stream of base topic T is T/compressed,
+            # after remapping (-r camera/image_raw:=/front/image_raw -> /front/image_raw/compressed).
+            self.image_topic = self.resolve_topic_name('camera/image_raw') + '/compressed'
+            self.create_subscription(CompressedImage, self.image_topic, self._on_image, IMAGE_QOS)
+        else:
+            self.image_topic = self.resolve_topic_name('camera/image_raw')
+            self.create_subscription(Image, 'camera/image_raw', self._on_image, IMAGE_QOS)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
                                  qos_profile_sensor_data)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)
@@ -87,9 +123,13 @@ class TrackerNode(Node):
         self.create_service(Trigger, 'capture_goal', self._on_capture_goal,
                             callback_group=ReentrantCallbackGroup())
         self._timer = self.create_timer(1.0, self._on_timer)
+        self._worker = threading.Thread(target=self._work, name='tracker_frames', daemon=True)
+        self._worker.start()
         t = s.tracker
         self.get_logger().info(
-            f'ready: goal from {s.goal_source} ({self.pipeline.goal_origin}), {t.detector} x{t.n_features}, '
+            f'ready: images on {self.image_topic} ({s.image_transport}'
+            f'{f", processed at width {s.process_width}" if s.process_width else ""}), '
+            f'goal from {s.goal_source} ({self.pipeline.goal_origin}), {t.detector} x{t.n_features}, '
             f'{t.matcher} matching, fit {t.fit.method}, gates: inliers >= {t.min_inliers}, ratio >= '
             f'{t.min_inlier_ratio}, rms <= {t.max_rms_px} px, condition <= {t.max_condition}, '
             f'planar residual <= {t.max_planar_residual}')
@@ -99,9 +139,19 @@ class TrackerNode(Node):
         """Dropped images by kind (core.tracker_pipeline.DROP_KINDS)."""
         return self.pipeline.dropped
 
+    def destroy_node(self):
+        """Stop the frame worker (after the frame it is processing), then destroy the node."""
+        with self._frame_ready:
+            self._stopping = True
+            self._frame_ready.notify_all()
+        if self._worker is not None and self._worker is not threading.current_thread():
+            self._worker.join(timeout=10.0)
+        return super().destroy_node()
+
     def _on_settings(self, _old: TrackerSettings, new: TrackerSettings) -> None:
-        set_opencv_threads(new.opencv_threads)
-        self.pipeline.configure(new)
+        with self._lock:
+            set_opencv_threads(new.opencv_threads)
+            self.pipeline.configure(new)
 
     def _log_goal(self) -> None:
         n_kp, n_c = self.pipeline.tracker.n_goal_features
@@ -112,7 +162,9 @@ class TrackerNode(Node):
     def _on_goal_image(self, msg: Image) -> None:
         if self.pipeline.settings.goal_source != 'topic':
             return
-        if self.pipeline.on_goal_image(msg):
+        with self._lock:
+            refused = self.pipeline.on_goal_image(msg)
+        if refused:
             self.get_logger().warn(self.pipeline.goal_error)
         else:
             self._log_goal()
@@ -120,7 +172,8 @@ class TrackerNode(Node):
     async def _on_capture_goal(self, request, response):
         """Trigger: the next camera image becomes the goal (fails with the reason if refused)."""
         fut = Future()
-        self._pending_captures.append(fut)
+        with self._lock:
+            self._pending_captures.append(fut)
         timeout = self.pipeline.settings.capture_timeout
 
         def expire():
@@ -132,8 +185,9 @@ class TrackerNode(Node):
             ok, message = await fut
         finally:
             self.destroy_timer(timer)
-            if fut in self._pending_captures:
-                self._pending_captures.remove(fut)
+            with self._lock:
+                if fut in self._pending_captures:
+                    self._pending_captures.remove(fut)
         response.success, response.message = ok, message
         # rclpy keys its log contexts by call site: one call, one severity.
         if ok:
@@ -145,19 +199,50 @@ class TrackerNode(Node):
     # -- camera -------------------------------------------------------------------------
     def _on_camera_info(self, msg: CameraInfo) -> None:
         try:
-            changed = self.pipeline.on_camera_info(msg)
+            with self._lock:
+                changed = self.pipeline.on_camera_info(msg)
+                problem = self.pipeline.goal_camera_problem() or ''
         except ValueError as exc:
             self.get_logger().warn(f'ignored camera_info: {exc}',
                                    throttle_duration_sec=self.pipeline.settings.warn_period)
             return
+        if problem and problem != self._camera_warning:
+            self.get_logger().warn(f'goal file {self.pipeline.settings.goal_image_file}: {problem}')
+        self._camera_warning = problem
         if changed:
             k, cam = self.pipeline.camera.K, self.pipeline.camera
             self.get_logger().info(f'intrinsics from camera_info: fx={k[0, 0]} fy={k[1, 1]} '
                                    f'cx={k[0, 2]} cy={k[1, 2]}, {cam.width}x{cam.height}')
 
-    def _on_image(self, msg: Image) -> None:
+    def _on_image(self, msg) -> None:
+        """Keep the newest image for the worker; one still waiting is replaced and counted as skipped."""
+        with self._frame_ready:
+            self._last_image_time = time.monotonic()
+            if self._latest is not None:
+                self.pipeline.skipped += 1
+            self._latest = msg
+            self._frame_ready.notify()
+
+    def _work(self) -> None:
+        """The worker thread: process the newest image whenever there is one, until destroy_node."""
+        while True:
+            with self._frame_ready:
+                while self._latest is None and not self._stopping:
+                    self._frame_ready.wait()
+                if self._stopping:
+                    return
+                msg, self._latest = self._latest, None
+            try:
+                with self._lock:
+                    self._process(msg)
+            except Exception as exc:  # noqa: BLE001 (a failure to publish, e.g. at shutdown, is no crash)
+                if self._stopping or not self.context.ok():
+                    return
+                self.get_logger().error(f'frame not processed: {type(exc).__name__}: {exc}',
+                                        throttle_duration_sec=self.pipeline.settings.warn_period)
+
+    def _process(self, msg) -> None:
         t0 = time.perf_counter()
-        self._last_image_time = time.monotonic()
         out = self.pipeline.on_image(msg, capture=bool(self._pending_captures))
         if out.capture is not None:
             if out.capture[0]:
@@ -166,6 +251,8 @@ class TrackerNode(Node):
                 if not fut.done():
                     fut.set_result(out.capture)
             self._pending_captures.clear()
+            if self.executor is not None:
+                self.executor.wake()  # the awaiting service callback resumes now, not at the next event
         if out.dropped is not None:
             self.get_logger().warn(f'dropped an image ({out.dropped[0]}): {out.dropped[1]}; dropped so far: '
                                    f'{sum(self.pipeline.dropped.values())}',
@@ -203,8 +290,9 @@ class TrackerNode(Node):
             what = 'no camera image yet'
         else:
             what = f'no camera image for {now - self._last_image_time:.1f} s'
-        result = self.pipeline.last_result if self.pipeline.tracker.has_goal else None
-        self._publish_status(Header(stamp=self.get_clock().now().to_msg()), result, 0.0, stale=what)
+        with self._lock:
+            result = self.pipeline.last_result if self.pipeline.tracker.has_goal else None
+            self._publish_status(Header(stamp=self.get_clock().now().to_msg()), result, 0.0, stale=what)
 
 
 def main(args=None) -> int:

@@ -14,9 +14,10 @@ from dhc_ros.core.scenario import CAMERAS
 from dhc_ros.core.tracking import DETECTORS, MATCHERS, TrackerParams
 from dhc_ros.params.table import Param, ParamTable
 
-__all__ = ['GOAL_SOURCES', 'TABLE', 'TrackerSettings']
+__all__ = ['GOAL_SOURCES', 'IMAGE_TRANSPORTS', 'TABLE', 'TrackerSettings']
 
 GOAL_SOURCES = ('topic', 'file', 'capture')
+IMAGE_TRANSPORTS = ('raw', 'compressed')
 _T, _F = TrackerParams(), FitParams()
 _CAM = CAMERAS['tum_freiburg1']
 _MANY = 100_000
@@ -25,6 +26,12 @@ _MANY = 100_000
 def _goal_file_rule(p) -> str | None:
     if p['goal_source'] == 'file' and not p['goal_image_file']:
         return 'goal_source is file but goal_image_file is empty'
+    return None
+
+
+def _goal_save_rule(p) -> str | None:
+    if p['goal_save_file'] and not p['goal_save_file'].lower().endswith('.png'):
+        return f'goal_save_file must name a .png file (the goal is saved as PNG), got {p["goal_save_file"]!r}'
     return None
 
 
@@ -42,11 +49,19 @@ TABLE = ParamTable('tracker_node', (
           'with every source)', choices=GOAL_SOURCES, read_only=True),
     Param('goal_image_file', '', 'goal image file (any format OpenCV reads), for goal_source file',
           read_only=True),
+    Param('goal_save_file', '', 'after each successful capture_goal, save the goal image there (PNG, '
+          'native size) with its calibration beside it (same name, .yaml); goal_source file with '
+          "goal_image_file set to it loads both ('': do not save)"),
     Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)',
           1e-3, 3600.0),
     # camera
     Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), used until a '
           'camera_info arrives', length=4),
+    Param('image_transport', 'raw', 'raw: sensor_msgs/Image on camera/image_raw; compressed: '
+          'sensor_msgs/CompressedImage (JPEG or PNG) on <camera/image_raw as remapped>/compressed',
+          choices=IMAGE_TRANSPORTS, read_only=True),
+    Param('process_width', 0, 'process images wider than this downscaled to this width (INTER_AREA, '
+          'intrinsics scaled to match; 0: native size)', 0, _MANY, read_only=True),
     Param('warn_period', 5.0, 'throttle period of the warnings about dropped images (s)', 1e-3, 3600.0),
     Param('debug_max_lines', 80, 'most correspondence lines drawn in tracker/debug_image', 0, _MANY),
     Param('opencv_threads', 1, 'OpenCV worker threads (0: OpenCV default, all cores); also applied by '
@@ -104,7 +119,7 @@ TABLE = ParamTable('tracker_node', (
     Param('max_condition', _T.max_condition, 'gate: largest condition number of H', 1.0, 1e9),
     Param('max_planar_residual', _T.max_planar_residual, "gate: largest distance of H's middle row from "
           '[0, 1, 0] (planar motion, Eq. 7)', 1e-9, 100.0),
-), rules=(_goal_file_rule, _intrinsics_rule))
+), rules=(_goal_file_rule, _goal_save_rule, _intrinsics_rule))
 
 # ROS parameter name -> TrackerParams field (the fit's fields carry a fit_ prefix).
 TRACKER_FIELDS = tuple(f for f in TrackerParams.__dataclass_fields__ if f != 'fit')
@@ -123,6 +138,9 @@ class TrackerSettings:
     warn_period: float
     debug_max_lines: int
     opencv_threads: int
+    image_transport: str = 'raw'
+    process_width: int = 0
+    goal_save_file: str = ''
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> TrackerSettings:
@@ -131,4 +149,6 @@ class TrackerSettings:
         fit = FitParams(**{f: p['fit_' + f] for f in FIT_FIELDS})
         tracker = TrackerParams(fit=fit, **{f: p[f] for f in TRACKER_FIELDS})
         return cls(tracker, p['goal_source'], p['goal_image_file'], tuple(float(v) for v in p['intrinsics']),
-                   p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'])
+                   p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'],
+                   image_transport=p['image_transport'], process_width=p['process_width'],
+                   goal_save_file=p['goal_save_file'])

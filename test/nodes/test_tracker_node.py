@@ -1,15 +1,16 @@
 """tracker_node with real rclpy in one process: images in, homography and status out."""
 
 import functools
+import time
 
 import cv2
 import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.parameter import Parameter
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, qos_profile_sensor_data
 from rclpy_harness import Harness
-from sensor_msgs.msg import CameraInfo, Image
+from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
@@ -307,3 +308,94 @@ def test_goal_file_problems_stop_the_node_naming_the_file(tmp_path, capsys):
     # The executable: exit status 1 and the file named on stderr.
     assert tn.main(['--ros-args', '-p', 'goal_source:=file', '-p', f'goal_image_file:={missing}']) == 1
     assert str(missing) in capsys.readouterr().err
+
+
+# --- image input: compressed transport, the newest frame only, the saved goal ---------------
+
+def jpeg_msg(img) -> CompressedImage:
+    ok, buf = cv2.imencode('.jpg', img, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    assert ok
+    msg = CompressedImage(format='bgr8; jpeg compressed bgr8')
+    msg.data = buf.tobytes()
+    return msg
+
+
+def test_compressed_transport_follows_the_remapped_base_topic():
+    h = Harness()
+    try:
+        node = h.add(TrackerNode(context=h.context, cli_args=['--ros-args', '-r',
+                                                                'camera/image_raw:=/front/image_raw'],
+                                 parameter_overrides=[Parameter('image_transport', value='compressed')]))
+        assert node.image_topic == '/front/image_raw/compressed'
+        peer = h.node('peer')
+        status = []
+        peer.create_subscription(DiagnosticArray, 'tracker/status', status.append, 10)
+        goal_pub = peer.create_publisher(Image, 'camera/goal_image', LATCHED)
+        pub = peer.create_publisher(CompressedImage, '/front/image_raw/compressed', qos_profile_sensor_data)
+        goal_pub.publish(bgr_msg(frame(-1)))  # the goal topic stays raw
+        assert h.spin_until(lambda: node.pipeline.tracker.has_goal and pub.get_subscription_count() > 0, 5.0)
+        bad = CompressedImage(format='bgr8; jpeg compressed bgr8')
+        bad.data = b'\xff\xd8 not a jpeg \xff\xd9'
+        for msg in (jpeg_msg(frame(0)), bad):
+            pub.publish(msg)
+            n = len(status)
+            assert h.spin_until(lambda n=n: len(status) > n or node.pipeline.dropped['decode'], 3.0)
+        assert h.spin_until(lambda: node.pipeline.dropped['decode'] == 1, 3.0)
+        values = {kv.key: kv.value for kv in status[0].status[0].values}
+        assert values['state'] == 'tracking', values
+    finally:
+        h.close()
+
+
+def test_a_slow_step_processes_the_newest_frame_and_counts_the_skipped(rig, monkeypatch):
+    # The graph does not report a subscription's depth: the profile the node subscribes with.
+    assert tn.IMAGE_QOS.depth == 1 and tn.IMAGE_QOS.history == HistoryPolicy.KEEP_LAST
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
+    processed = []
+    real = rig.node.pipeline.tracker.process
+
+    def slow(gray):
+        time.sleep(0.3)
+        processed.append(gray)
+        return real(gray)
+
+    monkeypatch.setattr(rig.node.pipeline.tracker, 'process', slow)
+    msgs = [bgr_msg(frame(i % 3)) for i in range(8)]
+    for m in msgs:  # 8 frames at 20 Hz while each step takes 0.3 s
+        rig.image_pub.publish(m)
+        rig.h.spin_for(0.05)
+    assert rig.h.spin_until(lambda: rig.node._latest is None and len(rig.status) >= len(processed) > 0, 5.0)
+    rig.h.spin_for(0.4)
+    st = status_values(rig.status[-1])
+    # What the node received was either processed or skipped (best effort on localhost loses none
+    # here; a sample DDS overwrote in the one-deep queue would be neither).
+    assert int(st['skipped']) >= 3 and int(st['frames']) == len(processed) <= 5
+    assert int(st['frames']) + int(st['skipped']) <= len(msgs)
+    assert int(st['frames']) + int(st['skipped']) >= len(msgs) - 1
+
+
+def test_a_captured_goal_survives_a_restart(tmp_path):
+    path = str(tmp_path / 'goal.png')
+    rig = Rig([Parameter('goal_source', value='capture'), Parameter('goal_save_file', value=path)])
+    try:
+        rig.send_info()
+        assert rig.capture.wait_for_service(timeout_sec=5.0)
+        fut = rig.capture.call_async(Trigger.Request())
+        rig.h.spin_for(0.1)
+        rig.send(bgr_msg(frame(-1)))
+        assert rig.h.spin_until(fut.done, 5.0)
+        assert fut.result().success and 'saved to' in fut.result().message, fut.result().message
+    finally:
+        rig.close()  # the node is gone; only the files remain
+    rig = Rig([Parameter('goal_source', value='file'), Parameter('goal_image_file', value=path)])
+    try:
+        assert rig.node.pipeline.goal_calibration is not None
+        rig.send_info()
+        st = rig.send(bgr_msg(frame(0)))
+        assert st['state'] == 'tracking' and st['goal'] == f'file {path}', st
+        assert rig.h.spin_until(lambda: rig.homographies, 2.0)
+        h = msg_to_homography(rig.homographies[-1])
+        assert np.linalg.norm(h - euclidean_homography(SC.goal, POSES[0], SC.plane)) < 0.01
+    finally:
+        rig.close()

@@ -60,6 +60,8 @@ __all__ = ['ControllerReplay', 'ProcessOptions', 'node_parameters', 'process_bag
            'read_camera_info_file']
 
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
+COMPRESSED_TYPE = 'sensor_msgs/msg/CompressedImage'
+CAMERA_IMAGE_TYPES = (IMAGE_TYPE, COMPRESSED_TYPE)
 CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
 PLOT_FILE = 'plots.png'
 
@@ -69,7 +71,9 @@ class ProcessOptions:
     """What to process and how.
 
     Attributes:
-        image_topic: camera images (sensor_msgs/Image).
+        image_topic: camera images (sensor_msgs/Image or CompressedImage). With the tracker's
+            image_transport compressed, image_transport's compressed stream of it
+            (image_topic + '/compressed'), as tracker_node subscribes.
         camera_info_topic: calibration (sensor_msgs/CameraInfo); optional in the bag.
         goal_topic: goal image (sensor_msgs/Image), used when the tracker's goal_source is
             'topic' and no goal_image_file is given.
@@ -184,15 +188,19 @@ def read_camera_info_file(path: str) -> CameraIntrinsics:
         raise BagError(f'camera info file {p}: {exc}') from exc
 
 
-def _pick_image_topic(bag: BagReader, opts: ProcessOptions) -> str:
+def _pick_image_topic(bag: BagReader, opts: ProcessOptions, transport: str = 'raw') -> str:
     want = normalize_topic(opts.image_topic)
-    images = [t for t in bag.topics_of_type(IMAGE_TYPE) if t != normalize_topic(opts.goal_topic)]
+    if transport == 'compressed' and not want.endswith('/compressed'):
+        want += '/compressed'  # image_transport's name of the compressed stream
+    goal = normalize_topic(opts.goal_topic)
+    images = sorted(t for ty in CAMERA_IMAGE_TYPES for t in bag.topics_of_type(ty) if t != goal)
     if want in bag.topics:
-        if bag.topics[want].msgtype != IMAGE_TYPE:
-            raise BagError(f'{bag.path}: {want} has type {bag.topics[want].msgtype}, not {IMAGE_TYPE}')
+        if bag.topics[want].msgtype not in CAMERA_IMAGE_TYPES:
+            raise BagError(f'{bag.path}: {want} has type {bag.topics[want].msgtype}, not '
+                           f'{" or ".join(CAMERA_IMAGE_TYPES)}')
         return want
     if not images:
-        raise BagError(f'{bag.path} has no image topic ({IMAGE_TYPE}) to process'
+        raise BagError(f'{bag.path} has no image topic ({" or ".join(CAMERA_IMAGE_TYPES)}) to process'
                        f'{"" if not bag.topics else " (topics: " + ", ".join(sorted(bag.topics)) + ")"}')
     if len(images) == 1 and opts.image_topic == ProcessOptions.image_topic:
         return images[0]
@@ -362,7 +370,7 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
     t_start = time.perf_counter()
     # The node's OpenCV thread count too (one by default, the fastest here), for this call only.
     with _opencv_threads(tset.opencv_threads), BagReader(bag_path) as bag:
-        image_topic = _pick_image_topic(bag, opts)
+        image_topic = _pick_image_topic(bag, opts, tset.image_transport)
         info_topic = normalize_topic(opts.camera_info_topic)
         goal_topic = normalize_topic(opts.goal_topic)
         topics = [image_topic]
@@ -411,7 +419,8 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                         emit_cmd(tw, cmd, reached, row)
                         rows.append(row)
 
-                # Views of the bag's bytes: an image is read once, by msg_to_gray, in place.
+                # Views of the bag's bytes: a raw image is read once, by msg_to_gray, in place
+                # (a CompressedImage is small: rosbags deserializes it).
                 for topic, msgtype, t_ns, data in bag.messages(topics, views=True):
                     watchdog_until(t_ns)
                     try:

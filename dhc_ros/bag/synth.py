@@ -4,7 +4,10 @@ The poses are those of the analytic closed loop (core.loop.run_analytic: the dir
 true homographies, Section IV's scenario), sampled at the camera rate; each frame is the
 simulator's rendering of the wall at that pose. The bag holds what sim_node publishes for the
 camera: camera/image_raw and camera/camera_info (same stamp, sensor-data QoS) and the latched
-camera/goal_image, with the QoS records sim_node's publishers offer.
+camera/goal_image, with the QoS records sim_node's publishers offer. With compressed=True the
+camera images are JPEG on camera/image_raw/compressed (sensor_msgs/CompressedImage, format
+'bgr8; jpeg compressed bgr8' as compressed_image_transport writes it) instead; the goal image
+stays raw.
 """
 
 from __future__ import annotations
@@ -50,7 +53,8 @@ def _qos(reliable: bool, latched: bool):
 
 def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: str = 'mcap',
                   encoding: str = 'bgr8', start_ns: int = 1_700_000_000 * 10**9,
-                  frame_id: str = 'camera_optical_frame', texture: str | None = None) -> dict:
+                  frame_id: str = 'camera_optical_frame', texture: str | None = None,
+                  compressed: bool = False, jpeg_quality: int = 90) -> dict:
     """Write a camera bag of `seconds` at `rate` Hz along the paper's path; returns its facts.
 
     Args:
@@ -62,10 +66,13 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
         start_ns: receive time of the first message (ns since the epoch).
         frame_id: frame of the images.
         texture: the wall's texture (default: the simulator's).
+        compressed: camera images as JPEG CompressedImage on /camera/image_raw/compressed.
+        jpeg_quality: their JPEG quality (cv2.IMWRITE_JPEG_QUALITY).
     """
+    import cv2
     from builtin_interfaces.msg import Time
     from rclpy.serialization import serialize_message
-    from sensor_msgs.msg import CameraInfo
+    from sensor_msgs.msg import CameraInfo, CompressedImage
 
     from dhc_ros.conversions import image_to_msg
     from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
@@ -92,7 +99,9 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
 
     with BagWriter(Path(path), storage) as w:
         w.add_topic('/camera/goal_image', 'sensor_msgs/msg/Image', [_qos(True, True)])
-        w.add_topic('/camera/image_raw', 'sensor_msgs/msg/Image', [_qos(False, False)])
+        image_topic = '/camera/image_raw/compressed' if compressed else '/camera/image_raw'
+        image_type = 'sensor_msgs/msg/CompressedImage' if compressed else 'sensor_msgs/msg/Image'
+        w.add_topic(image_topic, image_type, [_qos(False, False)])
         w.add_topic('/camera/camera_info', 'sensor_msgs/msg/CameraInfo', [_qos(False, False)])
         stamp = Time(sec=start_ns // 10**9, nanosec=start_ns % 10**9)
         w.write('/camera/goal_image', start_ns,
@@ -101,8 +110,16 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
             t = start_ns + (i + 1) * period
             stamp = Time(sec=t // 10**9, nanosec=t % 10**9)
             img = sim.render(pose, mono=mono)
-            w.write('/camera/image_raw', t,
-                    ser(image_to_msg(img, encoding, stamp, frame_id), 'sensor_msgs/msg/Image'))
+            if compressed:
+                ok, buf = cv2.imencode('.jpg', img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])
+                if not ok:
+                    raise RuntimeError('JPEG encoding failed')
+                msg = CompressedImage(format=f'{encoding}; jpeg compressed {encoding}')
+                msg.header.stamp, msg.header.frame_id = stamp, frame_id
+                msg.data = buf.tobytes()
+            else:
+                msg = image_to_msg(img, encoding, stamp, frame_id)
+            w.write(image_topic, t, ser(msg, image_type))
             info.header.stamp = stamp
             # The camera_info leaves right after its image, as from sim_node.
             w.write('/camera/camera_info', t + 1000, ser(info, 'sensor_msgs/msg/CameraInfo'))

@@ -112,21 +112,30 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     writer.close()
     n_images = writer.counts['/camera/image_raw']
     assert n_images >= 20
-    # The live tracker saw exactly the recorded images (nothing dropped or lost in between).
-    assert tracker.pipeline.frames == n_images and sum(tracker.dropped.values()) == 0
-    assert ctrl.counts['timeouts'] == 0
+    # The live tracker processed or skipped (newest frame only) each recorded image; none dropped.
+    assert tracker.pipeline.frames + tracker.pipeline.skipped == n_images
+    assert sum(tracker.dropped.values()) == 0 and ctrl.counts['timeouts'] == 0
 
     result = process_bag(tmp_path / 'live', tmp_path / 'offline', ProcessOptions(plots=False))
     assert result['frames'] == n_images
 
-    h_live = np.array([m.data for m in decoded(tmp_path / 'live', '/homography')])
-    h_off = np.array([m.data for m in decoded(tmp_path / 'offline' / 'results', '/homography')])
-    assert h_live.shape == h_off.shape and len(h_live) >= 0.9 * n_images
-    np.testing.assert_allclose(h_off, h_live, rtol=0, atol=1e-12)
-
     import csv
     with open(tmp_path / 'offline' / 'results.csv') as f:
-        rows = [r for r in csv.DictReader(f) if r['event'] == 'frame' and r['controller'] == 'accepted']
+        frames = [r for r in csv.DictReader(f) if r['event'] == 'frame']
+    # Offline every image is processed; live, a loaded machine may have skipped some (the
+    # status says which were processed): the two runs are the same up to the first skipped one.
+    processed = {f'{m.header.stamp.sec}.{m.header.stamp.nanosec:09d}'
+                 for m in decoded(tmp_path / 'live', '/tracker/status')}
+    first_skip = next((i for i, r in enumerate(frames) if r['stamp'] not in processed), len(frames))
+    assert first_skip == len(frames) or tracker.pipeline.skipped > 0
+    assert first_skip >= 0.5 * n_images, (first_skip, tracker.pipeline.skipped)
+    frames = frames[:first_skip]
+    h_live = np.array([m.data for m in decoded(tmp_path / 'live', '/homography')])
+    h_off = np.array([m.data for m in decoded(tmp_path / 'offline' / 'results', '/homography')])
+    n_h = sum(1 for r in frames if r['h00'])
+    assert n_h >= 0.9 * len(frames) and len(h_live) >= n_h and len(h_off) >= n_h
+    np.testing.assert_allclose(h_off[:n_h], h_live[:n_h], rtol=0, atol=1e-12)
+    rows = [r for r in frames if r['controller'] == 'accepted']
     off = np.array([[float(r['vx']), float(r['vy']), float(r['wz'])] for r in rows])
     live = np.array([[m.linear.x, m.linear.y, m.angular.z] for m in decoded(tmp_path / 'live', '/cmd_vel')])
     # The live controller published zeros (watchdog) until the first homography, then one
@@ -136,7 +145,8 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     assert np.all(live[:first] == 0)
     assert len(live) - first >= len(off)
     np.testing.assert_allclose(live[first:first + len(off)], off, rtol=0, atol=1e-12)
-    assert np.all(live[first + len(off):] == 0)
+    if first_skip == n_images:
+        assert np.all(live[first + len(off):] == 0)
 
 
 @pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')])

@@ -261,7 +261,7 @@ def test_process_needs_images(tmp_path, capsys):
     bag = string_bag(tmp_path / 'strings')
     rc, _out, err = dhc(capsys, 'bag', 'process', bag, '--out', tmp_path / 'out')
     assert rc == 2
-    assert 'has no image topic (sensor_msgs/msg/Image)' in err
+    assert 'has no image topic (sensor_msgs/msg/Image or sensor_msgs/msg/CompressedImage)' in err
     assert not (tmp_path / 'out').exists()
 
 

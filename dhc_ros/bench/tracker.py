@@ -8,11 +8,24 @@ fit, anchoring). Wall-clock figures, with the thread's CPU time alongside (robus
 load on the machine) and the time of ORB detection alone on the same frames (a yardstick of
 the machine's speed at the moment). `peak_rss_mb` is the peak resident memory (VmHWM) of a tracker_node
 child process fed the same images over DDS at the camera rate.
+
+720p JPEG: the same path rendered at 1280x720 (camera_720p: the default calibration scaled by
+2, rows cropped to 720), JPEG-encoded at quality 90 and fed to the TrackerPipeline as
+sensor_msgs/CompressedImage: decoding (compressed_to_gray), the size checks, the downscaling
+and the tracker are all timed. `tracking_720p_jpeg_ms` and `detection_720p_jpeg_ms` use
+process_width 640 (the setting docs/tracker.md recommends for 720p), the `_native` figures
+process at 1280x720. Beside them, the same frames through a per-frame detect-and-match
+pipeline (bench/detect_match.py: ORB, ratio test, RANSAC on every frame, what find_object_2d
+and h_vs do), decoding included: `peer_speed_ratio` is its time per frame over ours (goal >=
+5), `h_error_ratio` our median ||H - H_true||_F over its own on the frames both estimated
+(goal <= 1). `loadavg` is the 1-minute load average at the start and the end (this machine
+is shared: a load above the core count slows every figure).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -29,6 +42,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--node-frames', type=int, default=150,
                         help='frames fed to the tracker_node child for its memory (0: skip; default 150)')
     parser.add_argument('--camera-rate', type=float, default=30.0, help='rate of those frames (Hz)')
+    parser.add_argument('--hd-frames', type=int, default=150,
+                        help='1280x720 JPEG frames from start to goal (0: skip; default 150)')
+    parser.add_argument('--jpeg-quality', type=int, default=90, help='their JPEG quality (default 90)')
 
 
 def camera_720p(base: str = 'tum_freiburg1'):
@@ -194,18 +210,146 @@ def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
     return out
 
 
+def _hd_jpeg(photo: str | None, n: int, quality: int, detections: int, repeats: int) -> dict:
+    """720p JPEG frames through our pipeline (tracking and detection paths) and through the peer."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    import cv2
+    import numpy as np
+
+    from dhc_ros.bench.detect_match import DetectMatchPeer
+    from dhc_ros.conversions import compressed_to_gray
+    from dhc_ros.core.homography import euclidean_homography
+    from dhc_ros.core.render import DEFAULT_TEXTURE, PlaneRenderer, load_texture
+    from dhc_ros.core.scenario import Scenario
+    from dhc_ros.core.tracker_pipeline import CameraIntrinsics, TrackerPipeline
+    from dhc_ros.params.tracker_node import TABLE, TrackerSettings
+
+    cv2.setNumThreads(1)
+    cam = camera_720p()
+    sc = dataclasses.replace(Scenario(), camera=cam)
+    renderer = PlaneRenderer(sc, load_texture(photo or DEFAULT_TEXTURE))
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    poses = (1 - s) * np.array(sc.start) + s * np.array(sc.goal)
+    truth = [euclidean_homography(sc.goal, p, sc.plane) for p in poses]
+
+    def jpeg(img):
+        ok, buf = cv2.imencode('.jpg', img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+        if not ok:
+            raise RuntimeError('JPEG encoding failed')
+        return SimpleNamespace(header=None, format='bgr8; jpeg compressed bgr8', data=buf.tobytes())
+
+    msgs = [jpeg(renderer.render(p)) for p in poses]
+    goal = compressed_to_gray(jpeg(renderer.render(np.array(sc.goal))))
+    out: dict = {'hd_frames': n, 'jpeg_quality': quality,
+                 'jpeg_kb': round(float(np.mean([len(m.data) for m in msgs])) / 1024, 1)}
+
+    decode_ms = []
+    for m in msgs[::max(1, n // 40)]:
+        t0 = time.perf_counter_ns()
+        compressed_to_gray(m)
+        decode_ms.append((time.perf_counter_ns() - t0) / 1e6)
+    out['decode_720p_jpeg_ms'] = round(statistics.median(decode_ms), 3)
+
+    def ours(process_width: int, tag: str) -> list:
+        params = TABLE.resolve({'process_width': process_width})
+        pipe = TrackerPipeline(TrackerSettings.from_parameters(params))
+        pipe.set_camera(CameraIntrinsics.from_matrix(cam.K, cam.width, cam.height))
+        if pipe.set_goal(goal, 'bench'):
+            raise RuntimeError('the 720p goal image was refused')
+        for m in msgs[:10]:
+            pipe.on_image(m)  # warm-up
+        track, track_cpu, detect, seq, errors, lost = [], [], [], [], {}, 0
+        for r in range(repeats):
+            pipe.tracker.reset()
+            for i, m in enumerate(msgs):
+                c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+                res = pipe.on_image(m).result
+                t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+                dt = (t1 - t0) / 1e6
+                seq.append(dt)
+                lost += res is None or res.state != 'tracking'
+                if res is not None and res.path == 'track':
+                    track.append(dt)
+                    track_cpu.append((c1 - c0) / 1e6)
+                if r == 0 and res is not None and res.H is not None:
+                    errors[i] = float(np.linalg.norm(res.H - truth[i]))
+        step = max(1, n // detections)
+        for _ in range(repeats):
+            for m in msgs[::step][:detections]:
+                pipe.tracker.reset()
+                t0 = time.perf_counter_ns()
+                res = pipe.on_image(m).result
+                dt = (time.perf_counter_ns() - t0) / 1e6
+                if res is not None and res.path == 'detect':
+                    detect.append(dt)
+        if not track or not detect:
+            raise RuntimeError(f'720p ({tag}): no tracking or no detection path to time')
+        out.update(_stats(track, f'tracking_720p_jpeg{tag}'))
+        out[f'tracking_720p_jpeg{tag}_cpu_ms'] = round(statistics.median(track_cpu), 3)
+        out.update(_stats(detect, f'detection_720p_jpeg{tag}'))
+        out[f'lost_720p{tag}'] = lost
+        # Every frame of the sequence, whichever path it took: what the peer is compared with.
+        out.update(_stats(seq, f'per_frame_720p_jpeg{tag}'))
+        out[f'per_frame_720p_jpeg{tag}_ms_mean'] = round(statistics.mean(seq), 3)
+        return errors
+
+    ours_errors = ours(640, '')
+    ours(0, '_native')
+
+    peer = DetectMatchPeer(goal, cam.K)
+    peer_ms, peer_cpu, peer_by_frame = [], [], {}
+    for r in range(repeats):
+        for i, m in enumerate(msgs):
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+            h = peer.process(compressed_to_gray(m))
+            t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+            peer_ms.append((t1 - t0) / 1e6)
+            peer_cpu.append((c1 - c0) / 1e6)
+            if r == 0 and h is not None:
+                peer_by_frame[i] = float(np.linalg.norm(h - truth[i]))
+    ours_by_frame = ours_errors
+    both = sorted(set(peer_by_frame) & set(ours_by_frame))
+    out.update(_stats(peer_ms, 'peer_720p_jpeg'))
+    out['peer_720p_jpeg_ms_mean'] = round(statistics.mean(peer_ms), 3)
+    out['peer_720p_jpeg_cpu_ms'] = round(statistics.median(peer_cpu), 3)
+    out['peer_frames_with_h'] = len(peer_by_frame)
+    out['ours_frames_with_h'] = len(ours_by_frame)
+    if both:
+        e_ours = statistics.median(ours_by_frame[i] for i in both)
+        e_peer = statistics.median(peer_by_frame[i] for i in both)
+        out['h_error_720p_median'] = round(e_ours, 5)
+        out['peer_h_error_720p_median'] = round(e_peer, 5)
+        out['h_error_ratio'] = round(e_ours / e_peer, 3) if e_peer > 0 else None
+    # Medians per frame over the same sequence (ours: mostly the tracking path, with its
+    # anchorings and the first detection); the means are beside them.
+    out['peer_speed_ratio'] = round(out['peer_720p_jpeg_ms'] / out['per_frame_720p_jpeg_ms'], 2)
+    out['peer_speed_ratio_of_means'] = round(out['peer_720p_jpeg_ms_mean']
+                                             / out['per_frame_720p_jpeg_ms_mean'], 2)
+    return out
+
+
 def run(args: argparse.Namespace) -> dict:
     """Time both paths in this process, then measure tracker_node as a child process."""
     if args.frames < 2 or args.detections < 1 or args.repeats < 1 or args.node_frames < 0 \
-            or args.camera_rate <= 0:
-        raise ValueError('--frames >= 2, --detections, --repeats >= 1, --node-frames >= 0 and '
-                         '--camera-rate > 0 are required')
+            or args.camera_rate <= 0 or not (args.hd_frames == 0 or args.hd_frames >= 2) \
+            or not 1 <= args.jpeg_quality <= 100:
+        raise ValueError('--frames >= 2, --detections, --repeats >= 1, --node-frames >= 0, '
+                         '--camera-rate > 0, --hd-frames 0 or >= 2 and --jpeg-quality 1..100 are required')
+    load_start = os.getloadavg()[0]
     sc, goal_bgr, bgr, gray = _frames(args.photo, args.camera, args.frames)
     figures = _tracker_times(sc, goal_bgr, gray, args.detections, args.repeats)
     if args.node_frames:
         step = max(1, len(bgr) // args.node_frames)
         figures.update(_node_memory(sc, goal_bgr, bgr[::step][:args.node_frames], args.camera_rate))
+    if args.hd_frames:
+        figures.update(_hd_jpeg(args.photo, args.hd_frames, args.jpeg_quality, args.detections,
+                                args.repeats))
+    figures['loadavg'] = [round(load_start, 2), round(os.getloadavg()[0], 2)]
     figures['image_size'] = f'{sc.camera.width}x{sc.camera.height}'
-    figures['what'] = __doc__.split('\n\n', 1)[1].replace('\n', ' ').strip()
-    figures['targets'] = {'tracking_ms': 5.0, 'detection_ms': 15.0, 'peak_rss_mb': 300.0}
+    figures['what'] = ' '.join(__doc__.split('\n\n', 1)[1].split())
+    figures['targets'] = {'tracking_ms': 5.0, 'detection_ms': 15.0, 'peak_rss_mb': 300.0,
+                          'tracking_720p_jpeg_ms': 6.0, 'detection_720p_jpeg_ms': 30.0,
+                          'peer_speed_ratio_min': 5.0, 'h_error_ratio_max': 1.0}
     return figures

@@ -46,10 +46,19 @@ def test_controller(tmp_path):
 
 def test_tracker(tmp_path):
     f = bench(tmp_path, 'tracker', '--frames', '40', '--detections', '4', '--repeats', '1',
-              '--node-frames', '20')
+              '--node-frames', '20', '--hd-frames', '30', timeout=300)
     assert f['lost_frames'] == 0 and f['detection_frames'] == 4 and f['image_size'] == '640x480'
     assert 0 < f['tracking_ms'] < f['detection_ms']
     assert f['ratio'] == pytest.approx(f['detection_ms'] / f['tracking_ms'], rel=0.01)
+    # 720p JPEG, decoding included, beside the per-frame detect-and-match peer.
+    assert f['hd_frames'] == 30 and f['lost_720p'] == 0 and f['detection_720p_jpeg_frames'] == 4
+    assert 0 < f['decode_720p_jpeg_ms'] < f['tracking_720p_jpeg_ms'] < f['detection_720p_jpeg_ms']
+    assert f['per_frame_720p_jpeg_frames'] == f['peer_720p_jpeg_frames'] == 30
+    speed = f['peer_720p_jpeg_ms'] / f['per_frame_720p_jpeg_ms']
+    assert f['peer_speed_ratio'] == pytest.approx(speed, rel=0.01)
+    assert f['h_error_ratio'] == pytest.approx(f['h_error_720p_median'] / f['peer_h_error_720p_median'],
+                                               rel=0.02)
+    assert len(f['loadavg']) == 2 and f['targets']['tracking_720p_jpeg_ms'] == 6.0
     assert f['node_frames_sent'] == 20 and f['node_frames_processed'] > 0 and f['peak_rss_mb'] > 0
 
 

@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from dhc_ros.core.image_scale import scale_intrinsics
+
 __all__ = ['DISTORTION_MODELS', 'Lens']
 
 # The models and the number of coefficients each takes (sensor_msgs/distortion_models.hpp names).
@@ -133,10 +135,9 @@ class Lens:
     def scaled(self, sx: float, sy: float | None = None) -> Lens:
         """The same lens for images resized by (sx, sy) (D is in normalized units: unchanged)."""
         sy = sx if sy is None else sy
-        s = np.diag([sx, sy, 1.0])
-        # Pixel centres: u' + 0.5 = sx (u + 0.5), as cv2.resize maps them.
-        s[0, 2], s[1, 2] = 0.5 * (sx - 1.0), 0.5 * (sy - 1.0)
-        return Lens(s @ self.K, round(self.width * sx), round(self.height * sy), self.model, self.D)
+        # Pixel centres: u' + 0.5 = sx (u + 0.5), as cv2.resize maps them (core/image_scale.py).
+        return Lens(scale_intrinsics(self.K, sx, sy), round(self.width * sx), round(self.height * sy),
+                    self.model, self.D)
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Lens) and np.array_equal(self.K, other.K) \

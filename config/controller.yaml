@@ -31,3 +31,11 @@
     input_max_planar_residual: 0.2  # drop H whose middle row is farther than this from [0, 1, 0]
     use_stamped_cmd_vel: false  # true: geometry_msgs/TwistStamped (as Nav2 in Jazzy)
     cmd_frame_id: base_link     # frame_id of TwistStamped commands
+    # Plane normal estimated online (docs/normal-estimation.md): n above is then the initial guess,
+    # used until the estimate is trustworthy; d is estimated too when use_odom is true.
+    n_source: parameter     # parameter (n, d as set) or estimate
+    use_odom: false         # with estimate: subscribe odom (nav_msgs/Odometry) to estimate d
+    estimate_max_std_deg: 2.0     # use the estimate once its angular std is below this (deg)
+    estimate_min_parallax: 0.05   # ||H^T H - I||_F below this (near the goal): the estimate freezes
+    estimate_min_displacement: 0.5  # m of odometry travel before d is estimated
+    plane_normal_frame_id: goal_camera_optical_frame  # frame_id of plane_normal (the goal camera's)

@@ -7,6 +7,7 @@ nanoseconds on whatever clock the caller uses.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -21,6 +22,7 @@ from dhc_ros.core.control import (
     direct_command,
     homography_error,
 )
+from dhc_ros.core.normal_estimate import NormalEstimate, NormalEstimator
 
 if TYPE_CHECKING:
     from dhc_ros.params.controller_node import ControllerSettings
@@ -37,12 +39,14 @@ class Update:
         goal_reached: the image-space goal test after this H (False when dropped).
         resumed: True on the first valid H after a timeout (or at start).
         dropped: why H did not reach the law; None when it did.
+        estimate: with n_source 'estimate', the normal estimate after this H (else None).
     """
 
     command: Command | None
     goal_reached: bool = False
     resumed: bool = False
     dropped: str | None = None
+    estimate: NormalEstimate | None = None
 
 
 class CommandSupervisor:
@@ -53,6 +57,7 @@ class CommandSupervisor:
         drop_reasons: reason (without its figures) -> count.
         timed_out: True until the first valid homography, and after `timeout` without one.
         last_cmd, last_error: the last command and ||H - I||_F of the last valid H.
+        estimator: the NormalEstimator with n_source 'estimate', else None.
     """
 
     def __init__(self, settings: ControllerSettings):
@@ -62,12 +67,45 @@ class CommandSupervisor:
         self.last_cmd: Command = ZERO
         self.last_error = math.nan
         self._last_valid_ns: int | None = None
+        self.estimator: NormalEstimator | None = None
         self.configure(settings)
 
     def configure(self, settings: ControllerSettings) -> None:
-        """Take new settings (the goal streak starts again)."""
+        """Take new settings (the goal streak starts again).
+
+        The normal estimate is kept across a change of the other parameters (the initial guess
+        n included), and starts again when n_source or the estimator's thresholds change.
+        """
+        old = getattr(self, 'settings', None)
         self.settings = settings
         self.goal = GoalDetector(settings.goal_tolerance, settings.goal_consecutive)
+        if settings.n_source != 'estimate':
+            self.estimator = None
+        elif (self.estimator is None or old is None or old.n_source != 'estimate'
+              or old.estimator != settings.estimator):
+            self.estimator = NormalEstimator(settings.estimator)
+        self._law_cache: tuple | None = None
+
+    def law_config(self):
+        """The law's configuration now: the parameters', with n (and d) from a trustworthy estimate.
+
+        Before the estimate is trustworthy the law drives with the initial guess (parameters n
+        and d) at the set gains: Theorem 1 keeps it stable for any n of the right sign inside
+        (17), and moving is what creates the parallax the estimate needs (docs/normal-estimation.md).
+        """
+        law = self.settings.law
+        est = self.estimator.estimate if self.estimator is not None else None
+        if est is None or not est.trustworthy:
+            return law
+        d = est.d if est.d_trustworthy else law.d
+        key = (est.n, d)
+        if self._law_cache is None or self._law_cache[0] != key:
+            try:
+                cfg = dataclasses.replace(law, n=est.n, d=d)
+            except ValueError:  # e.g. the policy's solution unusable for this n: keep the guess
+                cfg = law
+            self._law_cache = (key, cfg)
+        return self._law_cache[1]
 
     def drop(self, reason: str) -> str:
         """Count an input that must not reach the law; returns the reason."""
@@ -81,8 +119,11 @@ class CommandSupervisor:
         self.counts['received'] += 1
         return Update(None, dropped=self.drop(reason))
 
-    def on_homography(self, h: np.ndarray, t_ns: int) -> Update:
-        """One homography received at t_ns: the command to publish, or why H was dropped."""
+    def on_homography(self, h: np.ndarray, t_ns: int, odom=None) -> Update:
+        """One homography received at t_ns: the command to publish, or why H was dropped.
+
+        odom: with n_source 'estimate', the base's odometry pose (x, y, yaw) at t_ns, or None.
+        """
         self.counts['received'] += 1
         s = self.settings
         reason = check_homography(h, s.input_max_condition, s.input_max_planar_residual)
@@ -92,10 +133,11 @@ class CommandSupervisor:
         self._last_valid_ns = int(t_ns)
         resumed, self.timed_out = self.timed_out, False
         self.last_error = homography_error(h)
+        est = self.estimator.update(h, t_ns, odom) if self.estimator is not None else None
         reached = self.goal.update(h)
-        cmd = ZERO if (reached and s.stop_at_goal) else direct_command(h, s.law)
+        cmd = ZERO if (reached and s.stop_at_goal) else direct_command(h, self.law_config())
         self.last_cmd = cmd
-        return Update(cmd, reached, resumed)
+        return Update(cmd, reached, resumed, estimate=est)
 
     def on_tick(self, t_ns: int) -> tuple[Command, bool] | None:
         """Watchdog tick at t_ns: (ZERO, newly_timed_out) while input is stale, else None."""

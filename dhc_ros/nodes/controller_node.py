@@ -3,6 +3,9 @@
 Subscribes `homography` (std_msgs/Float64MultiArray, 3x3 row-major, see conversions.py) and
 publishes `cmd_vel` (geometry_msgs/Twist, or TwistStamped with use_stamped_cmd_vel),
 `goal_reached` (std_msgs/Bool) and `controller/status` (diagnostic_msgs/DiagnosticArray, 1 Hz).
+With n_source estimate it also publishes `plane_normal` (geometry_msgs/Vector3Stamped, the
+estimated unit normal in the goal camera's optical frame, with every valid homography once a fit
+exists) and, with use_odom, subscribes `odom` (nav_msgs/Odometry) to estimate d.
 
 Safety: a homography that is malformed, non-finite, singular, ill-conditioned or inconsistent
 with planar motion is dropped and counted; no NaN or Inf is ever published; when no valid
@@ -12,10 +15,12 @@ until valid input returns.
 
 from __future__ import annotations
 
+import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist, TwistStamped
+from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 
@@ -47,13 +52,17 @@ class ControllerNode(Node):
         self._goal_pub = self.create_publisher(Bool, 'goal_reached', 10)
         self._status_pub = self.create_publisher(DiagnosticArray, 'controller/status', 10)
         self.create_subscription(Float64MultiArray, 'homography', self._on_homography, 10)
+        self._normal_pub = self.create_publisher(Vector3Stamped, 'plane_normal', 10)
+        self._odom: tuple | None = None  # (t_ns received, (x, y, yaw))
+        if s.use_odom:
+            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
         self._timer = self.create_timer(1.0 / s.rate, self._on_timer)
         self._status_timer = self.create_timer(1.0, self._on_status_timer)
         law = s.law
         self.get_logger().info(
             f'ready: c1={law.c1} c2={law.c2} n={law.n} d={law.d} policy={law.policy} '
             f'alpha_mode={law.alpha_mode} limits=({law.limits.vx_max}, {law.limits.vy_max}, '
-            f'{law.limits.wz_max}) timeout={s.timeout}s '
+            f'{law.limits.wz_max}) timeout={s.timeout}s n_source={s.n_source} '
             f'cmd_vel={"TwistStamped" if s.use_stamped_cmd_vel else "Twist"}')
 
     def _on_settings(self, _old: ControllerSettings, new: ControllerSettings) -> None:
@@ -71,7 +80,8 @@ class ControllerNode(Node):
         except ValueError as exc:
             update = self._sup.on_invalid(str(exc))
         else:
-            update = self._sup.on_homography(h, self.get_clock().now().nanoseconds)
+            now = self.get_clock().now().nanoseconds
+            update = self._sup.on_homography(h, now, self._odom_pose(now))
         if update.command is None:
             self._warn_drop(update.dropped)
             return
@@ -79,6 +89,29 @@ class ControllerNode(Node):
             self.get_logger().info('valid homographies: control running')
         self._publish(update.command)
         self._goal_pub.publish(Bool(data=update.goal_reached))
+        est = update.estimate
+        if est is not None and est.n is not None:
+            msg = Vector3Stamped()
+            msg.header.stamp = self.get_clock().now().to_msg()
+            msg.header.frame_id = self._settings.plane_normal_frame_id
+            msg.vector.x, msg.vector.y, msg.vector.z = est.n
+            self._normal_pub.publish(msg)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        p, q = msg.pose.pose.position, msg.pose.pose.orientation
+        # Yaw of a rotation about z from the quaternion (REP-103 odom, planar base).
+        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+        pose = (float(p.x), float(p.y), yaw)
+        if not all(math.isfinite(v) for v in pose):
+            self.get_logger().warn('ignored odometry with NaN or Inf', throttle_duration_sec=2.0)
+            return
+        self._odom = (self.get_clock().now().nanoseconds, pose)
+
+    def _odom_pose(self, now_ns: int):
+        # Odometry older than the command timeout does not describe the frame's pose.
+        if self._odom is None or now_ns - self._odom[0] > round(self._settings.timeout * 1e9):
+            return None
+        return self._odom[1]
 
     def _on_timer(self) -> None:
         out = self._sup.on_tick(self.get_clock().now().nanoseconds)
@@ -116,10 +149,33 @@ class ControllerNode(Node):
         fields.update({'h_error': f'{sup.last_error:.6g}', 'solution': sup.last_cmd.solution,
                        'saturated': str(sup.last_cmd.saturated)})
         fields.update({f'dropped[{k}]': v for k, v in sup.drop_reasons.items()})
+        fields.update(estimate_fields(sup))
         st.values = [KeyValue(key=k, value=str(v)) for k, v in fields.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(arr)
+
+
+def estimate_fields(sup: CommandSupervisor) -> dict:
+    """Status fields of the normal estimate (empty with n_source parameter)."""
+    if sup.estimator is None:
+        return {'n_source': 'parameter'}
+    est = sup.estimator.estimate
+    law = sup.law_config()
+    return {
+        'n_source': 'estimate',
+        'n_estimate': '' if est.n is None else ' '.join(f'{v:.6g}' for v in est.n),
+        'n_std_deg': f'{est.n_std_deg:.4g}',
+        'd_estimate': '' if est.d is None else f'{est.d:.6g}',
+        'd_rel_std': f'{est.d_rel_std:.4g}',
+        'trustworthy': str(est.trustworthy),
+        'd_trustworthy': str(est.d_trustworthy),
+        'estimate_frames': est.frames,
+        'estimate_frozen': str(est.frozen),
+        'estimate_reason': est.reason,
+        'n_used': ' '.join(f'{v:.6g}' for v in law.n),
+        'd_used': f'{law.d:.6g}',
+    }
 
 
 def main(args=None) -> int:

@@ -11,12 +11,15 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from dhc_ros.core.control import ALPHA_MODES, POLICIES, ControllerConfig
+from dhc_ros.core.normal_estimate import EstimatorConfig
 from dhc_ros.core.vehicle import Limits
 from dhc_ros.params.table import Param, ParamTable
 
-__all__ = ['TABLE', 'ControllerSettings']
+__all__ = ['N_SOURCES', 'TABLE', 'ControllerSettings']
 
 _LAW = ControllerConfig()
+_EST = EstimatorConfig()
+N_SOURCES = ('parameter', 'estimate')
 
 TABLE = ParamTable('controller_node', (
     Param('c1', _LAW.c1, 'translation gain (1/s); < 0 (Theorem 1 with the corrected Eq. 8)', -100.0, -1e-6),
@@ -48,8 +51,22 @@ TABLE = ParamTable('controller_node', (
     Param('use_stamped_cmd_vel', False, 'publish geometry_msgs/TwistStamped instead of Twist (as Nav2 '
           'in Jazzy)', read_only=True),
     Param('cmd_frame_id', 'base_link', 'frame_id of TwistStamped commands', read_only=True),
+    Param('n_source', 'parameter', 'where the law takes n from: parameter (n and d as set) or estimate '
+          '(estimated online from the homographies, n is the initial guess; docs/normal-estimation.md)',
+          choices=N_SOURCES),
+    Param('use_odom', False, 'with n_source estimate: subscribe odom (nav_msgs/Odometry) and estimate d '
+          'too (the camera is taken at the base origin)', read_only=True),
+    Param('estimate_max_std_deg', _EST.max_std_deg, 'the estimated n is used only once its angular std '
+          'is below this (deg)', 0.01, 90.0),
+    Param('estimate_min_parallax', _EST.min_parallax, 'homographies with ||H^T H - I||_F below this '
+          '(near the goal) do not update the estimate: it freezes', 1e-6, 10.0),
+    Param('estimate_min_displacement', _EST.min_displacement, 'd is estimated once the odometry has '
+          'moved the camera this far (m)', 0.001, 1000.0),
+    Param('plane_normal_frame_id', 'goal_camera_optical_frame', 'frame_id of plane_normal: the GOAL '
+          "camera's optical frame (x right, y down, z forward)", read_only=True),
 ), rules=(
     lambda p: None if p['cmd_frame_id'] else 'parameter cmd_frame_id must not be empty',
+    lambda p: None if p['plane_normal_frame_id'] else 'parameter plane_normal_frame_id must not be empty',
 ))
 
 
@@ -67,6 +84,10 @@ class ControllerSettings:
     input_max_planar_residual: float
     use_stamped_cmd_vel: bool = False
     cmd_frame_id: str = 'base_link'
+    n_source: str = 'parameter'
+    use_odom: bool = False
+    estimator: EstimatorConfig = EstimatorConfig()
+    plane_normal_frame_id: str = 'goal_camera_optical_frame'
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> ControllerSettings:
@@ -78,4 +99,8 @@ class ControllerSettings:
             keep_direction=p['keep_direction'], min_denominator=p['min_denominator'])
         return cls(law, p['goal_tolerance'], p['goal_consecutive'], p['stop_at_goal'], p['timeout'],
                    p['rate'], p['input_max_condition'], p['input_max_planar_residual'],
-                   p['use_stamped_cmd_vel'], p['cmd_frame_id'])
+                   p['use_stamped_cmd_vel'], p['cmd_frame_id'], p['n_source'], p['use_odom'],
+                   EstimatorConfig(max_std_deg=p['estimate_max_std_deg'],
+                                   min_parallax=p['estimate_min_parallax'],
+                                   min_displacement=p['estimate_min_displacement']),
+                   p['plane_normal_frame_id'])

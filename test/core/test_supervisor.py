@@ -149,3 +149,29 @@ def test_alpha_mode_parameter_reaches_the_law():
     sup = make(alpha_mode='estimated', vx_max=5.0)
     assert sup.on_homography(h, 0).command == direct_command(h, sup.settings.law)
     assert sup.on_homography(h, 0).command != direct_command(h, make(vx_max=5.0).settings.law)
+
+
+def test_n_source_estimate_drives_with_the_guess_until_the_estimate_is_trustworthy():
+    guess = [-1.0, 0.0, 0.3]
+    sup = CommandSupervisor(ControllerSettings.from_parameters(
+        dict(PARAMS, n_source='estimate', n=guess, d=1.0)))
+    n_true, d_true = SC.goal_normal()
+    trusted_at = None
+    for k, s in enumerate(np.linspace(0.0, 0.8, 60)):
+        pose = (-4.0 + 6.0 * s, -4.0 + 6.0 * s - 2.0 * math.sin(math.pi * s), 0.6)
+        h = euclidean_homography(SC.goal, pose, SC.plane)
+        up = sup.on_homography(h, k * S // 20, odom=pose)
+        law = sup.law_config()
+        if up.estimate.trustworthy:
+            trusted_at = k if trusted_at is None else trusted_at
+            np.testing.assert_allclose(law.n, n_true, atol=1e-6)
+        else:
+            assert law.n == tuple(guess) and law.d == 1.0
+        assert up.command == direct_command(h, law)
+    assert trusted_at is not None and trusted_at < 30
+    assert sup.law_config().d == pytest.approx(d_true, rel=1e-6)
+    # Another parameter change keeps the estimate; n_source parameter drops it.
+    sup.configure(ControllerSettings.from_parameters(dict(PARAMS, n_source='estimate', n=guess, c1=-0.3)))
+    assert sup.estimator.estimate.trustworthy
+    sup.configure(ControllerSettings.from_parameters(dict(PARAMS, n=guess)))
+    assert sup.estimator is None and sup.law_config().n == tuple(guess)

@@ -197,3 +197,48 @@ def test_any_non_finite_h_makes_the_node_publish_only_zero():
         assert cmds and all(np.all(c == 0.0) for c in cmds)
     finally:
         h.close()
+
+
+def test_plane_normal_and_status_with_n_source_estimate():
+    """With n_source estimate the node publishes the estimated normal on plane_normal (DDS)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3Stamped
+    from nav_msgs.msg import Odometry
+
+    h = Harness()
+    try:
+        h.add(ControllerNode(context=h.context, parameter_overrides=[
+            Parameter('n_source', value='estimate'), Parameter('use_odom', value=True),
+            Parameter('n', value=[-1.0, 0.0, 0.3])]))
+        peer = h.node('peer')
+        normals, status = [], []
+        peer.create_subscription(Vector3Stamped, 'plane_normal', normals.append, 10)
+        peer.create_subscription(DiagnosticArray, 'controller/status', status.append, 10)
+        pub = peer.create_publisher(Float64MultiArray, 'homography', 10)
+        odom_pub = peer.create_publisher(Odometry, 'odom', 10)
+        assert h.spin_until(lambda: pub.get_subscription_count() > 0
+                            and odom_pub.get_subscription_count() > 0, 5.0)
+        n_true, _ = SC.goal_normal()
+        # A curved approach from the side: parallax in two directions.
+        for s in np.linspace(0.0, 0.8, 40):
+            pose = (-4.0 + 6.0 * s, -4.0 + 6.0 * s - 2.0 * math.sin(math.pi * s), 0.6)
+            odom = Odometry()
+            odom.pose.pose.position.x, odom.pose.pose.position.y = pose[0], pose[1]
+            odom.pose.pose.orientation.z, odom.pose.pose.orientation.w = math.sin(0.3), math.cos(0.3)
+            odom_pub.publish(odom)
+            h.spin_until(lambda: False, 0.01)
+            pub.publish(homography_to_msg(euclidean_homography(SC.goal, pose, SC.plane)))
+            h.spin_until(lambda: False, 0.02)
+        assert h.spin_until(lambda: len(normals) >= 30, 3.0), len(normals)
+        last = normals[-1]
+        assert last.header.frame_id == 'goal_camera_optical_frame'
+        v = np.array([last.vector.x, last.vector.y, last.vector.z])
+        np.testing.assert_allclose(v, n_true, atol=1e-6)
+        assert h.spin_until(lambda: status and any(
+            kv.key == 'trustworthy' and kv.value == 'True' for kv in status[-1].status[0].values), 3.0)
+        fields = {kv.key: kv.value for kv in status[-1].status[0].values}
+        assert fields['n_source'] == 'estimate'
+        assert float(fields['d_estimate']) == pytest.approx(math.sqrt(18.0), rel=1e-3)
+        assert float(fields['n_std_deg']) < 2.0
+    finally:
+        h.close()

@@ -220,3 +220,27 @@ def test_drain_takes_every_queued_message_not_one_per_subscription():
         assert got == {'a': list(range(20)), 'b': list(range(20))}
     finally:
         h.close()
+
+
+def test_n_source_estimate_from_a_wrong_guess_converges(tmp_path):
+    """n_source estimate with odometry, from a 40 % wrong normal and d = 1 (the true d is 4.24 m).
+
+    Without the estimate the translation gain is a quarter of the set one (d = 1); with it the
+    run takes about as long as with the exact n and d (docs/normal-estimation.md).
+    """
+    n_true, d_true = SC.goal_normal()
+    guess = [0.6 * float(n_true[0]), 0.0, 1.4 * float(n_true[2])]
+    ctrl = dict(FAST, n_source='estimate', use_odom=True, n=guess, d=1.0)
+    with ClosedLoop(LoopOptions(t_max=T_MAX, controller=ctrl), log_dir=tmp_path) as loop:
+        reached = loop.run_to_goal()
+        summary = loop.summary(reached)
+        assert reached, summary
+        loop.spin(1.5)  # one more 1 Hz status
+        st = loop.monitor.rec.controller
+        assert st.get('trustworthy') == 'True', st
+        n_est = np.array([float(v) for v in st['n_estimate'].split()])
+        angle = math.degrees(math.acos(min(1.0, float(n_est @ n_true))))
+        assert angle < 2.0, st
+        assert float(st['d_estimate']) == pytest.approx(d_true, rel=0.05), st
+        print(json.dumps({'time_s': summary['time_s'], 'n_error_deg': angle,
+                          'd_estimate': float(st['d_estimate'])}))

@@ -15,6 +15,8 @@ import time
 # The experiment names, without importing the simulation (kept equal to definitions.NAMES;
 # a test checks it).
 NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
+# Experiments run by name only, not by `all` (their own module; see docs/experiments.md).
+EXTRA = ('normal-estimate',)
 # robust_fit.FIT_METHODS' keys, spelled out so that `dhc --help` does not import OpenCV.
 FIT_METHOD_NAMES = ('magsac', 'ransac', 'usac_fast')
 FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
@@ -52,8 +54,9 @@ def _positive_float(text: str) -> float:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `dhc experiments`."""
-    parser.add_argument('name', choices=NAMES + ('all',), metavar='NAME',
-                        help=f'experiment: {", ".join(NAMES)} or all')
+    parser.add_argument('name', choices=NAMES + EXTRA + ('all',), metavar='NAME',
+                        help=f'experiment: {", ".join(NAMES + EXTRA)} or all ({", ".join(EXTRA)} '
+                             f'is not part of all)')
     parser.add_argument('--runs', type=_positive_int, default=1000,
                         help='runs per condition (default 1000, as in the paper)')
     parser.add_argument('--seed', type=_seed, default=0, help='base seed (default 0)')
@@ -143,6 +146,9 @@ def run(args: argparse.Namespace) -> int:
 
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
+        if args.name == 'normal-estimate':
+            from dhc_ros.experiments import normal_estimate
+            return normal_estimate.run(args, _settings(args))
         return _run(args)
     finally:
         signal.signal(signal.SIGTERM, previous)

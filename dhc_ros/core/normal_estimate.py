@@ -129,6 +129,11 @@ class NormalEstimate:
     ambiguity_ratio: float = math.inf
 
 
+def _circ(a: float, b: float) -> float:
+    """Distance of two angles on the circle, in [0, pi]."""
+    return abs((a - b + math.pi) % (2.0 * math.pi) - math.pi)
+
+
 def _block(h) -> np.ndarray:
     a = np.asarray(h, dtype=float)
     if a.shape != (3, 3):
@@ -222,6 +227,7 @@ class NormalEstimator:
         self._first_xy: np.ndarray | None = None
         self._last_xy: np.ndarray | None = None
         self.last_ns: int | None = None
+        self._locked: float | None = None  # theta = 2 gamma once the ambiguity was resolved
         self.estimate = NormalEstimate(None, math.inf, False, None, math.inf, False, 0, False,
                                        'no homography yet')
 
@@ -313,25 +319,38 @@ class NormalEstimator:
         minima = self._minima()
         if not minima:  # pragma: no cover (J is continuous on a circle: it has a minimum)
             return NormalEstimate(None, math.inf, False, None, math.inf, False, k, frozen, 'no fit')
-        th, j1, curv = minima[0]
+        best = 0
+        if self._locked is not None:
+            # Resolved once: follow the minimum nearest the resolved one (no jump to the other).
+            best = min(range(len(minima)), key=lambda i: _circ(minima[i][0], self._locked))
+        th, j1, curv = minima[best]
+        other = [m for i, m in enumerate(minima) if i != best]
         g = 0.5 * th  # gamma in [0, pi[
         n = (math.cos(g), 0.0, math.sin(g))
         # Residual variance of f (N1), floored; Gauss-Newton: var(theta) = 2 s^2 / J''.
         s2 = max(j1 / max(k - 1, 1), cfg.residual_floor ** 2)
         std_deg = math.degrees(0.5 * math.sqrt(2.0 * s2 / curv)) if curv > 0 else math.inf
         floor = k * s2
-        ratio = math.inf if len(minima) < 2 else (minima[1][1] - j1) / max(j1, floor)
+        ratio = math.inf if not other else (other[0][1] - j1) / max(j1, floor)
+        ambiguous = self._locked is None and ratio < cfg.min_ambiguity_ratio
+        if ambiguous:
+            # Two normals still fit: the estimate is at least as uncertain as half their
+            # separation. Close candidates (near the normal line) are then usable as they are.
+            sep_deg = math.degrees(0.5 * _circ(th, other[0][0]))
+            std_deg = max(std_deg, 0.5 * sep_deg)
         reason = ''
         if k < cfg.min_frames:
             reason = f'{k} frames with parallax (need {cfg.min_frames})'
-        elif ratio < cfg.min_ambiguity_ratio:
-            g2 = math.degrees(0.5 * minima[1][0])
+        elif ambiguous and std_deg > cfg.max_std_deg:
+            g2 = math.degrees(0.5 * other[0][0])
             reason = (f'two normals fit (gamma {math.degrees(g):.1f} and {g2:.1f} deg, cost ratio '
                       f'{ratio:.3g} < {cfg.min_ambiguity_ratio:g}): translate to change the view')
         elif std_deg > cfg.max_std_deg:
             reason = f'angular std {std_deg:.3g} deg > {cfg.max_std_deg:g}: more parallax needed'
         elif n[2] < cfg.min_n3:
             reason = f'n3 = {n[2]:.3g} < {cfg.min_n3:g}: the plane would be seen edge-on'
+        if not reason:
+            self._locked = th
         ok = not reason
         d, d_rel, d_ok = self._solve_d(n) if ok else (None, math.inf, False)
         return NormalEstimate(n, std_deg, ok, d, d_rel, d_ok, k, frozen, reason, ratio)

@@ -22,6 +22,7 @@ Rules (docs/controller.md "What it guarantees" says them for users):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
@@ -36,6 +37,7 @@ from dhc_ros.core.control import (
     homography_error,
     mounted_command,
 )
+from dhc_ros.core.normal_estimate import NormalEstimate, NormalEstimator
 from dhc_ros.core.ramp import ramp_toward
 
 if TYPE_CHECKING:
@@ -61,6 +63,7 @@ class Update:
         timed_out: True on the tick that started a timeout.
         silenced: True on the event that ended the zero hold (cmd_vel goes quiet).
         state: the supervisor's state after the event (one of STATES).
+        estimate: with n_source 'estimate', the normal estimate after this H (else None).
     """
 
     command: Command | None
@@ -70,6 +73,7 @@ class Update:
     timed_out: bool = False
     silenced: bool = False
     state: str = ''
+    estimate: NormalEstimate | None = None
 
 
 def _is_zero(cmd: Command) -> bool:
@@ -92,6 +96,7 @@ class CommandSupervisor:
         silent: the zero hold is over: nothing is published until servoing publishes again.
         last_cmd: the last published command; last_error: ||H - I||_F of the last valid H.
         law_cmd: the law's command for the last valid H (what servoing ramps toward).
+        estimator: the NormalEstimator with n_source 'estimate', else None.
     """
 
     def __init__(self, settings: ControllerSettings):
@@ -108,12 +113,24 @@ class CommandSupervisor:
         self._last_pub_ns: int | None = None
         self._zero_since_ns: int | None = None  # when the published command became zero in a stop
         self._after_estop = False  # disabled by an e-stop (for the status message)
+        self.estimator: NormalEstimator | None = None
         self.configure(settings)
 
     def configure(self, settings: ControllerSettings) -> None:
-        """Take new settings (the goal streak starts again; the limits apply from the next command)."""
+        """Take new settings (the goal streak starts again; the limits apply from the next command).
+
+        The normal estimate is kept across a change of the other parameters (the initial guess
+        n included), and starts again when n_source or the estimator's thresholds change.
+        """
+        old = getattr(self, 'settings', None)
         self.settings = settings
         self.goal = GoalDetector(settings.goal_tolerance, settings.goal_consecutive)
+        if settings.n_source != 'estimate':
+            self.estimator = None
+        elif (self.estimator is None or old is None or old.n_source != 'estimate'
+              or old.estimator != settings.estimator):
+            self.estimator = NormalEstimator(settings.estimator)
+        self._law_cache: tuple | None = None
         self._period_ns = max(1, round(1e9 / settings.rate))
 
     # -- state ----------------------------------------------------------------------------
@@ -186,8 +203,32 @@ class CommandSupervisor:
         self.counts['received'] += 1
         return Update(None, dropped=self.drop(reason), state=self.state)
 
-    def on_homography(self, h: np.ndarray, t_ns: int) -> Update:
-        """One homography received at t_ns: what to publish, or why H was dropped."""
+    def law_config(self):
+        """The law's configuration now: the parameters', with n (and d) from a trustworthy estimate.
+
+        Before the estimate is trustworthy the law drives with the initial guess (parameters n
+        and d) at the set gains: Theorem 1 keeps it stable for any n of the right sign inside
+        (17), and moving is what creates the parallax the estimate needs (docs/normal-estimation.md).
+        """
+        law = self.settings.law
+        est = self.estimator.estimate if self.estimator is not None else None
+        if est is None or not est.trustworthy:
+            return law
+        d = est.d if est.d_trustworthy else law.d
+        key = (est.n, d)
+        if self._law_cache is None or self._law_cache[0] != key:
+            try:
+                cfg = dataclasses.replace(law, n=est.n, d=d)
+            except ValueError:  # e.g. the policy's solution unusable for this n: keep the guess
+                cfg = law
+            self._law_cache = (key, cfg)
+        return self._law_cache[1]
+
+    def on_homography(self, h: np.ndarray, t_ns: int, odom=None) -> Update:
+        """One homography received at t_ns: what to publish, or why H was dropped.
+
+        odom: with n_source 'estimate', the base's odometry pose (x, y, yaw) at t_ns, or None.
+        """
         t_ns = int(t_ns)
         self.counts['received'] += 1
         s = self.settings
@@ -198,10 +239,12 @@ class CommandSupervisor:
         self._last_valid_ns = t_ns
         resumed, self.timed_out = self.timed_out, False
         self.last_error = homography_error(h)
+        est = self.estimator.update(h, t_ns, odom) if self.estimator is not None else None
         reached = self.goal.update(h)
         # At the goal the target is zero whatever the law says (stop_at_goal), as before.
         # The law's level-camera twist, mapped to the base by the mount, then saturated.
-        self.law_cmd = ZERO if (reached and s.stop_at_goal) else mounted_command(h, s.law, s.camera_mount)
+        self.law_cmd = (ZERO if (reached and s.stop_at_goal)
+                        else mounted_command(h, self.law_config(), s.camera_mount))
         stop = self.stop_reason
         cmd, silenced = None, False
         if stop is None:
@@ -209,7 +252,7 @@ class CommandSupervisor:
         elif stop == 'goal_reached':
             cmd, silenced = self._stop_output(t_ns)
         # Disabled or e-stopped: the watchdog tick alone ramps and holds (one stream of zeros).
-        return Update(cmd, reached, resumed, silenced=silenced, state=self.state)
+        return Update(cmd, reached, resumed, silenced=silenced, state=self.state, estimate=est)
 
     def on_tick(self, t_ns: int) -> Update:
         """Watchdog tick at t_ns: the timeout, the ramps and the zero hold."""

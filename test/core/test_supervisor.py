@@ -489,3 +489,27 @@ def test_no_two_consecutive_commands_differ_by_more_than_the_limits_allow(
                 need = min_transition_time(prev[axis], v[axis], accel[axis], decel[axis])
                 assert need <= dt * (1 + 1e-9) + 1e-12, (axis, prev, v, dt, need)
         prev_t, prev = t, v
+def test_n_source_estimate_drives_with_the_guess_until_the_estimate_is_trustworthy():
+    guess = [-1.0, 0.0, 0.3]
+    sup = CommandSupervisor(ControllerSettings.from_parameters(
+        dict(PARAMS, n_source='estimate', n=guess, d=1.0)))
+    n_true, d_true = SC.goal_normal()
+    trusted_at = None
+    for k, s in enumerate(np.linspace(0.0, 0.8, 60)):
+        pose = (-4.0 + 6.0 * s, -4.0 + 6.0 * s - 2.0 * math.sin(math.pi * s), 0.6)
+        h = euclidean_homography(SC.goal, pose, SC.plane)
+        up = sup.on_homography(h, k * S // 20, odom=pose)
+        law = sup.law_config()
+        if up.estimate.trustworthy:
+            trusted_at = k if trusted_at is None else trusted_at
+            np.testing.assert_allclose(law.n, n_true, atol=1e-6)
+        else:
+            assert law.n == tuple(guess) and law.d == 1.0
+        assert up.command == direct_command(h, law)
+    assert trusted_at is not None and trusted_at < 30
+    assert sup.law_config().d == pytest.approx(d_true, rel=1e-6)
+    # Another parameter change keeps the estimate; n_source parameter drops it.
+    sup.configure(ControllerSettings.from_parameters(dict(PARAMS, n_source='estimate', n=guess, c1=-0.3)))
+    assert sup.estimator.estimate.trustworthy
+    sup.configure(ControllerSettings.from_parameters(dict(PARAMS, n=guess)))
+    assert sup.estimator is None and sup.law_config().n == tuple(guess)

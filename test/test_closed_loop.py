@@ -121,7 +121,7 @@ def test_converges_on_a_base_with_dynamics(tmp_path):
 def malformed_images():
     good = dict(height=480, width=640, encoding='bgr8', is_bigendian=0, step=640 * 3)
     kinds = [
-        dict(good, encoding='yuv422'),  # unsupported encoding
+        dict(good, encoding='16UC1'),  # unsupported encoding (a depth image)
         dict(good, step=100),  # step shorter than a row
         dict(good, height=0, width=0, step=0),  # zero size
         dict(good, data_len=640 * 3 * 100),  # data length does not match height * step
@@ -141,6 +141,11 @@ def tracker_dropped(loop: ClosedLoop) -> int:
     return int(loop.monitor.rec.tracker.get('dropped', 0))
 
 
+def tracker_discarded(loop: ClosedLoop) -> int:
+    """Images the tracker dropped, or replaced by a newer one before it looked at them."""
+    return tracker_dropped(loop) + int(loop.monitor.rec.tracker.get('skipped', 0))
+
+
 def test_burst_of_malformed_images_no_crash_no_motion(tmp_path):
     with ClosedLoop(fast_loop(), log_dir=tmp_path) as loop:
         run_until_moving(loop)
@@ -148,7 +153,7 @@ def test_burst_of_malformed_images_no_crash_no_motion(tmp_path):
         loop.set_parameters('sim_node', {'occlude_target': True})
         loop.spin(1.5)
         pub = loop.monitor.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
-        before = tracker_dropped(loop)
+        before, dropped_before = tracker_discarded(loop), tracker_dropped(loop)
         t_burst = loop.monitor.now()
         for _ in range(40):
             for msg in malformed_images():
@@ -157,7 +162,11 @@ def test_burst_of_malformed_images_no_crash_no_motion(tmp_path):
             loop.spin(0.025)
         loop.spin(1.5)  # the tracker status comes at its own rate
         assert loop.procs.alive('tracker_node') and not loop.dead()
-        assert tracker_dropped(loop) - before >= 100  # best effort may lose a few
+        # The tracker works on the newest image only (a depth-1 queue): of each group of five
+        # sent at once, DDS keeps the last, and the node may replace one more (skipped). At
+        # least one a group reaches it, and every one it looks at is refused.
+        assert tracker_discarded(loop) - before >= 30
+        assert tracker_dropped(loop) - dropped_before >= 25
         assert not any(any(u) for tc, *u in loop.monitor.rec.cmds if tc > t_burst)
         assert loop.monitor.moved_since(t_burst) < 0.005
         loop.set_parameters('sim_node', {'occlude_target': False})

@@ -30,6 +30,10 @@ SC = paper_scenario()
 FAST = {'c1': -1.0, 'c2': -1.0}
 T_MAX = 60.0  # s, per run; the runs here take 10-20 s
 WATCHDOG = 0.5 + 1.0 / 20.0  # controller timeout + one watchdog period
+# The fault tests run with acceleration limits on (nav2 velocity_smoother's defaults): a stop
+# ramps down, from the 0.5 m/s saturation, within RAMP.
+LIMITS = {'max_accel': [2.5, 2.5, 3.2], 'max_decel': [2.5, 2.5, 3.2]}
+RAMP = max(0.5 / a for a in LIMITS['max_decel'])
 STARTS = [SC.start, (-2.0, 0.0, 0.3), (0.0, -3.0, 0.6), (3.0, -1.0, 0.9)]
 
 
@@ -51,7 +55,7 @@ def test_three_nodes_in_one_executor_converge(start):
 
 
 def fast_loop(**sim) -> LoopOptions:
-    return LoopOptions(t_max=T_MAX, sim=sim, controller=dict(FAST))
+    return LoopOptions(t_max=T_MAX, sim=sim, controller=dict(FAST, **LIMITS))
 
 
 def run_until_moving(loop: ClosedLoop, distance: float = 6.0) -> None:
@@ -68,8 +72,12 @@ def test_tracker_killed_stops_the_vehicle_and_a_restart_resumes(tmp_path):
         t_kill = loop.monitor.now()
         loop.procs.kill('tracker_node')
         loop.spin(2.5)
-        assert first_zero_after(loop, t_kill) - t_kill <= WATCHDOG + 0.25
-        assert not any(any(u) for tc, *u in loop.monitor.rec.cmds if tc > t_kill + WATCHDOG + 0.25)
+        assert first_zero_after(loop, t_kill) - t_kill <= WATCHDOG + RAMP + 0.25
+        assert not any(any(u) for tc, *u in loop.monitor.rec.cmds if tc > t_kill + WATCHDOG + RAMP + 0.25)
+        # The ramp down: no step between published commands beyond max_decel.
+        cmds = [(tc, np.array(u)) for tc, *u in loop.monitor.rec.cmds if tc > t_kill]
+        for (t0, u0), (t1, u1) in zip(cmds, cmds[1:], strict=False):
+            assert np.all(np.abs(u1 - u0) <= np.array(LIMITS['max_decel']) * (t1 - t0 + 0.06) + 1e-9)
         # Ground truth: still after the watchdog (and the simulator's own 0.5 s command timeout).
         assert loop.monitor.moved_since(t_kill + 1.0) < 0.005
         assert loop.monitor.distance() > 1.0  # it stopped on the way, not at the goal

@@ -18,6 +18,8 @@ NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
 # robust_fit.FIT_METHODS' keys, spelled out so that `dhc --help` does not import OpenCV.
 FIT_METHOD_NAMES = ('magsac', 'ransac', 'usac_fast')
 FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
+# feature_loop.ARRIVALS, spelled out for the same reason.
+ARRIVAL_NAMES = ('crossing', 'step')
 
 
 def _positive_int(text: str) -> int:
@@ -50,6 +52,16 @@ def _positive_float(text: str) -> float:
     return v
 
 
+class _Range(argparse.Action):
+    """LOW HIGH, two positive numbers with LOW <= HIGH, stored as a tuple."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        lo, hi = values
+        if lo > hi:
+            parser.error(f'argument {option_string}: LOW must be <= HIGH, got {lo:g} {hi:g}')
+        setattr(namespace, self.dest, (float(lo), float(hi)))
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of `dhc experiments`."""
     parser.add_argument('name', choices=NAMES + ('all',), metavar='NAME',
@@ -66,6 +78,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--fit-method', choices=FIT_METHOD_NAMES, default=None,
                         help='robust fit of the homography (default usac_fast: the points have noise '
                              'but no outliers; see docs/experiments.md)')
+    parser.add_argument('--arrival', choices=ARRIVAL_NAMES, default=None,
+                        help='goal test: crossing (default: the time the path enters the goal ball, '
+                             'resolved within the control step) or step (at the control steps only)')
+    parser.add_argument('--feature-factors', type=_positive_float, nargs=2, metavar=('LOW', 'HIGH'),
+                        default=None, action=_Range,
+                        help='multiplicative feature noise (the paper\'s second model): each current-'
+                             'image coordinate about the principal point times a factor uniform in '
+                             '[LOW, HIGH], e.g. 0.999 1.001, on top of the pixel offsets (default: none)')
+    parser.add_argument('--d-factors', type=_positive_float, nargs=2, metavar=('LOW', 'HIGH'),
+                        default=None, action=_Range,
+                        help='error of d: the laws use f_d d, f_d uniform in [LOW, HIGH] once per run '
+                             '(default: exact d)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
@@ -78,8 +102,20 @@ def _settings_doc() -> dict:
                        'same noise for the same point in the same step',
         'normal_error': 'n_hat = (f1 n1, 0, f3 n3), f1 and f3 independent uniform in the '
                         "condition's range, drawn once per run; a draw the controller refuses "
-                        '(n_hat3 <= 0 or all Eq. 10 denominators near zero) is drawn again',
-        'distance_d': 'exact (d of the goal camera to the wall); the paper adds no error to d',
+                        '(n_hat3 <= 0) is drawn again: it never becomes a run and is never counted '
+                        'as a failure (normal_redraws counts them)',
+        'distance_d': 'exact (d of the goal camera to the wall) unless d_factors is set: then '
+                      'd_hat = f_d d, f_d uniform in d_factors, drawn once per run from a stream of '
+                      'its own (SeedSequence(seed, spawn_key=(index of E, i, 2)))',
+        'feature_factors': 'none unless set: each current-image coordinate about the principal '
+                           'point (the normalized coordinate m = K^-1 p) times an independent factor '
+                           'uniform in feature_factors, per point, coordinate and step, shared by the '
+                           'vehicles of a run, drawn from a stream of its own (spawn_key=(index of E, '
+                           'i, 1)), before the pixel offsets are added',
+        'arrival': 'crossing: within each step the vehicle moves on the exact arc of the held '
+                   'twist; the arrival time is the first instant the arc enters the goal ball, found '
+                   'by halving with a Lipschitz bound to arrival_resolution_s, and the run ends there. '
+                   'step: the first control step whose pose is inside',
         'feature_set': 'regular grid over the whole textured wall at the condition\'s spacing; a '
                        'point is measured when it is in front of the camera (depth > min_depth_m) '
                        'and inside the image, in the goal image and in the current one',
@@ -102,10 +138,12 @@ def _settings_doc() -> dict:
                              'and saturation',
         },
         'vehicle': 'vehicle.integrate_twist (exact SE(2)) of the saturated body twist, held over dt',
-        'goal_test': '|(x, y, psi) - goal| < l_e on the ground truth, checked before every step',
-        'mean_deviations': 'mean over all runs of |dx|, |dy|, |dpsi| (rad) where each run ended',
-        'winner': 'first to converge; same step: nearer to the goal; neither within the time '
-                  'limit: the nearer one at the end is "closest"',
+        'goal_test': '|(x, y, psi) - goal| < l_e on the ground truth, see arrival',
+        'mean_deviations': 'mean over all runs of |dx|, |dy|, |dpsi| (rad) where each run ended '
+                           '(a reached run: where its path entered the ball)',
+        'winner': 'first to converge; arrival crossing: arrivals closer than arrival_resolution_s '
+                  'are ties, given to neither; arrival step: same step goes to the nearer to the '
+                  'goal; neither within the time limit: the nearer one at the end is "closest"',
         'yaw_rate_jitter': 'RMS over a run of w_k - w_(k-1), the successive differences of the '
                            'yaw-rate command (rad/s); equals RMS of the second difference of psi / dt',
         'yaw_rate_noise': 'RMS over a run of w_k - w_k(exact H): the yaw-rate command minus the '
@@ -127,7 +165,9 @@ def _settings(args: argparse.Namespace):
         s = dataclasses.replace(s, dt=args.dt)
     if args.fit_method is not None:
         s = dataclasses.replace(s, fit=dataclasses.replace(s.fit, method=args.fit_method))
-    return s
+    if args.arrival is not None:
+        s = dataclasses.replace(s, arrival=args.arrival)
+    return dataclasses.replace(s, feature_factors=args.feature_factors, d_factors=args.d_factors)
 
 
 def _terminate(signum, frame):
@@ -159,6 +199,11 @@ def _run(args: argparse.Namespace) -> int:
         raise RuntimeError(f'cli.NAMES {NAMES} differs from definitions.NAMES {definitions.NAMES}')
     if FIT_METHOD_NAMES != tuple(FIT_METHODS):  # pragma: no cover (guarded by a test)
         raise RuntimeError(f'cli.FIT_METHOD_NAMES {FIT_METHOD_NAMES} differs from {tuple(FIT_METHODS)}')
+    from dhc_ros.experiments import equivalence
+    from dhc_ros.experiments.feature_loop import ARRIVALS
+
+    if ARRIVAL_NAMES != ARRIVALS:  # pragma: no cover (guarded by a test)
+        raise RuntimeError(f'cli.ARRIVAL_NAMES {ARRIVAL_NAMES} differs from {ARRIVALS}')
     names = list(NAMES) if args.name == 'all' else [args.name]
     jobs = args.jobs or runner.cpu_count()
     settings = _settings(args)
@@ -177,11 +222,19 @@ def _run(args: argparse.Namespace) -> int:
     sim_wall = time.perf_counter() - t0
 
     summaries = {name: runner.summarize(res) for name, res in results.items()}
+    comparison = None
+    if 'compete' in results:
+        cond = results['compete'].experiment.conditions[0]
+        cam = runner.FeatureCamera(cond.scenario, cond.grid)
+        comparison = {'paths': equivalence.noise_free_paths(cam, settings),
+                      'command_gap': equivalence.command_gap_near_goal(cond.scenario)}
     markdown = {}
     for name, rows in summaries.items():
         exp = results[name].experiment
-        fmt = report.compete_markdown if exp.table == 'compete' else report.reach_markdown
-        markdown[name] = fmt(exp, rows, args.runs)
+        if exp.table == 'compete':
+            markdown[name] = report.compete_markdown(exp, rows, args.runs, comparison)
+        else:
+            markdown[name] = report.reach_markdown(exp, rows, args.runs)
 
     with report.output_dir(args.out) as tmp:
         for name, text in markdown.items():
@@ -204,13 +257,19 @@ def _run(args: argparse.Namespace) -> int:
             traces = {law: o.trace.arrays() for law, o in zip(exp.conditions[ci].laws, outs, strict=True)}
             report.write_fig5(os.path.join(tmp, 'fig5_paths.png'), traces, exp.conditions[ci].scenario,
                               exp.conditions[ci].label)
-            report.write_jitter_figure(os.path.join(tmp, 'yaw_jitter.png'), summaries['compete'])
+            # The paper's six levels (the exact-n rows repeat three of them).
+            report.write_jitter_figure(os.path.join(tmp, 'yaw_jitter.png'),
+                                       [r for r in summaries['compete'] if r['condition']['paper']])
             figures = ['fig5_paths.png', 'yaw_jitter.png']
         payload = {
             'command': ['dhc', 'experiments', args.name, '--runs', str(args.runs), '--seed',
                         str(args.seed), '--jobs', str(jobs)]
                        + ([] if args.dt is None else ['--dt', str(args.dt)])
-                       + ([] if args.fit_method is None else ['--fit-method', args.fit_method]),
+                       + ([] if args.fit_method is None else ['--fit-method', args.fit_method])
+                       + ([] if args.arrival is None else ['--arrival', args.arrival])
+                       + ([] if args.feature_factors is None
+                          else ['--feature-factors', *map(str, args.feature_factors)])
+                       + ([] if args.d_factors is None else ['--d-factors', *map(str, args.d_factors)]),
             'name': args.name, 'runs': args.runs, 'seed': args.seed, 'jobs': jobs,
             'settings': {**settings.as_dict(), **_settings_doc()},
             'timing': {'simulation_wall_s': sim_wall, 'experiments_wall_s': timing,
@@ -221,7 +280,8 @@ def _run(args: argparse.Namespace) -> int:
                 name: {'section': results[name].experiment.section,
                        'title': results[name].experiment.title,
                        'paper': results[name].experiment.paper_summary,
-                       'conditions': summaries[name]}
+                       'conditions': summaries[name],
+                       **({'noise_free_comparison': comparison} if name == 'compete' else {})}
                 for name in names},
         }
         report.write_json(os.path.join(tmp, report.MARKER), payload)

@@ -16,12 +16,15 @@ from dhc_ros.core.control import ControllerConfig
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 
 __all__ = [
+    'EXACT_N_LEVELS',
+    'EXACT_N_SUFFIX',
     'EXPERIMENTS',
     'NAMES',
     'Condition',
     'Experiment',
     'boundary_camera',
     'draw_normal',
+    'draw_normal_counted',
     'experiment',
 ]
 
@@ -119,23 +122,32 @@ class Experiment:
 def draw_normal(rng: np.random.Generator, n, factors: tuple[float, float]) -> np.ndarray:
     """The erroneous normal n_hat = (f1 n1, 0, f3 n3) with f1, f3 uniform in factors (IV-A).
 
+    See draw_normal_counted, which also says how many draws were refused.
+    """
+    return draw_normal_counted(rng, n, factors)[0]
+
+
+def draw_normal_counted(rng: np.random.Generator, n, factors: tuple[float, float]) -> tuple[np.ndarray, int]:
+    """n_hat = (f1 n1, 0, f3 n3) with f1, f3 uniform in factors, and the number of refused draws.
+
     n1 and n3 get independent factors (with one factor the error would cancel, Eq. 15). A
     draw the controller refuses (n_hat3 <= 0: the goal camera could not see such a plane, or
-    all denominators of Eq. 10 vanish) is drawn again; only the strong error of the boundary
-    experiment can produce one.
+    all denominators of Eq. 10 vanish) is drawn again, and the run counts those redraws: such
+    a draw never becomes a run, so it is never counted as a failure. Only the strong error of
+    the boundary experiment can produce one (f3 <= 0 for a quarter of the factors in [-1, 3]).
 
     Raises:
         ValueError: if no acceptable normal turns up in 1000 draws.
     """
     lo, hi = factors
-    for _ in range(_REDRAWS):
+    for redraws in range(_REDRAWS):
         f1, f3 = rng.uniform(lo, hi, size=2)
         n_hat = np.array([f1 * n[0], 0.0, f3 * n[2]])
         try:
             ControllerConfig(n=tuple(float(v) for v in n_hat))
         except ValueError:
             continue
-        return n_hat
+        return n_hat, redraws
     raise ValueError(f'no usable normal from factors {factors} on n = {tuple(n)}')
 
 
@@ -175,6 +187,13 @@ def _boundary_conditions() -> tuple[Condition, ...]:
     return tuple(out)
 
 
+# Table II's rows run once more with the exact normal (factors [1, 1]), not in the paper: with
+# common random numbers each such run sees the same pixel noise as the 10 %-error run of the
+# same index, so the two rows differ only by the normal's error. Three of the six levels (the
+# lowest, Fig. 5's and the highest), to keep `dhc experiments all` within 10 minutes.
+EXACT_N_LEVELS = ((-0.1, 0.1), (-0.75, 0.75), (-2.0, 2.0))
+EXACT_N_SUFFIX = ',n=exact'
+
 _COMPETE_LEVELS = (
     ((-0.1, 0.1), 673, 327), ((-0.2, 0.25), 770, 230), ((-0.5, 0.5), 537, 463),
     ((-0.75, 0.75), 663, 337), ((-1.0, 1.0), 663, 337), ((-2.0, 2.0), 520, 480),
@@ -208,7 +227,11 @@ def _build() -> dict[str, Experiment]:
             tuple(_paper_condition(f'nu_f=[{lo:g},{hi:g}]', f'nu_f in [{lo:g}, {hi:g}]',
                                    ('direct', 'decomposition'), (0.9, 1.1), (lo, hi),
                                    {'cd_wins': cd, 'cd_closest': 0, 'ch_wins': ch, 'ch_closest': 0})
-                  for (lo, hi), cd, ch in _COMPETE_LEVELS),
+                  for (lo, hi), cd, ch in _COMPETE_LEVELS)
+            + tuple(_paper_condition(f'nu_f=[{lo:g},{hi:g}]{EXACT_N_SUFFIX}',
+                                     f'nu_f in [{lo:g}, {hi:g}], exact n', ('direct', 'decomposition'),
+                                     (1.0, 1.0), (lo, hi), {})
+                    for lo, hi in EXACT_N_LEVELS),
             'C_D wins 520-770 of 1000 per noise level, the target always reached, strong jitter '
             'of psi with C_H (Fig. 5)'),
     ]

@@ -16,17 +16,21 @@ control step, for each vehicle:
    turns H into a saturated twist, computed with the erroneous normal n_hat;
 5. the vehicle model (vehicle.integrate_twist) holds the twist for one step.
 
-A vehicle has reached the goal when |(x, y, psi) - goal| < l_e (Section IV-A; loop.L_E);
-it is lost when fewer than min_points features are measured (it cannot move again: the
-command would be zero for ever) or no homography fits them for max_fit_failures steps in a
-row, it has diverged when it is farther from the goal than
-diverge_factor times its start distance, and it times out at the time limit.
+A vehicle has reached the goal when |(x, y, psi) - goal| < l_e (Section IV-A; loop.L_E).
+With arrival 'crossing' (the default) the test is on the continuous path: within each step
+the vehicle moves on the exact SE(2) arc of the held twist, and the first instant the arc
+enters the ball is found to arrival_resolution seconds (first_entry), so two arrivals in
+the same step are ordered by their times, not by a tie-break. With arrival 'step' the test
+is at the control steps only. A vehicle is lost when fewer than min_points features are
+measured (it cannot move again: the command would be zero for ever) or no homography fits
+them for max_fit_failures steps in a row, it has diverged when it is farther from the goal
+than diverge_factor times its start distance, and it times out at the time limit.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -40,7 +44,9 @@ from dhc_ros.core.scenario import Scenario
 from dhc_ros.core.vehicle import Limits, integrate_twist
 
 __all__ = [
+    'ARRIVALS',
     'LAWS',
+    'first_entry',
     'FeatureCamera',
     'Outcome',
     'FeatureLoopSettings',
@@ -52,6 +58,9 @@ __all__ = [
 # 'direct': C_D with alpha_s = 0 (the paper's design choice); 'direct_alpha0': C_D with the
 # true alpha_s = alpha_0 = psi - psi_goal (Table I, first row); 'decomposition': C_H.
 LAWS = ('direct', 'direct_alpha0', 'decomposition')
+# 'crossing': the first instant the continuous path enters the goal ball (resolved below the
+# control step); 'step': the first control step whose pose is inside.
+ARRIVALS = ('crossing', 'step')
 
 
 @dataclass(frozen=True)
@@ -72,6 +81,17 @@ class FeatureLoopSettings:
         c1, c2: gains of both laws (Theorem 1: both < 0).
         limits: actuator saturation of vx, vy and the yaw rate.
         fit: parameters of robust_fit.fit_homography.
+        arrival: 'crossing' (the arrival time is where the path within a step enters the
+            ball, to within arrival_resolution) or 'step' (the first control step inside).
+        arrival_resolution: seconds; the crossing time is found to within this, and two
+            arrivals closer than this are a tie.
+        feature_factors: None (default), or (low, high): every current-image coordinate,
+            measured from the principal point (i.e. the normalized image coordinate
+            m = K^-1 p), is multiplied by an independent factor uniform in [low, high] in every
+            step, on top of the condition's pixel offsets: the paper's multiplicative
+            feature noise.
+        d_factors: None (default: d exact), or (low, high): the laws use d_hat = f_d d with
+            f_d uniform in [low, high], drawn once per run (the paper's error on d).
     """
 
     dt: float = 0.2
@@ -86,6 +106,10 @@ class FeatureLoopSettings:
     limits: Limits = field(default_factory=Limits)
     fit: FitParams = field(default_factory=lambda: FitParams(method='usac_fast', reproj_threshold=5.0,
                                                               refine=False))
+    arrival: str = 'crossing'
+    arrival_resolution: float = 1e-6
+    feature_factors: tuple[float, float] | None = None
+    d_factors: tuple[float, float] | None = None
 
     def __post_init__(self):
         if not (math.isfinite(self.dt) and self.dt > 0):
@@ -100,16 +124,27 @@ class FeatureLoopSettings:
             raise ValueError(f'max_fit_failures must be >= 1, got {self.max_fit_failures}')
         if self.min_points < 4:
             raise ValueError(f'min_points must be >= 4 (a homography needs 4), got {self.min_points}')
+        if self.arrival not in ARRIVALS:
+            raise ValueError(f'arrival must be one of {ARRIVALS}, got {self.arrival!r}')
+        if not (math.isfinite(self.arrival_resolution) and 0 < self.arrival_resolution < self.dt):
+            raise ValueError(f'arrival_resolution must be finite, > 0 and < dt, got '
+                             f'{self.arrival_resolution}')
+        for name in ('feature_factors', 'd_factors'):
+            r = getattr(self, name)
+            if r is None:
+                continue
+            if (len(r) != 2 or not all(math.isfinite(v) for v in r) or not 0 < r[0] <= r[1]):
+                raise ValueError(f'{name} must be (low, high) with 0 < low <= high, got {r}')
 
     @property
     def steps(self) -> int:
         """Number of control steps within the time limit."""
         return int(round(self.time_limit / self.dt))
 
-    def controller(self, n_hat) -> ControllerConfig:
-        """The law's configuration with the erroneous normal n_hat (d is exact, see docs)."""
+    def controller(self, n_hat, d_hat: float) -> ControllerConfig:
+        """The law's configuration with the normal n_hat and the distance d_hat it is given."""
         return ControllerConfig(c1=self.c1, c2=self.c2, n=tuple(float(v) for v in n_hat),
-                                limits=self.limits)
+                                d=float(d_hat), limits=self.limits)
 
     def as_dict(self) -> dict:
         """The settings as plain JSON-ready values."""
@@ -125,6 +160,9 @@ class FeatureLoopSettings:
             'fit': {'function': 'dhc_ros.core.robust_fit.fit_homography', 'method': f.method,
                     'reproj_threshold_px': f.reproj_threshold, 'max_iters': f.max_iters,
                     'confidence': f.confidence, 'refine': f.refine, 'seed': f.seed},
+            'arrival': self.arrival, 'arrival_resolution_s': self.arrival_resolution,
+            'feature_factors': None if self.feature_factors is None else list(self.feature_factors),
+            'd_factors': None if self.d_factors is None else list(self.d_factors),
         }
 
 
@@ -275,9 +313,65 @@ def _command(law: str, h: np.ndarray, cfg: ControllerConfig, alpha0: float):
     return direct_command(h, cfg, alpha_s=alpha0 if law == 'direct_alpha0' else 0.0)
 
 
+def first_entry(f: Callable[[float], float], a: float, fa: float, b: float, fb: float,
+                lipschitz: float, resolution: float) -> float | None:
+    """The first tau in (a, b] with f(tau) < 0, to within resolution, or None if there is none.
+
+    f must be Lipschitz with the given constant and f(a) >= 0. An interval [u, w] holds no
+    zero crossing when (f(u) + f(w) - L (w - u)) / 2 >= 0: that is the least value f can take
+    between u and w given its two ends and its slope bound. Intervals that cannot be ruled out
+    are halved, the earlier half first, down to the resolution; so the returned tau is a point
+    with f(tau) < 0 no more than resolution after the first crossing. A dip below zero that is
+    narrower than the resolution and not seen at a sample point can be missed.
+    """
+    if fb < 0.0 and b - a <= resolution:
+        return b
+    stack = [(a, fa, b, fb)]
+    while stack:
+        u, fu, w, fw = stack.pop()
+        if fw >= 0.0 and fu + fw - lipschitz * (w - u) >= 0.0:
+            continue  # no crossing in [u, w]
+        if w - u <= resolution:
+            if fw < 0.0:
+                return w
+            continue
+        m = 0.5 * (u + w)
+        fm = f(m)
+        stack.append((m, fm, w, fw))
+        stack.append((u, fu, m, fm))  # popped first: the earlier half
+    return None
+
+
+def _goal_error(pose, gx: float, gy: float, gpsi: float) -> np.ndarray:
+    return np.array([float(pose[0]) - gx, float(pose[1]) - gy,
+                     (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi])
+
+
+def _crossing(prev_pose, u, dt: float, f_prev: float, f_now: float, goal, tolerance: float,
+              resolution: float) -> tuple[float, np.ndarray] | None:
+    """(tau, pose) where the arc from prev_pose under the held twist u first enters the ball.
+
+    |d(x, y, psi)/dt| = sqrt(vx^2 + vy^2 + wz^2) for a body twist (the rotation keeps the
+    length of (vx, vy)), and the distance to the goal (with psi wrapped) is 1-Lipschitz in the
+    state, so f(tau) = |e(tau)| - l_e has that Lipschitz constant.
+    """
+    lip = math.sqrt(u[0] * u[0] + u[1] * u[1] + u[2] * u[2])
+    if f_now >= 0.0 and f_prev + f_now - lip * dt >= 0.0:
+        return None  # cheap certificate: the step cannot have entered the ball
+
+    def f(tau: float) -> float:
+        return float(np.linalg.norm(_goal_error(integrate_twist(prev_pose, u, tau), *goal))) - tolerance
+
+    tau = first_entry(f, 0.0, f_prev, dt, f_now, lip, resolution)
+    if tau is None:
+        return None
+    return tau, integrate_twist(prev_pose, u, tau)
+
+
 def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_range,
              rng: np.random.Generator, settings: FeatureLoopSettings, *,
-             yaw_noise: bool = False) -> list[Outcome]:
+             yaw_noise: bool = False, d_hat: float | None = None,
+             factor_rng: np.random.Generator | None = None) -> list[Outcome]:
     """Run the vehicles from the scenario's start until each has reached the goal or failed.
 
     Args:
@@ -285,10 +379,13 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_ra
         vehicles: one LawSpec per vehicle, all starting at the scenario's start; they share the noise.
         n_hat: the erroneous normal the laws use, shape (3,).
         noise_range: (low, high) of the uniform pixel noise nu_f added to each coordinate.
-        rng: the run's random generator (the noise is the only draw).
+        rng: the run's random generator (the pixel offsets are its only draw).
         settings: simulation settings.
         yaw_noise: also evaluate each law on the exact H to measure the yaw-rate error
             (Outcome.wz_noise_sq); costs one more law evaluation per step.
+        d_hat: the distance the laws use; None: the exact d of the goal camera.
+        factor_rng: the generator of the multiplicative feature noise (settings.feature_factors);
+            a stream of its own, so that switching it on leaves the pixel offsets unchanged.
 
     Returns:
         One Outcome per vehicle, in order.
@@ -296,20 +393,30 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_ra
     sc = camera.scenario
     goal = np.asarray(sc.goal, dtype=float)
     gx, gy, gpsi = (float(v) for v in sc.goal)
-    cfg = settings.controller(n_hat)
+    n_goal, d_goal = plane_in_camera(sc.plane, sc.goal)
+    cfg = settings.controller(n_hat, d_goal if d_hat is None else d_hat)
     lo, hi = float(noise_range[0]), float(noise_range[1])
     if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
         raise ValueError(f'noise range must be finite with low <= high, got {noise_range}')
+    factors = settings.feature_factors
+    if factors is not None and factor_rng is None:
+        raise ValueError('settings.feature_factors needs a factor_rng')
     if yaw_noise:
-        n_goal, d_goal = plane_in_camera(sc.plane, sc.goal)
         n_over_d = np.asarray(n_goal) / d_goal
     k_mat, fit_params, dt = camera.K, settings.fit, settings.dt
+    principal = np.array([camera.K[0, 2], camera.K[1, 2]])
+    crossing = settings.arrival == 'crossing'
+    tol, res = settings.tolerance, settings.arrival_resolution
     m = camera.n_points
     far = settings.diverge_factor * math.hypot(sc.start[0] - gx, sc.start[1] - gy)
     poses = [np.asarray(sc.start, dtype=float) for _ in vehicles]
     outs = [Outcome(trace=Trace() if v.record else None) for v in vehicles]
     last_wz = [0.0] * len(vehicles)
     failing = [0] * len(vehicles)  # consecutive steps without a homography
+    # Per vehicle: (pose at the start of the current step, twist held over it), and |e| - l_e
+    # at that pose; None before the first step.
+    held: list[tuple | None] = [None] * len(vehicles)
+    f_start = [0.0] * len(vehicles)
     active = list(range(len(vehicles)))
     n_steps = settings.steps
     for k in range(n_steps + 1):
@@ -317,45 +424,53 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_ra
         still = []
         for i in active:
             pose, out = poses[i], outs[i]
-            ex, ey = float(pose[0]) - gx, float(pose[1]) - gy
-            epsi = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
-            if out.trace is not None:
-                out.trace.t.append(t)
-                out.trace.poses.append(pose.copy())
-            end = None
-            if math.sqrt(ex * ex + ey * ey + epsi * epsi) < settings.tolerance:
+            err = _goal_error(pose, gx, gy, gpsi)
+            f_now = float(np.linalg.norm(err)) - tol
+            end, t_end = None, t
+            if crossing and held[i] is not None:
+                prev, u = held[i]
+                hit = _crossing(prev, u, dt, f_start[i], f_now, (gx, gy, gpsi), tol, res)
+                if hit is not None:
+                    tau, pose = hit
+                    end, t_end = 'reached', round(k * dt - dt + tau, 9)
+                    err = _goal_error(pose, gx, gy, gpsi)
+            elif f_now < 0.0:
                 end = 'reached'
-            elif math.hypot(ex, ey) > far:
-                end = 'diverged'
-            elif k == n_steps:
-                end = 'timeout'
+            if end is None:
+                if math.hypot(err[0], err[1]) > far:
+                    end = 'diverged'
+                elif k == n_steps:
+                    end = 'timeout'
+            if out.trace is not None:
+                out.trace.t.append(t_end)
+                out.trace.poses.append(np.array(pose, dtype=float))
             if end is None:
                 still.append(i)
+                f_start[i] = f_now
             else:
-                out.end, out.time, out.error = end, t, np.array([ex, ey, epsi])
+                out.end, out.time, out.error = end, t_end, err
         active = still
         if not active:
             break
         noise = rng.uniform(lo, hi, size=(m, 2))
+        if factors is not None:
+            scale = factor_rng.uniform(factors[0], factors[1], size=(m, 2))
         still = []
         for i in active:
             out, pose = outs[i], poses[i]
             uv, vis = camera.project(pose)
             if np.count_nonzero(vis) < settings.min_points:
-                ex, ey = float(pose[0]) - gx, float(pose[1]) - gy
-                epsi = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
-                out.end, out.time, out.error = 'lost', t, np.array([ex, ey, epsi])
+                out.end, out.time, out.error = 'lost', t, _goal_error(pose, gx, gy, gpsi)
                 continue
             law = vehicles[i].law
             alpha0 = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
-            fit = fit_homography(camera.goal_uv[vis], uv[vis] + noise[vis], k_mat, fit_params)
+            measured = uv if factors is None else principal + (uv - principal) * scale
+            fit = fit_homography(camera.goal_uv[vis], measured[vis] + noise[vis], k_mat, fit_params)
             if fit is None:
                 out.fit_failures += 1
                 failing[i] += 1
                 if failing[i] >= settings.max_fit_failures:
-                    ex, ey = float(pose[0]) - gx, float(pose[1]) - gy
-                    epsi = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
-                    out.end, out.time, out.error = 'lost', t, np.array([ex, ey, epsi])
+                    out.end, out.time, out.error = 'lost', t, _goal_error(pose, gx, gy, gpsi)
                     continue
                 u = (0.0, 0.0, 0.0)
             else:
@@ -372,6 +487,7 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_ra
             out.steps += 1
             if out.trace is not None:
                 out.trace.commands.append(u)
+            held[i] = (pose, u)
             poses[i] = integrate_twist(pose, u, dt)
             still.append(i)
         active = still

@@ -112,7 +112,8 @@ def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
              str(r['ends']['diverged']), str(r['ends']['lost']), _f(r['median_time_to_goal_s'], 1),
              _f(r['max_time_to_goal_s'], 1),
              ', '.join(f"{v['end']} ({v['time_s']:.1f} s)" for v in r['noise_free_run']),
-             '{runs} ({reached} reached)'.format(**r['start_outside_17_for_n_hat'])]
+             '{runs} ({reached} reached)'.format(**r['start_outside_17_for_n_hat']),
+             str(r['normal_redraws']['redrawn_draws'])]
             for r in rows]
     paper = []
     for r in rows:
@@ -131,41 +132,53 @@ def reach_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
         '## More figures of the same runs',
         _table(['', 'rate', 'timed out', 'diverged', 'lost', 'median time to goal (s)',
                 'max time to goal (s)', 'noise-free run (exact n, no pixel noise)',
-                'n_hat puts the start outside (17)'], more),
+                'n_hat puts the start outside (17)', 'normal draws redrawn (n_hat3 <= 0)'], more),
         'Diverged: farther from the goal than 3 times the start distance. Lost: fewer than 8 '
         'features measured, or no homography fits them for 10 steps in a row. '
         '"n_hat puts the start outside (17)": runs whose erroneous normal gives '
         'gamma_hat - alpha_0 outside ]0, pi[ (gamma_hat = atan2(n_hat3, n_hat1)): condition (17) '
-        'of Theorem 1 evaluated with n_hat instead of n, at the start.',
+        'of Theorem 1 evaluated with n_hat instead of n, at the start. "Normal draws '
+        'redrawn": draws with n_hat3 <= 0, which the controller refuses (the goal camera '
+        'could not see such a plane); they are drawn again, so they never become runs and are '
+        'never counted as failures.',
         '## The paper',
         exp.paper_summary + '.',
         _table(head, paper),
     ]) + '\n'
 
 
-def compete_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
-    """Table II format (C_D wins, C_D closest, C_H wins, C_H closest) and the paper's numbers."""
-    head = ['', 'C_D wins', 'C_D closest', 'C_H wins', 'C_H closest']
+def compete_markdown(exp: Experiment, rows: list[dict], runs: int, comparison: dict | None = None) -> str:
+    """Table II format (C_D wins, C_D closest, C_H wins, C_H closest, ties) and the paper's numbers.
+
+    comparison: the noise-free C_D vs C_H measurements (equivalence.py), or None.
+    """
+    head = ['', 'C_D wins', 'C_D closest', 'C_H wins', 'C_H closest', 'ties']
     ours = [[r['label'], str(r['cd_wins']), str(r['cd_closest']), str(r['ch_wins']),
-             str(r['ch_closest'])] for r in rows]
+             str(r['ch_closest']), str(r['ties'])] for r in rows]
     paper = [[r['label']] + [str(r['condition']['paper'][k])
-                             for k in ('cd_wins', 'cd_closest', 'ch_wins', 'ch_closest')] for r in rows]
-    more = [[r['label'], str(r['ties']), str(r['wins_decided_by_distance_same_step']),
+                             for k in ('cd_wins', 'cd_closest', 'ch_wins', 'ch_closest')]
+             for r in rows if r['condition']['paper']]
+    more = [[r['label'], str(r['arrivals_less_than_one_step_apart']),
+             str(r['wins_decided_by_distance_same_step']),
              f"{r['cd']['reached']} / {r['ch']['reached']}",
              f"{_f(r['cd']['mean_time_to_goal_s'], 2)} / {_f(r['ch']['mean_time_to_goal_s'], 2)}",
              f"{_f(r['cd']['mean_yaw_rate_jitter'], 4)} / {_f(r['ch']['mean_yaw_rate_jitter'], 4)}",
              f"{_f(r['cd']['mean_yaw_rate_noise'], 4)} / {_f(r['ch']['mean_yaw_rate_noise'], 4)}",
              f"{_f(r['cd']['mean_dpsi'], 4)} / {_f(r['ch']['mean_dpsi'], 4)}",
              _share(r['cd_win_share_by_n3_factor'])] for r in rows]
-    return '\n\n'.join([
+    parts = [
         f'# {exp.title} (Section {exp.section})',
         f'{runs} runs per noise level; C_D and C_H are simulated concurrently with the same '
-        f'noise. Winner: the first to converge (the nearer to the goal if both arrive in the '
-        f'same step); "closest": neither converged within the time limit, the nearer one at '
-        f'the end.',
+        f'noise. Winner: the first to converge, by the time its path enters the goal ball '
+        f'(resolved within the control step); "ties": arrivals closer than the crossing '
+        f'resolution, given to neither; "closest": neither converged within the time limit, '
+        f'the nearer one at the end. Rows marked "exact n" are not in the paper: the same runs '
+        f'(the same pixel noise) with the exact normal, so that the normal\'s error and the '
+        f'pixel noise can be told apart.',
         _table(head, ours),
         '## More figures of the same runs (C_D / C_H)',
-        _table(['', 'exact ties', 'same-step arrivals decided by distance', 'reached',
+        _table(['', 'arrivals less than one control step apart',
+                'same-step arrivals decided by distance', 'reached',
                 'mean time to goal (s)', 'yaw-rate jitter (rad/s)', 'yaw-rate noise (rad/s)',
                 'mean dpsi at the end (rad)', 'C_D share of wins: f3 < 1 / f3 >= 1'], more),
         'Yaw-rate jitter: RMS over a run of the successive differences of the yaw-rate command, '
@@ -173,16 +186,41 @@ def compete_markdown(exp: Experiment, rows: list[dict], runs: int) -> str:
         'gives at the same pose from the exact homography (the part of the command that the '
         'measurement noise makes). Both averaged over the runs. f3: the factor on n3 of the '
         'run (n_hat3 = f3 n3); the direct law\'s translation gain scales with 1/f3, while C_H '
-        'uses n_hat only to pick a decomposition solution.',
-        '## The paper (Table II)',
-        exp.paper_summary + '.',
-        _table(head, paper),
-    ]) + '\n'
+        'uses n_hat only to pick a decomposition solution. "Same-step arrivals decided by '
+        'distance" is 0 unless the arrival is tested at the control steps only (--arrival step).',
+    ]
+    if comparison is not None:
+        parts += ['## C_D and C_H without noise (exact n, no pixel noise)', _comparison(comparison)]
+    parts += ['## The paper (Table II)', exp.paper_summary + '.', _table(head[:-1], paper)]
+    return '\n\n'.join(parts) + '\n'
+
+
+def _comparison(comparison: dict) -> str:
+    laws = {'direct': 'C_D, alpha_s = 0', 'direct_alpha0': 'C_D, alpha_s = alpha (measured)'}
+    paths = [[laws[p['direct_law']], 'yes' if p['saturation'] else 'none',
+              f"{p['direct_end']} {p['direct_time_s']:.3f} s / {p['ch_end']} {p['ch_time_s']:.3f} s",
+              f"{p['max_dxy_m']:.3f}", f"{p['max_dpsi_rad']:.3f}"] for p in comparison['paths']]
+    gaps = [[f"{g['scale']:g}", f"{100 * g['direct_relative_gap']:.2f} %",
+             f"{100 * g['direct_alpha0_relative_gap']:.2f} %"] for g in comparison['command_gap']]
+    return '\n\n'.join([
+        'The paper: "absolutely equal". Measured: the paths differ.',
+        _table(['direct law', 'saturation', 'arrival C_D / C_H',
+                'largest distance of the positions (m)', 'largest difference of psi (rad)'], paths),
+        'Unsaturated commands from the exact H at the pose goal + s (start - goal): '
+        '|u_D - u_H| / |u_H|. The gap falls in proportion to s: the laws agree to first order '
+        'about the goal (Eq. 10 inverts the Jacobian of Eq. 9 and applies it to the finite '
+        'Delta h; C_H reads t and alpha exactly from the decomposition) and differ at second '
+        'order, far from the goal, with or without saturation and with alpha_s = 0 or the '
+        'measured alpha.',
+        _table(['s', 'C_D, alpha_s = 0', 'C_D, alpha_s = alpha'], gaps),
+    ])
 
 
 def _share(split: dict) -> str:
     def one(v):
-        return '-' if v['cd_share'] is None else f"{100 * v['cd_share']:.0f} % of {v['runs']}"
+        if v['cd_share'] is None:
+            return '-'
+        return f"{v['cd_wins']} of {v['runs']} ({100 * v['cd_share']:.0f} %)"
     return f"{one(split['f3<1'])} / {one(split['f3>=1'])}"
 
 
@@ -190,13 +228,15 @@ def write_csv(path: str, exp: Experiment, result_rows: list[list[dict]]) -> None
     """Every run of every condition, one line per vehicle."""
     with open(path, 'w', newline='') as f:
         w = csv.writer(f)
-        w.writerow(['condition', 'run', 'n1_hat', 'n3_hat', 'law', 'end', 'time_s', 'dx', 'dy', 'dpsi',
-                    'steps', 'fit_failures', 'yaw_rate_jitter', 'yaw_rate_noise'])
+        w.writerow(['condition', 'run', 'n1_hat', 'n3_hat', 'd_hat', 'normal_redraws', 'law', 'end',
+                    'time_s', 'dx', 'dy', 'dpsi', 'steps', 'fit_failures', 'yaw_rate_jitter',
+                    'yaw_rate_noise'])
         for cond, rows in zip(exp.conditions, result_rows, strict=True):
             for r in rows:
                 for law, v in zip(cond.laws, r['vehicles'], strict=True):
-                    w.writerow([cond.key, r['run'], f"{r['n_hat'][0]:.6g}", f"{r['n_hat'][1]:.6g}", law,
-                                v['end'], f"{v['time']:.3f}", *(f'{e:.6g}' for e in v['error']),
+                    w.writerow([cond.key, r['run'], f"{r['n_hat'][0]:.6g}", f"{r['n_hat'][1]:.6g}",
+                                f"{r['d_hat']:.6g}", r['normal_redraws'], law, v['end'],
+                                f"{v['time']:.6f}", *(f'{e:.6g}' for e in v['error']),
                                 v['steps'], v['fit_failures'], f"{v['jitter']:.6g}",
                                 f"{v['yaw_noise']:.6g}"])
 

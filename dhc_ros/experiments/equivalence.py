@@ -57,6 +57,7 @@ def noise_free_paths(camera: FeatureCamera, settings: FeatureLoopSettings) -> li
     """
     sc = camera.scenario
     n, d = sc.goal_normal()
+    settings = dataclasses.replace(settings, feature_factors=None)  # no noise of any kind
     out = []
     for saturated in (True, False):
         s = settings if saturated else dataclasses.replace(settings, limits=NO_SATURATION)

@@ -127,8 +127,8 @@ def test_markdown_tables_have_the_papers_format(all_out):
     assert all(int(r[1]) + int(r[2]) == 3 for r in table[2:])
     with open(os.path.join(all_out, 'compete.md')) as f:
         table = _markdown_tables(f.read())[0]
-    assert table[0][1:] == ['C_D wins', 'C_D closest', 'C_H wins', 'C_H closest']
-    assert len(table) == 2 + 6
+    assert table[0][1:] == ['C_D wins', 'C_D closest', 'C_H wins', 'C_H closest', 'ties']
+    assert len(table) == 2 + 6 + len(definitions.EXACT_N_LEVELS)
     for name in definitions.NAMES:
         assert os.path.getsize(os.path.join(all_out, f'{name}.md')) > 0
     with open(os.path.join(all_out, 'summary.md')) as f:
@@ -138,7 +138,7 @@ def test_markdown_tables_have_the_papers_format(all_out):
 def test_csv_has_one_line_per_run_and_vehicle(all_out):
     with open(os.path.join(all_out, 'compete_runs.csv')) as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == 6 * 3 * 2
+    assert len(rows) == (6 + len(definitions.EXACT_N_LEVELS)) * 3 * 2
     assert {r['law'] for r in rows} == {'direct', 'decomposition'}
     assert {r['end'] for r in rows} <= set(runner.ENDS)
 

@@ -12,9 +12,10 @@ points gives) OpenCV returns NaN for all four solutions; then the SVD constructi
 al., Algorithm 5.2, is used instead. Non-finite solutions are never picked.
 
 The law uses the same gains, d and saturation as the direct law, and is its Cartesian twin:
-with alpha = atan2(R13, R11) and t = d (t/d), u = (-c1 t3, c1 t1, c2 alpha). Near the goal the
-direct law with alpha_s = alpha gives exactly this command, so any difference between the two
-comes from how noise in H propagates through the decomposition.
+with alpha = atan2(R13, R11) and t = d (t/d), u = (-c1 t3, c1 t1, c2 alpha). The direct law
+gives the same command to first order in the distance to the goal, not exactly: far from the
+goal the two differ at second order (29 % at the paper's start pose), so their noise-free paths
+differ too (measured by experiments/equivalence.py, docs/experiments.md).
 """
 
 from __future__ import annotations

@@ -261,15 +261,29 @@ def test_drain_takes_every_queued_message_not_one_per_subscription():
 
 
 # --- a camera like a real one (issue 14) ------------------------------------------------------
-# The tracker compensates the mount's tilt (the level homography) and reads compressed images
-# only with branches cam-geo and cam-img merged; detected from its parameter table, so these
-# tests run by themselves once the parameters are declared.
-def _tracker_lacks(*names: str) -> list[str]:
-    from dhc_ros.params.controller_node import TABLE as CONTROLLER
-    from dhc_ros.params.tracker_node import TABLE as TRACKER
-
-    missing = [f'tracker_node {n}' for n in names if n not in TRACKER.names]
-    return missing + ([] if 'camera_mount' in CONTROLLER.names else ['controller_node camera_mount'])
+def test_lever_arm_compensation_against_none_on_the_same_camera(tmp_path):
+    """A camera 0.5 m ahead of the rotation centre, pitched down: the controller with its mount
+    (the lever arm compensated) and without the lever arm (camera_mount's x, y zeroed in the
+    controller only), same start, same camera. Both converge; what the compensation changes is
+    printed (pytest -s): time to goal and the base's path length.
+    """
+    mount = [0.5, 0.0, 0.3, 0.0, 0.12, 0.0]
+    out = {}
+    for name, ctrl_mount in (('compensated', mount), ('no lever arm', [0.0, 0.0] + mount[2:])):
+        opts = LoopOptions(t_max=90.0, controller=dict(FAST, camera_mount=ctrl_mount))
+        opts.sim['camera_mount'] = opts.tracker['camera_mount'] = mount
+        # n and d of the level goal camera, 0.5 m ahead of the goal (2.5, 2.0), heading 0.
+        opts.controller.update(n=[-0.7071067811865476, 0.0, 0.7071067811865476],
+                               d=(10.0 - 2.5 - 2.0) / np.sqrt(2.0))
+        with ClosedLoop(opts, log_dir=tmp_path / name.replace(' ', '_')) as loop:
+            reached = loop.run_to_goal()
+            summary = loop.summary(reached)
+            poses = np.array(loop.monitor.rec.poses)
+        assert reached, (name, summary)
+        length = float(np.sum(np.linalg.norm(np.diff(poses[:, 1:3], axis=0), axis=1)))
+        out[name] = (summary['time_s'], length)
+    print('\nlever arm 0.5 m: ' + '; '.join(f'{k}: goal after {t:.1f} s, path {m:.2f} m'
+                                            for k, (t, m) in out.items()))
 
 
 def _realistic(only_mount: bool) -> LoopOptions:
@@ -287,17 +301,11 @@ def _realistic(only_mount: bool) -> LoopOptions:
     return opts
 
 
-@pytest.mark.skipif(bool(_tracker_lacks('camera_mount')),
-                    reason=f'needs the level homography of branch cam-geo: {_tracker_lacks("camera_mount")} '
-                           'not declared')
 def test_tilted_and_offset_camera_converges(tmp_path):
     with ClosedLoop(_realistic(only_mount=True), log_dir=tmp_path) as loop:
         assert loop.run_to_goal(), loop.summary(False)
 
 
-@pytest.mark.skipif(bool(_tracker_lacks('camera_mount', 'image_transport')),
-                    reason='needs branches cam-geo and cam-img: '
-                           f'{_tracker_lacks("camera_mount", "image_transport")} not declared')
 def test_every_camera_realism_feature_at_once_converges(tmp_path):
     with ClosedLoop(_realistic(only_mount=False), log_dir=tmp_path) as loop:
         assert loop.run_to_goal(), loop.summary(False)

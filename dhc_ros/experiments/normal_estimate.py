@@ -183,6 +183,12 @@ def run_one(run: int, level: int, seed: int, loop: FeatureLoopSettings) -> dict:
     }
 
 
+def _trusted_share(readings) -> float:
+    """Share of finite readings (trusted estimates) among the runs with a reading (nan: untrusted)."""
+    seen = [r for r in readings if r is not None]
+    return sum(math.isfinite(r) for r in seen) / len(seen) if seen else math.nan
+
+
 def _note_estimate(info: dict, est, n_true, t: float, travel: float) -> None:
     if est.trustworthy and info['trusted_time'] is None:
         info.update(trusted_time=t, trusted_travel=travel, trusted_error_deg=_angle_deg(est.n, n_true))
@@ -237,9 +243,10 @@ def summarize(rows_by_level: list[list[dict]]) -> list[dict]:
             'checkpoints_m': list(CHECKPOINTS_M),
             'checkpoint_error_deg': [_stats(e['checkpoints_deg'][i] for e in est)
                                      for i in range(len(CHECKPOINTS_M))],
-            'checkpoint_trusted_share': [
-                sum(e['checkpoints_deg'][i] is not None and math.isfinite(e['checkpoints_deg'][i])
-                    for e in est) / len(est) for i in range(len(CHECKPOINTS_M))],
+            # Of the runs that travelled that far (a run that reached the goal sooner has no
+            # reading there), the share whose law uses the estimate.
+            'checkpoint_trusted_share': [_trusted_share([e['checkpoints_deg'][i] for e in est])
+                                         for i in range(len(CHECKPOINTS_M))],
         }
         entry['a_priori_n_error_deg'] = _stats(r['n_hat_error_deg'] for r in rows)
         entry['scenario_redraws'] = int(sum(r['redraws'] for r in rows))
@@ -302,7 +309,7 @@ def write_figure(path: str, summary: list[dict]) -> None:
     axes[0].set_title('error of the trusted estimate: median (solid), 95th pct (dashed)', fontsize=9)
     axes[1].set_xlabel('odometry travel from the start (m)')
     axes[1].set_ylabel('runs with a trustworthy estimate (%)')
-    axes[1].set_title('share of runs whose law uses the estimate', fontsize=9)
+    axes[1].set_title('runs that travelled that far: share whose law uses the estimate', fontsize=9)
     for ax in axes:
         ax.grid(True, alpha=0.3)
     axes[1].legend(fontsize=8)

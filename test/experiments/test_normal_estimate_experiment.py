@@ -40,3 +40,11 @@ def test_one_job_and_two_jobs_give_identical_outputs(tmp_path):
         out[jobs] = data['runs_detail']
         assert (d / 'normal_estimate_accuracy.png').stat().st_size > 0
     assert out[1] == out[2]
+
+
+def test_trusted_share_counts_only_the_runs_that_travelled_that_far():
+    from dhc_ros.experiments.normal_estimate import _trusted_share
+
+    # Two runs trusted, one untrusted (nan), two that reached the goal before (None).
+    assert _trusted_share([0.1, 0.2, math.nan, None, None]) == 2 / 3
+    assert math.isnan(_trusted_share([None, None]))

@@ -11,6 +11,7 @@ drivers (`dhc bag process`) use the same decoding as the nodes.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -20,7 +21,7 @@ if TYPE_CHECKING:
 
 __all__ = ['COMPRESSED_CODECS', 'GRAY_ENCODINGS', 'HOMOGRAPHY_LAYOUT', 'IMAGE_ENCODINGS', 'ImageError',
            'compressed_to_gray', 'homography_to_msg', 'image_to_msg', 'image_msg_to_gray', 'msg_to_gray',
-           'msg_to_homography']
+           'msg_to_homography', 'odometry_pose']
 
 
 # layout.dim of the homography message: (label, size, stride) of rows and columns.
@@ -151,6 +152,21 @@ def _bytes_view(buf) -> np.ndarray:
         return np.frombuffer(memoryview(buf).cast('B'), dtype=np.uint8)
     except TypeError:
         return np.frombuffer(bytes(buf), dtype=np.uint8)
+
+
+def odometry_pose(msg) -> tuple[float, float, float]:
+    """(x, y, yaw) of a nav_msgs/Odometry's pose (REP-103 odom, a planar base).
+
+    Raises:
+        ValueError: the pose holds NaN or Inf.
+    """
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    # Yaw of the rotation about z from the quaternion.
+    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    pose = (float(p.x), float(p.y), float(yaw))
+    if not all(math.isfinite(v) for v in pose):
+        raise ValueError(f'odometry pose is not finite: {pose}')
+    return pose
 
 
 def msg_to_gray(msg) -> np.ndarray:

@@ -49,6 +49,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument('--image-topic', default='/camera/image_raw', metavar='T', help='camera images')
     p.add_argument('--camera-info-topic', default='/camera/camera_info', metavar='T', help='calibration')
     p.add_argument('--goal-topic', default='/camera/goal_image', metavar='T', help='goal image')
+    p.add_argument('--odom-topic', default='/odom', metavar='T',
+                   help="the base's odometry, read with n_source estimate and use_odom")
     p.add_argument('--storage', choices=('mcap', 'sqlite3'), default='mcap', help='results bag storage')
     p.add_argument('--no-plots', action='store_true', help='skip the PNG plot (plots.png)')
     p.set_defaults(_bag=_process)
@@ -91,7 +93,8 @@ def _process(args) -> int:
     from dhc_ros.bag.process import ProcessOptions, process_bag
 
     opts = ProcessOptions(image_topic=args.image_topic, camera_info_topic=args.camera_info_topic,
-                          goal_topic=args.goal_topic, params_files=tuple(args.params),
+                          goal_topic=args.goal_topic, odom_topic=args.odom_topic,
+                          params_files=tuple(args.params),
                           goal_image_file=args.goal_image, camera_info_file=args.camera_info,
                           storage=args.storage, plots=not args.no_plots)
     result = process_bag(args.bag, args.out, opts)

@@ -46,7 +46,7 @@ from dhc_ros.bag.storage import (
     normalize_topic,
     typestore,
 )
-from dhc_ros.conversions import HOMOGRAPHY_LAYOUT
+from dhc_ros.conversions import HOMOGRAPHY_LAYOUT, odometry_pose
 from dhc_ros.core.control import homography_error
 from dhc_ros.core.lens import Lens
 from dhc_ros.core.supervisor import CommandSupervisor
@@ -66,6 +66,7 @@ IMAGE_TYPE = 'sensor_msgs/msg/Image'
 COMPRESSED_TYPE = 'sensor_msgs/msg/CompressedImage'
 CAMERA_IMAGE_TYPES = (IMAGE_TYPE, COMPRESSED_TYPE)
 CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
+ODOMETRY_TYPE = 'nav_msgs/msg/Odometry'
 PLOT_FILE = 'plots.png'
 
 
@@ -78,6 +79,8 @@ class ProcessOptions:
             image_transport compressed, image_transport's compressed stream of it
             (image_topic + '/compressed'), as tracker_node subscribes.
         camera_info_topic: calibration (sensor_msgs/CameraInfo); optional in the bag.
+        odom_topic: the base's odometry (nav_msgs/Odometry), read when the controller has
+            n_source estimate and use_odom (the estimate of d), as controller_node subscribes it.
         goal_topic: goal image (sensor_msgs/Image), used when the tracker's goal_source is
             'topic' and no goal_image_file is given.
         params_files: ROS parameter YAML files, applied in order.
@@ -91,6 +94,7 @@ class ProcessOptions:
     image_topic: str = '/camera/image_raw'
     camera_info_topic: str = '/camera/camera_info'
     goal_topic: str = '/camera/goal_image'
+    odom_topic: str = '/odom'
     params_files: tuple[str, ...] = ()
     goal_image_file: str | None = None
     camera_info_file: str | None = None
@@ -146,6 +150,7 @@ class ControllerReplay:
         self._sup = CommandSupervisor(settings)
         self.counts = self._sup.counts
         self.drop_reasons = self._sup.drop_reasons
+        self.odometry = 0  # odometry messages given to the supervisor
         self._period_ns = int(1e9 / settings.rate)
         self._next_tick = int(t0_ns)
 
@@ -160,6 +165,11 @@ class ControllerReplay:
                 out.append((now, up.command, up.goal_reached, up.state))
         return out
 
+    def on_odometry(self, pose, t_ns: int) -> None:
+        """The base's odometry pose (x, y, yaw) received at t_ns (for the normal estimate's d)."""
+        self.odometry += 1
+        self._sup.on_odometry(pose, t_ns)
+
     def on_homography(self, h: np.ndarray, t_ns: int) -> tuple[tuple | None, str | None]:
         """One homography (3, 3) at t_ns: (output or None, drop reason or None).
 
@@ -170,6 +180,11 @@ class ControllerReplay:
         if up.dropped is not None:
             return None, up.dropped
         return (t_ns, up.command, up.goal_reached, 'homography'), None
+
+
+def _odometry(ctrl: ControllerReplay, msg, t_ns: int) -> None:
+    with contextlib.suppress(ValueError):  # non-finite: the node ignores it (with a warning)
+        ctrl.on_odometry(odometry_pose(msg), t_ns)
 
 
 def read_camera_info_file(path: str, rectified: bool = False) -> CameraIntrinsics:
@@ -407,6 +422,13 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                 raise BagError(f'{bag.path}: {goal_topic} has type {bag.topics[goal_topic].msgtype}, '
                                f'not {IMAGE_TYPE}')
             topics.append(goal_topic)
+        odom_topic = normalize_topic(opts.odom_topic)
+        if cset.n_source == 'estimate' and cset.use_odom:
+            if odom_topic in bag.topics and bag.topics[odom_topic].msgtype == ODOMETRY_TYPE:
+                topics.append(odom_topic)
+            else:
+                warnings.append(f'use_odom is set but the bag has no {ODOMETRY_TYPE} on {odom_topic}: '
+                                'd is not estimated (choose the topic with --odom-topic)')
         ts = typestore()
         t0 = bag.start_ns or 0
         ctrl = ControllerReplay(cset, t0)
@@ -457,6 +479,9 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                     if topic == goal_topic:
                         pipe.on_goal_image(msg)
                         continue
+                    if topic == odom_topic:
+                        _odometry(ctrl, msg, t_ns)
+                        continue
                     n_images += 1
                     row = dict.fromkeys(CSV_FIELDS, '')
                     row.update(event='frame', time_s=_g((t_ns - t0) * 1e-9), frame=str(n_images - 1),
@@ -500,7 +525,8 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
                 'frames': pipe.frames,
                 'tracked': pipe.frames_tracking,
                 'dropped': dict(pipe.dropped),
-                'controller': {**ctrl.counts, 'drop_reasons': ctrl.drop_reasons},
+                'controller': {**ctrl.counts, 'drop_reasons': ctrl.drop_reasons,
+                               'odometry': ctrl.odometry},
                 'commands': sum(1 for r in rows if r['vx'] != ''),
                 'warnings': warnings,
                 'tracker_parameters': {k: _jsonable(v) for k, v in sorted(tparams.items())},

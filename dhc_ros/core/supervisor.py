@@ -114,6 +114,7 @@ class CommandSupervisor:
         self._zero_since_ns: int | None = None  # when the published command became zero in a stop
         self._after_estop = False  # disabled by an e-stop (for the status message)
         self.estimator: NormalEstimator | None = None
+        self._odom: tuple[int, tuple[float, float, float]] | None = None  # (t_ns, (x, y, yaw))
         self.configure(settings)
 
     def configure(self, settings: ControllerSettings) -> None:
@@ -198,6 +199,14 @@ class CommandSupervisor:
         self.drop_reasons[key] = self.drop_reasons.get(key, 0) + 1
         return reason
 
+    def on_odometry(self, pose, t_ns: int) -> None:
+        """The base's odometry pose (x, y, yaw) at t_ns, for the normal estimate's d.
+
+        Odometry older than `timeout` when a homography comes does not describe that frame's
+        pose and is not used (controller_node and `dhc bag process` both call this).
+        """
+        self._odom = (int(t_ns), tuple(float(v) for v in pose))
+
     def on_invalid(self, reason: str) -> Update:
         """A message that could not even be read as a homography."""
         self.counts['received'] += 1
@@ -227,9 +236,13 @@ class CommandSupervisor:
     def on_homography(self, h: np.ndarray, t_ns: int, odom=None) -> Update:
         """One homography received at t_ns: what to publish, or why H was dropped.
 
-        odom: with n_source 'estimate', the base's odometry pose (x, y, yaw) at t_ns, or None.
+        odom: with n_source 'estimate', the base's odometry pose (x, y, yaw) at t_ns; None takes
+            the last on_odometry pose if it is younger than `timeout` (else no odometry).
         """
         t_ns = int(t_ns)
+        if odom is None and self._odom is not None \
+                and t_ns - self._odom[0] <= round(self.settings.timeout * 1e9):
+            odom = self._odom[1]
         self.counts['received'] += 1
         s = self.settings
         reason = check_homography(h, s.input_max_condition, s.input_max_planar_residual)

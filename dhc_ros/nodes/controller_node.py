@@ -16,7 +16,6 @@ the service into its calls and publishes what it returns.
 
 from __future__ import annotations
 
-import math
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -26,7 +25,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool
 
-from dhc_ros.conversions import msg_to_homography
+from dhc_ros.conversions import msg_to_homography, odometry_pose
 from dhc_ros.core.control import Command
 from dhc_ros.core.supervisor import CommandSupervisor, Update
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
@@ -66,7 +65,6 @@ class ControllerNode(Node):
         self.create_subscription(Bool, 'estop', self._on_estop, 10)
         self.create_service(SetBool, 'enable', self._on_enable)
         self._normal_pub = self.create_publisher(Vector3Stamped, 'plane_normal', 10)
-        self._odom: tuple | None = None  # (t_ns received, (x, y, yaw))
         if s.use_odom:
             self.create_subscription(Odometry, 'odom', self._on_odom, 10)
         self._timer = self.create_timer(1.0 / s.rate, self._on_timer)
@@ -99,24 +97,16 @@ class ControllerNode(Node):
         except ValueError as exc:
             update = self._sup.on_invalid(str(exc))
         else:
-            update = self._sup.on_homography(h, now, self._odom_pose(now))
+            update = self._sup.on_homography(h, now)
         self._apply(update, now)
 
     def _on_odom(self, msg: Odometry) -> None:
-        p, q = msg.pose.pose.position, msg.pose.pose.orientation
-        # Yaw of a rotation about z from the quaternion (REP-103 odom, planar base).
-        yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-        pose = (float(p.x), float(p.y), yaw)
-        if not all(math.isfinite(v) for v in pose):
-            self.get_logger().warn('ignored odometry with NaN or Inf', throttle_duration_sec=2.0)
+        try:
+            pose = odometry_pose(msg)
+        except ValueError as exc:
+            self.get_logger().warn(f'ignored odometry: {exc}', throttle_duration_sec=2.0)
             return
-        self._odom = (self.get_clock().now().nanoseconds, pose)
-
-    def _odom_pose(self, now_ns: int):
-        # Odometry older than the command timeout does not describe the frame's pose.
-        if self._odom is None or now_ns - self._odom[0] > round(self._settings.timeout * 1e9):
-            return None
-        return self._odom[1]
+        self._sup.on_odometry(pose, self._now())
 
     def _on_timer(self) -> None:
         now = self._now()

@@ -277,3 +277,31 @@ def test_controller_replay_ramps_holds_and_falls_silent_as_the_node_does():
         {**controller_node.TABLE.defaults(), 'start_enabled': False}), 0)
     out, _ = off.on_homography(h, 10 * ms)
     assert out[1] is None and out[2] is False  # replayed as the node starts: disabled
+
+
+def test_odometry_is_replayed_for_the_normal_estimate_only_when_the_controller_uses_it(cam_bag, tmp_path):
+    from nav_msgs.msg import Odometry
+
+    with BagReader(cam_bag) as r, BagWriter(tmp_path / 'with_odom') as w:
+        for name, conn in r.topics.items():
+            w.add_topic(name, conn.msgtype)
+        w.add_topic('/odom', 'nav_msgs/msg/Odometry')
+        for topic, _ty, t, data in r.messages(list(r.topics)):
+            w.write(topic, t, data)
+            if topic == '/camera/image_raw':
+                odom = Odometry()
+                odom.pose.pose.position.x = 1e-9 * t
+                odom.pose.pose.orientation.w = 1.0
+                w.write('/odom', t, serialize_message(odom))
+    params = tmp_path / 'estimate.yaml'
+    estimate = {'n_source': 'estimate', 'use_odom': True}
+    params.write_text(yaml.safe_dump({'/**': {'ros__parameters': estimate}}))
+    on = process_bag(tmp_path / 'with_odom', tmp_path / 'on', ProcessOptions(params_files=(str(params),),
+                                                                             plots=False))
+    assert on['controller']['odometry'] == 30 and not on['warnings']
+    off = process_bag(tmp_path / 'with_odom', tmp_path / 'off', ProcessOptions(plots=False))
+    assert off['controller']['odometry'] == 0  # n_source parameter: odometry is not read
+    missing = process_bag(cam_bag, tmp_path / 'missing', ProcessOptions(params_files=(str(params),),
+                                                                        plots=False))
+    assert missing['controller']['odometry'] == 0
+    assert any('use_odom is set' in w and '/odom' in w for w in missing['warnings'])

@@ -513,3 +513,49 @@ def test_n_source_estimate_drives_with_the_guess_until_the_estimate_is_trustwort
     assert sup.estimator.estimate.trustworthy
     sup.configure(ControllerSettings.from_parameters(dict(PARAMS, n=guess)))
     assert sup.estimator is None and sup.law_config().n == tuple(guess)
+
+
+# -- odometry for the normal estimate (controller_node and dhc bag process call on_odometry) --------
+
+def _approach(steps=90):
+    """Poses along a curved approach to the goal (the estimate needs the view to change)."""
+    start, goal = np.array([-2.0, -3.0, 0.4]), np.array(SC.goal, dtype=float)
+    s = np.linspace(0.0, 0.85, steps)
+    side = np.array([-(goal - start)[1], (goal - start)[0], 0.0]) / np.linalg.norm((goal - start)[:2])
+    return [start + (goal - start) * si + side * 1.5 * math.sin(math.pi * si) for si in s]
+
+
+@pytest.mark.parametrize('fresh', [True, False])
+def test_odometry_reaches_the_estimate_only_while_fresh(fresh):
+    n_true = [-math.sqrt(0.5), 0.0, math.sqrt(0.5)]
+    sup = make(n_source='estimate', use_odom=True, n=[0.6 * n_true[0], 0.0, 1.4 * n_true[2]], d=1.0)
+    dt = S // 30
+    for k, pose in enumerate(_approach()):
+        t = (k + 1) * dt
+        # Stale: one odometry message at the start, older than `timeout` from then on.
+        if fresh or k == 0:
+            sup.on_odometry(tuple(pose), t)
+        sup.on_homography(euclidean_homography(SC.goal, tuple(pose), SC.plane), t)
+    est = sup.estimator.estimate
+    assert est.trustworthy
+    if fresh:
+        assert est.d_trustworthy and est.d == pytest.approx(math.sqrt(18.0), rel=0.02)
+        assert sup.law_config().d == pytest.approx(math.sqrt(18.0), rel=0.02)
+    else:
+        assert not est.d_trustworthy and sup.law_config().d == 1.0
+
+
+def test_odometry_older_than_the_timeout_is_not_given_to_the_estimate(monkeypatch):
+    sup = make(n_source='estimate', use_odom=True)
+    seen = []
+    original = sup.estimator.update
+
+    def update(h, t, odom=None):
+        seen.append(odom)
+        return original(h, t, odom)
+
+    monkeypatch.setattr(sup.estimator, 'update', update)
+    sup.on_odometry((1.0, 2.0, 0.1), 0)
+    sup.on_homography(H, 500_000_000)  # exactly `timeout` old: still fresh
+    sup.on_homography(H, 500_000_001)
+    assert seen == [(1.0, 2.0, 0.1), None]

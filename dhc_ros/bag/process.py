@@ -48,7 +48,7 @@ from dhc_ros.bag.storage import (
 )
 from dhc_ros.conversions import HOMOGRAPHY_LAYOUT, odometry_pose
 from dhc_ros.core.control import homography_error
-from dhc_ros.core.lens import Lens
+from dhc_ros.core.lens import Lens, calibration_fields
 from dhc_ros.core.supervisor import CommandSupervisor
 from dhc_ros.core.tracker_pipeline import CameraIntrinsics, Status, TrackerPipeline
 from dhc_ros.core.tracking import set_opencv_threads
@@ -203,12 +203,7 @@ def read_camera_info_file(path: str, rectified: bool = False) -> CameraIntrinsic
     if not p.is_file():
         raise BagError(f'camera info file {p} does not exist')
     try:
-        doc = yaml.safe_load(p.read_text())
-        k = np.asarray(doc['camera_matrix']['data'], dtype=float)
-        width, height = int(doc['image_width']), int(doc['image_height'])
-        model = str(doc.get('distortion_model') or '')
-        d = np.asarray((doc.get('distortion_coefficients') or {}).get('data') or [], dtype=float)
-        proj = np.asarray((doc.get('projection_matrix') or {}).get('data') or [], dtype=float)
+        width, height, model, d, k, proj = calibration_fields(yaml.safe_load(p.read_text()))
     except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as exc:
         raise BagError(f'camera info file {p} is not a camera calibration file (needs image_width, '
                        f'image_height and camera_matrix.data): {exc}') from exc

@@ -34,7 +34,7 @@ import numpy as np
 
 from dhc_ros.core.image_scale import scale_intrinsics
 
-__all__ = ['DISTORTION_MODELS', 'Lens']
+__all__ = ['DISTORTION_MODELS', 'Lens', 'calibration_fields']
 
 # The models and the number of coefficients each takes (sensor_msgs/distortion_models.hpp names).
 DISTORTION_MODELS = {'plumb_bob': 5, 'rational_polynomial': 8, 'equidistant': 4}
@@ -46,6 +46,25 @@ UNDISTORT_MAX_ITER = 200
 # A point whose undistorted position does not distort back to within this of where it was
 # (beyond the lens's fold-over radius, where the forward model is not one-to-one) is NaN.
 VALID_REPROJECTION_PX = 0.05
+
+
+def calibration_fields(doc) -> tuple[int, int, str, np.ndarray, np.ndarray, np.ndarray]:
+    """(width, height, distortion_model, D, K (9,), P) from camera_calibration's YAML layout.
+
+    The layout camera_calibration writes and `dhc bag process --camera-info` and a saved goal's
+    sidecar use: image_width, image_height, camera_matrix.data, and optionally
+    distortion_model, distortion_coefficients.data, projection_matrix.data (absent: '' and
+    empty arrays). Nothing is validated beyond the types: Lens.from_fields does that.
+
+    Raises:
+        KeyError, TypeError, ValueError, AttributeError: a field missing or of the wrong type.
+    """
+    k = np.asarray(doc['camera_matrix']['data'], dtype=float)
+    width, height = int(doc['image_width']), int(doc['image_height'])
+    model = str(doc.get('distortion_model') or '')
+    d = np.asarray((doc.get('distortion_coefficients') or {}).get('data') or [], dtype=float)
+    p = np.asarray((doc.get('projection_matrix') or {}).get('data') or [], dtype=float)
+    return width, height, model, d, k, p
 
 
 def _pinhole(k, what: str) -> np.ndarray:

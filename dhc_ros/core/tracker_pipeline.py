@@ -37,7 +37,7 @@ import numpy as np
 from dhc_ros.conversions import ImageError, image_msg_to_gray
 from dhc_ros.core.homography import intrinsics_matrix
 from dhc_ros.core.image_scale import downscale, process_size, scale_intrinsics
-from dhc_ros.core.lens import Lens
+from dhc_ros.core.lens import Lens, calibration_fields
 from dhc_ros.core.tracking import Tracker, TrackResult
 
 if TYPE_CHECKING:
@@ -117,10 +117,10 @@ class GoalCalibration:
         try:
             with open(path) as f:
                 doc = yaml.safe_load(f)
-            k = np.asarray(doc['camera_matrix']['data'], dtype=float).reshape(3, 3)
-            return cls(k, int(doc['image_width']), int(doc['image_height']), str(doc.get('image_sha256', '')),
+            width, height, _model, _d, k, _p = calibration_fields(doc)
+            return cls(k.reshape(3, 3), width, height, str(doc.get('image_sha256', '')),
                        str(doc.get('intrinsics', '')))
-        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ValueError(f'goal calibration file {path!r} cannot be read (needs image_width, '
                              f'image_height and camera_matrix.data with 9 numbers): {exc}') from exc
 

@@ -41,6 +41,7 @@ class LoopOptions:
     sim: dict = field(default_factory=dict)
     tracker: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
+    namespace: str = ''  # the robot's ROS namespace ('/robot1'); '' = the root, no remapping
 
 
 def drain_executor(executor, max_seconds: float = 2.0) -> bool:
@@ -73,57 +74,156 @@ def drain_executor(executor, max_seconds: float = 2.0) -> bool:
     return True
 
 
-class ClosedLoop:
-    """Three node processes and a monitor in this process, on a private DDS domain."""
+class DdsSession:
+    """A claimed DDS domain, an rclpy context on it and one executor, in this process.
 
-    def __init__(self, opts: LoopOptions, log_dir: str | os.PathLike | None = None,
-                 bag_path: str | os.PathLike | None = None):
-        self.opts = opts
-        self._bag_path = None if bag_path is None else Path(bag_path)
-        self.recorder: RunRecorder | None = None
+    One ClosedLoop has its own; a Fleet's loops share one (one domain, one executor for every
+    robot's monitor). SIGINT, SIGTERM and SIGHUP unwind like Ctrl-C while it is open.
+    """
+
+    def __init__(self):
         self.env = dict(os.environ)
         self.domain_id = isolate_dds(self.env)
         # This process joins the same domain as its children (rclpy reads the environment).
         os.environ['ROS_DOMAIN_ID'] = self.env['ROS_DOMAIN_ID']
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-        self.procs = NodeProcesses(self.env, log_dir)
         self.context = None
         self.executor = None
-        self.monitor = None
-        self.t_start = None
-        self.exit_codes: dict[str, int | None] = {}
-        self._param_clients: dict = {}
         self._old_handlers: dict = {}
         self._stop = threading.Event()  # set by SIGINT, SIGTERM, SIGHUP
 
-    def __enter__(self) -> ClosedLoop:
+    def __enter__(self) -> DdsSession:
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
 
-        from dhc_ros.nodes.monitor import RunMonitor
-
         # SIGTERM (and SIGHUP) must unwind like Ctrl-C, or the node processes, which live in
         # their own sessions, would outlive this one. The handlers only note the signal; the
-        # spin loops raise KeyboardInterrupt between callbacks (_spin_once).
+        # spin loops raise KeyboardInterrupt between callbacks (spin_once).
         self._stop.clear()
         self._old_handlers = catch_stop_signals(self._stop, (signal.SIGINT, signal.SIGTERM, signal.SIGHUP))
         self.context = Context()
         # No rclpy signal handlers for this context: the ones above are the process's.
         rclpy.init(context=self.context, domain_id=self.domain_id,
                    signal_handler_options=SignalHandlerOptions.NO)
-        stamped = bool(self.opts.controller.get('use_stamped_cmd_vel', False))
-        self.monitor = RunMonitor(stamped_cmd=stamped, context=self.context)
         self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.monitor)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        import rclpy
+
+        if self.executor is not None:
+            self.executor.shutdown()
+        if self.context is not None:
+            rclpy.try_shutdown(context=self.context)
+        restore_signals(self._old_handlers)
+
+    def spin_once(self, timeout: float) -> None:
+        """One callback (or timeout); then KeyboardInterrupt if a stop signal came meanwhile."""
+        self.executor.spin_once(timeout_sec=timeout)
+        if self._stop.is_set():
+            self._stop.clear()
+            raise KeyboardInterrupt('stop signal')
+
+    def spin(self, seconds: float) -> None:
+        """Process callbacks for this long."""
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.spin_once(min(0.02, max(0.0, end - time.monotonic())))
+
+    def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
+        """Process callbacks until predicate() or timeout; returns predicate()."""
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if predicate():
+                return True
+            self.spin_once(0.02)
+        return bool(predicate())
+
+    def drain(self, max_seconds: float = 2.0) -> bool:
+        """Run callbacks until none is ready: the messages received so far, in all nodes.
+
+        One executor serves the monitors and the recorder one callback at a time, so at any
+        moment one of them may still have messages queued that another has taken. Draining
+        before the run's clock starts and before its figures are taken makes all see the same
+        messages. Returns False if messages kept coming for max_seconds.
+        """
+        return drain_executor(self.executor, max_seconds)
+
+
+def check_namespace(namespace: str) -> str:
+    """A robot's ROS namespace: '' (the root, no remapping) or an absolute name like '/robot1'.
+
+    Raises:
+        ValueError: naming the namespace and the ROS naming rule it breaks.
+    """
+    from rclpy.exceptions import InvalidNamespaceException
+    from rclpy.validate_namespace import validate_namespace
+
+    if not isinstance(namespace, str):
+        raise ValueError(f'a namespace is a string like /robot1, got {namespace!r}')
+    if namespace in ('', '/'):
+        return ''
+    try:
+        validate_namespace(namespace)
+    except InvalidNamespaceException as exc:
+        raise ValueError(f'namespace {namespace!r} is not a valid ROS namespace: {exc}') from None
+    return namespace
+
+
+class ClosedLoop:
+    """Three node processes and a monitor in this process, on a private DDS domain.
+
+    With opts.namespace ('/robot1') the nodes and the monitor live under that namespace. With
+    a session, the loop joins that session's domain and executor (a Fleet's) instead of
+    claiming its own; the session is then opened and closed by its owner.
+    """
+
+    def __init__(self, opts: LoopOptions, log_dir: str | os.PathLike | None = None,
+                 bag_path: str | os.PathLike | None = None, session: DdsSession | None = None):
+        self.opts = opts
+        self.namespace = check_namespace(opts.namespace)
+        self._bag_path = None if bag_path is None else Path(bag_path)
+        self.recorder: RunRecorder | None = None
+        self._own_session = session is None
+        self.session = DdsSession() if session is None else session
+        self.env = self.session.env
+        self.domain_id = self.session.domain_id
+        self.procs = NodeProcesses(self.env, log_dir)
+        self.monitor = None
+        self.t_start = None
+        self.t_arrived = None  # set by note_arrival (a Fleet's loops)
+        self.exit_codes: dict[str, int | None] = {}
+        self._param_clients: dict = {}
+
+    @property
+    def context(self):
+        """The rclpy context of the session (None before __enter__)."""
+        return self.session.context
+
+    @property
+    def executor(self):
+        """The session's executor, which spins this loop's monitor (None before __enter__)."""
+        return self.session.executor
+
+    def __enter__(self) -> ClosedLoop:
+        from dhc_ros.nodes.monitor import RunMonitor
+
+        if self._own_session:
+            self.session.__enter__()
         try:
+            stamped = bool(self.opts.controller.get('use_stamped_cmd_vel', False))
+            self.monitor = RunMonitor(stamped_cmd=stamped, context=self.context,
+                                      namespace=self.namespace or None)
+            self.executor.add_node(self.monitor)
             if self._bag_path is not None:
                 # Before the nodes: the recorder then knows the graph when their publishers
                 # appear, and subscribes before the first homography and command.
                 from dhc_ros.bag.run_recorder import RunRecorder
 
-                self.recorder = RunRecorder(self.context, self.executor, self._bag_path)
+                self.recorder = RunRecorder(self.context, self.executor, self._bag_path,
+                                            namespaces=(self.namespace,))
             for name in NODES:
                 self.start(name)
         except BaseException:
@@ -136,53 +236,31 @@ class ClosedLoop:
         """(Re)start one node with its config file and overrides."""
         overrides = {'sim_node': self.opts.sim, 'tracker_node': self.opts.tracker,
                      'controller_node': self.opts.controller}[name]
-        self.procs.start(name, [config_file(name.replace('_node', '') + '.yaml')], overrides)
+        self.procs.start(name, [config_file(name.replace('_node', '') + '.yaml')], overrides,
+                         namespace=self.namespace)
 
     def __exit__(self, *exc) -> None:
-        import rclpy
-
         self.exit_codes = self.procs.stop_all()
         if self.recorder is not None:
             self.recorder.close()  # idempotent: the bag is complete under its name, or absent
-        if self.executor is not None:
-            self.executor.shutdown()
         if self.monitor is not None:
+            if self.executor is not None:
+                self.executor.remove_node(self.monitor)
             self.monitor.destroy_node()
-        if self.context is not None:
-            rclpy.try_shutdown(context=self.context)
-        restore_signals(self._old_handlers)
-
-    def _spin_once(self, timeout: float) -> None:
-        """One callback (or timeout); then KeyboardInterrupt if a stop signal came meanwhile."""
-        self.executor.spin_once(timeout_sec=timeout)
-        if self._stop.is_set():
-            self._stop.clear()
-            raise KeyboardInterrupt('stop signal')
+        if self._own_session:
+            self.session.__exit__(*exc)
 
     def spin(self, seconds: float) -> None:
-        """Process callbacks for this long."""
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self._spin_once(min(0.02, max(0.0, end - time.monotonic())))
+        """Process callbacks for this long (every node of the session)."""
+        self.session.spin(seconds)
 
     def drain(self, max_seconds: float = 2.0) -> bool:
-        """Run callbacks until none is ready: the messages received so far, in all nodes.
-
-        One executor serves the monitor and the recorder one callback at a time, so at any
-        moment one of them may still have messages queued that the other has taken. Draining
-        before the run's clock starts and before its figures are taken makes both see the same
-        messages. Returns False if messages kept coming for max_seconds.
-        """
-        return drain_executor(self.executor, max_seconds)
+        """Run callbacks until none is ready (DdsSession.drain)."""
+        return self.session.drain(max_seconds)
 
     def spin_until(self, predicate: Callable[[], bool], timeout: float) -> bool:
         """Process callbacks until predicate() or timeout; returns predicate()."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            if predicate():
-                return True
-            self._spin_once(0.02)
-        return bool(predicate())
+        return self.session.spin_until(predicate, timeout)
 
     def set_parameters(self, node: str, values: dict, timeout: float = 5.0) -> None:
         """Set parameters of a running node through its parameter service; raises on refusal."""
@@ -204,6 +282,12 @@ class ClosedLoop:
     def arrived(self) -> bool:
         """Ground truth within tolerance and the controller's own (image-space) goal test true."""
         return self.monitor.distance() < self.opts.tolerance and self.monitor.rec.goal_reached
+
+    def note_arrival(self) -> bool:
+        """arrived(), remembering when it first was (the summary's time_s then ends there)."""
+        if self.t_arrived is None and self.arrived():
+            self.t_arrived = self.monitor.now()
+        return self.t_arrived is not None
 
     def dead(self) -> list[str]:
         """Names of started processes that have exited."""
@@ -238,6 +322,7 @@ class ClosedLoop:
         rec.cmds.clear()
         rec.tracker_history.clear()
         self.t_start = self.monitor.now()
+        self.t_arrived = None
 
     def run_to_goal(self, on_tick: Callable[[ClosedLoop], None] | None = None,
                     tick: float = 1.0) -> bool:
@@ -249,7 +334,7 @@ class ClosedLoop:
                 return True
             if self.dead():
                 return False
-            self._spin_once(0.02)
+            self.session.spin_once(0.02)
             if on_tick is not None and time.monotonic() >= next_tick:
                 on_tick(self)
                 next_tick += tick
@@ -260,10 +345,11 @@ class ClosedLoop:
         m = self.monitor
         err = m.error()
         tr, ct = m.rec.tracker, m.rec.controller
+        t_end = m.now() if self.t_arrived is None else self.t_arrived
         poses = np.array([p[1:] for p in m.rec.poses]) if m.rec.poses else np.zeros((0, 3))
         return {
             'reached': bool(reached),
-            'time_s': round(m.now() - (self.t_start or 0.0), 3),
+            'time_s': round(t_end - (self.t_start or 0.0), 3),
             'final_error': None if err is None else {'x': float(err[0]), 'y': float(err[1]),
                                                      'psi': float(err[2])},
             'final_distance': None if err is None else float(np.linalg.norm(err)),

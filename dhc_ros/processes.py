@@ -54,8 +54,12 @@ class NodeProcesses:
         self.stop_all()
 
     def start(self, name: str, params: list[str | os.PathLike] = (), overrides: dict | None = None,
-              exe: str | None = None) -> subprocess.Popen:
-        """Start node executable `exe` (default: name) with params files and -p overrides."""
+              exe: str | None = None, namespace: str = '') -> subprocess.Popen:
+        """Start node executable `exe` (default: name) with params files and -p overrides.
+
+        A namespace (e.g. '/robot1') is the node's `-r __ns:=` remapping: its relative topic and
+        service names move under it, as `ros2 run ... --ros-args -r __ns:=/robot1` does.
+        """
         if name in self.procs and self.procs[name].poll() is None:
             raise RuntimeError(f'{name} is already running')
         argv = [str(executable(exe or name)), '--ros-args']
@@ -63,6 +67,8 @@ class NodeProcesses:
             argv += ['--params-file', str(p)]
         for key, value in (overrides or {}).items():
             argv += ['-p', f'{key}:={_ros_value(value)}']
+        if namespace:
+            argv += ['-r', f'__ns:={namespace}']
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             out = open(self.log_dir / f'{name}.log', 'a')  # closed in stop()

@@ -1,5 +1,7 @@
 """The bag of a closed-loop run (`dhc demo`): the run's topics in full, camera images thinned.
 
+A fleet's bag holds the same topics under every robot's namespace (/robot1/cmd_vel, ...).
+
 Built on the same Recorder and BagWriter as `dhc bag record`. The nodes publish the goal
 image and goal pose once (latched); everything else is recorded only once the run is armed,
 after DDS discovery has matched every topic and the run was started over.
@@ -8,6 +10,7 @@ after DDS discovery has matched every topic and the run was started over.
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from pathlib import Path
 
 from rclpy.qos import qos_profile_sensor_data
@@ -29,6 +32,8 @@ LATCHED_TOPICS = ('/goal_pose', '/camera/goal_image')
 class RunRecorder:
     """An MCAP bag of a run: RUN_TOPICS in full and camera images at `image_rate` Hz.
 
+    With namespaces ('/robot1', '/robot2'), those topics of each ('' is the root: /cmd_vel).
+
     Built on dhc_ros.bag (the same writer and recorder as `dhc bag record`); its node joins
     `executor` (the closed loop's, which also spins its monitor). The bag appears under its
     final name only when close() completes.
@@ -37,26 +42,32 @@ class RunRecorder:
     says every topic is matched, and the bag holds the run from there.
     """
 
-    def __init__(self, context, executor, path: str | os.PathLike, image_rate: float = 2.0):
+    def __init__(self, context, executor, path: str | os.PathLike, image_rate: float = 2.0,
+                 namespaces: Sequence[str] = ('',)):
         self.path = Path(path)
         self._writer = BagWriter(self.path, 'mcap')
         self.armed = False
-        self._recorder = Recorder(_ArmedWriter(self._writer, self), RUN_TOPICS, context=context,
+        self._topics = [ns + t for ns in namespaces for t in RUN_TOPICS]
+        self._latched = {ns + t for ns in namespaces for t in LATCHED_TOPICS}
+        self._recorder = Recorder(_ArmedWriter(self._writer, self), self._topics, context=context,
                                   node_name='dhc_demo_recorder')
-        self._writer.add_topic(IMAGE_TOPIC, 'sensor_msgs/msg/Image',
-                               [qos_from_rclpy(qos_profile_sensor_data)])
         self._period_ns = int(1e9 / image_rate)
-        self._next_ns = 0
-        self._image_sub = self._recorder.create_subscription(
-            Image, IMAGE_TOPIC, self._on_image, qos_profile_sensor_data, raw=True)
+        self._next_ns: dict[str, int] = {}
+        self._image_subs = {}
+        for ns in namespaces:
+            topic = ns + IMAGE_TOPIC
+            self._writer.add_topic(topic, 'sensor_msgs/msg/Image', [qos_from_rclpy(qos_profile_sensor_data)])
+            self._next_ns[topic] = 0
+            self._image_subs[topic] = self._recorder.create_subscription(
+                Image, topic, lambda data, t=topic: self._on_image(t, data), qos_profile_sensor_data,
+                raw=True)
         self._executor = executor
         self._executor.add_node(self._recorder)
 
     def missing(self) -> list[str]:
         """Topics not yet subscribed and matched with a publisher."""
-        out = [t for t in RUN_TOPICS if self._recorder.publisher_count(t) == 0]
-        if self._image_sub.get_publisher_count() == 0:
-            out.append(IMAGE_TOPIC)
+        out = [t for t in self._topics if self._recorder.publisher_count(t) == 0]
+        out += [t for t, sub in self._image_subs.items() if sub.get_publisher_count() == 0]
         return out
 
     def ready(self) -> bool:
@@ -67,11 +78,11 @@ class RunRecorder:
         """Record everything from now on."""
         self.armed = True
 
-    def _on_image(self, data: bytes) -> None:
+    def _on_image(self, topic: str, data: bytes) -> None:
         now = self._recorder.get_clock().now().nanoseconds
-        if self.armed and now >= self._next_ns:
-            self._next_ns = now + self._period_ns
-            self._writer.write(IMAGE_TOPIC, now, data)
+        if self.armed and now >= self._next_ns[topic]:
+            self._next_ns[topic] = now + self._period_ns
+            self._writer.write(topic, now, data)
 
     @property
     def counts(self) -> dict[str, int]:
@@ -98,5 +109,5 @@ class _ArmedWriter:
         return self._writer.add_topic(*args, **kwargs)
 
     def write(self, topic: str, t_ns: int, data: bytes) -> None:
-        if self._owner.armed or topic in LATCHED_TOPICS:
+        if self._owner.armed or topic in self._owner._latched:
             self._writer.write(topic, t_ns, data)

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.homography import Plane, intrinsics_matrix, plane_in_camera
 
 __all__ = ['CAMERAS', 'CameraModel', 'Scenario', 'paper_scenario']
@@ -71,9 +72,16 @@ class Scenario:
         cx, cy = self.wall_center[0], self.wall_center[1]
         return (cx - half * ny, cy + half * nx), (cx + half * ny, cy - half * nx)
 
-    def goal_normal(self) -> tuple[np.ndarray, float]:
-        """True normal n (goal camera frame) and distance d of the wall at the goal pose."""
-        return plane_in_camera(self.plane, self.goal)
+    def goal_normal(self, mount: CameraMount | None = None) -> tuple[np.ndarray, float]:
+        """True normal n (goal camera frame) and distance d of the wall at the goal pose.
+
+        With a mount, of the level goal camera (controller_node's `n` and `d` for that
+        camera_mount): its optical centre is the mount's lever arm ahead of the goal, turned
+        by the mount's yaw.
+        """
+        if mount is None:
+            return plane_in_camera(self.plane, self.goal)
+        return plane_in_camera(self.plane, mount.camera_pose(self.goal))
 
 
 def paper_scenario() -> Scenario:

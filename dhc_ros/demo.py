@@ -151,10 +151,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-bag', action='store_true', help='do not record an MCAP bag')
     parser.add_argument('--law-only', action='store_true',
                         help='close the loop on analytic homographies (no images, no DDS)')
+    parser.add_argument('--robots', type=_robots, default=1, metavar='N',
+                        help='N robots under /robot1../robotN on one DDS domain, each with its own three '
+                             'nodes and its own start and goal along the wall (docs/fleets.md; default 1: '
+                             'one robot, no namespace)')
+
+
+def _robots(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'must be a whole number >= 1, got {text!r}') from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f'must be a whole number >= 1, got {text}')
+    return n
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the demo; exit status 0 only if the goal was reached."""
+    """Run the demo; exit status 0 only if the goal was reached (by every robot)."""
+    robots = getattr(args, 'robots', 1)
+    if robots > 1:
+        given = {'--law-only': args.law_only, '--start': args.start is not None}
+        refused = [flag for flag, on in given.items() if on]
+        if refused:
+            why = {'--law-only': 'has no nodes to put under namespaces',
+                   '--start': "sets one start; the fleet layout places every robot's start and goal"}
+            print('dhc demo: --robots > 1 cannot go with ' + '; '.join(f'{f} ({why[f]})' for f in refused),
+                  file=sys.stderr)
+            return 2
+        return _run_fleet(args)
     if args.law_only:
         if args.realistic_base:
             print('dhc demo: --realistic-base needs sim_node; --law-only has no base to slow down',
@@ -180,26 +205,13 @@ def run_dir(base: str | os.PathLike = 'runs') -> Path:
 def _run_closed_loop(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from dhc_ros.closed_loop import ClosedLoop, LoopOptions, progress_line
+    from dhc_ros.closed_loop import ClosedLoop, progress_line
     from dhc_ros.core.scenario import paper_scenario
     from dhc_ros.plots import plot_run
 
     sc = paper_scenario()
-    opts = LoopOptions(t_max=args.t_max)
     start = args.start or sc.start
-    realistic = getattr(args, 'realistic', False)
-    if realistic:
-        apply_preset(opts, REALISTIC)
-    opts.sim.update({'start_pose': list(start), 'drop_probability': args.drop})
-    if args.noise is not None or not realistic:
-        opts.sim['noise_std'] = args.noise or 0.0
-    if args.texture:
-        opts.sim['texture'] = args.texture
-    if args.realistic_base and not realistic:  # --realistic holds REALISTIC_BASE already
-        opts.sim.update(REALISTIC_BASE)
-    for name in ('c1', 'c2'):
-        if getattr(args, name) is not None:
-            opts.controller[name] = getattr(args, name)
+    opts = _loop_options(args, start)
     out = run_dir(args.out)
     print(f'dhc demo: run folder {out}')
     reached = False
@@ -230,14 +242,7 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
             summary['bag'] = {'path': str(recorder.path), 'messages': recorder.counts}
     summary['exit_codes'] = loop.exit_codes
     summary['interrupted'] = interrupted
-    summary['options'] = {'start': list(start), 'texture': args.texture,
-                          'noise_std': opts.sim.get('noise_std', 0.0),
-                          'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2,
-                          't_max': args.t_max, 'realistic': realistic,
-                          'realistic_base': args.realistic_base}
-    if realistic:
-        summary['options']['overrides'] = {'sim': opts.sim, 'tracker': opts.tracker,
-                                           'controller': opts.controller}
+    summary['options'] = {'start': list(start), **_options_summary(args, opts)}
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=2)
     poses = np.array(loop.monitor.rec.poses)
@@ -247,6 +252,118 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
                  start, sc.wall_endpoints(),
                  title='dhc demo: ' + ('goal reached' if reached else 'goal NOT reached'))
     _print_summary(summary, out)
+    if interrupted:
+        return 130
+    return 0 if reached else 1
+
+
+def _loop_options(args: argparse.Namespace, start=None):
+    """LoopOptions of the demo's switches, with sim_node's start_pose if start is given."""
+    from dhc_ros.closed_loop import LoopOptions
+
+    opts = LoopOptions(t_max=args.t_max)
+    realistic = getattr(args, 'realistic', False)
+    if realistic:
+        apply_preset(opts, REALISTIC)
+    if start is not None:
+        opts.sim['start_pose'] = list(start)
+    opts.sim['drop_probability'] = args.drop
+    if args.noise is not None or not realistic:
+        opts.sim['noise_std'] = args.noise or 0.0
+    if args.texture:
+        opts.sim['texture'] = args.texture
+    if args.realistic_base and not realistic:  # --realistic holds REALISTIC_BASE already
+        opts.sim.update(REALISTIC_BASE)
+    for name in ('c1', 'c2'):
+        if getattr(args, name) is not None:
+            opts.controller[name] = getattr(args, name)
+    return opts
+
+
+def _options_summary(args: argparse.Namespace, opts) -> dict:
+    """The demo's switches as summary.json's options (the overrides too with --realistic)."""
+    realistic = getattr(args, 'realistic', False)
+    out = {'texture': args.texture, 'noise_std': opts.sim.get('noise_std', 0.0),
+           'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2, 't_max': args.t_max,
+           'realistic': realistic, 'realistic_base': args.realistic_base}
+    if realistic:
+        out['overrides'] = {'sim': opts.sim, 'tracker': opts.tracker, 'controller': opts.controller}
+    return out
+
+
+def _run_fleet(args: argparse.Namespace) -> int:
+    """`dhc demo --robots N`: N robots under /robot1../robotN on one domain, each to its own goal."""
+    import numpy as np
+
+    from dhc_ros.closed_loop import progress_line
+    from dhc_ros.core.scenario import paper_scenario
+    from dhc_ros.fleet import Fleet, fleet_options
+    from dhc_ros.plots import plot_run
+
+    sc = paper_scenario()
+    base = _loop_options(args)
+    try:
+        robots = fleet_options(base, args.robots)
+    except ValueError as exc:
+        print(f'dhc demo: {exc}', file=sys.stderr)
+        return 2
+    out = run_dir(args.out)
+    print(f'dhc demo: run folder {out}')
+    reached = False
+    interrupted = False
+    fleet = Fleet(robots, log_dir=out / 'logs', bag_path=None if args.no_bag else out / 'bag')
+    with fleet:
+        recorder = fleet.recorder
+        print(f'started {args.robots} x (sim_node, tracker_node, controller_node) under '
+              f'{", ".join(fleet.namespaces)} (ROS_DOMAIN_ID={fleet.domain_id}, localhost only)')
+        for o in robots:
+            print(f'  {o.namespace}: start {tuple(round(v, 3) for v in o.sim["start_pose"])}, '
+                  f'goal {tuple(round(v, 3) for v in o.sim["goal_pose"])}')
+        try:
+            if recorder is not None:
+                if not fleet.spin_until(recorder.ready, 30.0):
+                    print(f'warning: the bag does not hear {recorder.missing()}', file=sys.stderr)
+                fleet.restart()
+                recorder.arm()
+                print('recorder ready: every robot starts again at its start pose', flush=True)
+
+            def progress(f: Fleet) -> None:
+                for loop in f.loops:
+                    mark = '  arrived' if loop.t_arrived is not None else ''
+                    print(f'{loop.namespace:<9} {progress_line(loop)}{mark}', flush=True)
+
+            reached = fleet.run_to_goal(on_tick=progress)
+        except KeyboardInterrupt:
+            interrupted = True
+            print('interrupted: stopping the nodes', file=sys.stderr)
+        if recorder is not None:
+            fleet.drain()
+        summary = fleet.summary()
+        if recorder is not None:
+            recorder.close()
+            summary['bag'] = {'path': str(recorder.path), 'messages': recorder.counts}
+    for entry, loop in zip(summary['robots'], fleet.loops, strict=True):
+        entry['exit_codes'] = loop.exit_codes
+    summary['interrupted'] = interrupted
+    summary['options'] = {'robots': args.robots, **_options_summary(args, base)}
+    with open(out / 'summary.json', 'w') as f:
+        json.dump(summary, f, indent=2)
+    runs, goals, starts = {}, [], []
+    for o, loop in zip(robots, fleet.loops, strict=True):
+        poses = np.array(loop.monitor.rec.poses)
+        if len(poses):
+            poses[:, 0] -= poses[0, 0]
+            runs[o.namespace] = poses
+        goals.append(o.sim['goal_pose'])
+        starts.append(o.sim['start_pose'])
+    if runs:
+        plot_run(out / 'fig5.png', runs, goals, starts, sc.wall_endpoints(),
+                 title=f'dhc demo, {args.robots} robots: ' + ('every goal reached' if reached
+                                                             else 'NOT every goal reached'))
+    for entry in summary['robots']:
+        print(f'\n{entry["namespace"]}:', end='')
+        _print_summary(entry, None)
+    print(f'run folder: {os.fspath(out)} (summary.json, fig5.png' + (', bag/)' if 'bag' in summary else ')'))
     if interrupted:
         return 130
     return 0 if reached else 1
@@ -262,6 +379,8 @@ def _print_summary(s: dict, out) -> None:
     print('controller: ' + ', '.join(f'{k}={v}' for k, v in ct.items()))
     if s['dead_processes']:
         print(f'processes that died: {s["dead_processes"]}', file=sys.stderr)
+    if out is None:
+        return
     print(f'run folder: {os.fspath(out)} (summary.json, fig5.png' + (', bag/)' if 'bag' in s else ')'))
 
 

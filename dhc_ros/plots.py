@@ -14,7 +14,7 @@ def plot_run(path: str | os.PathLike, runs: dict[str, np.ndarray], goal, start, 
     Args:
         path: output PNG file.
         runs: label -> array (K, 4) of (t, x, y, psi).
-        goal, start: poses (x, y, psi).
+        goal, start: poses (x, y, psi), or lists of poses (a fleet's, one per run).
         wall: ((x0, y0), (x1, y1)), the ends of the textured wall on the ground.
         title: figure title.
     """
@@ -23,19 +23,23 @@ def plot_run(path: str | os.PathLike, runs: dict[str, np.ndarray], goal, start, 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
+    goals = np.atleast_2d(np.asarray(goal, dtype=float))
+    starts = np.atleast_2d(np.asarray(start, dtype=float))
     fig, (ax_xy, ax_psi) = plt.subplots(2, 1, figsize=(7, 8), gridspec_kw={'height_ratios': [3, 2]})
     (wx0, wy0), (wx1, wy1) = wall
-    xs = [goal[0], start[0], wx0, wx1] + [v for r in runs.values() for v in r[:, 1]]
-    ys = [goal[1], start[1], wy0, wy1] + [v for r in runs.values() for v in r[:, 2]]
+    xs = [*goals[:, 0], *starts[:, 0], wx0, wx1] + [v for r in runs.values() for v in r[:, 1]]
+    ys = [*goals[:, 1], *starts[:, 1], wy0, wy1] + [v for r in runs.values() for v in r[:, 2]]
     ax_xy.plot([wx0, wx1], [wy0, wy1], 'k-', lw=4, label='textured wall (target plane)')
     for label, r in runs.items():
         ax_xy.plot(r[:, 1], r[:, 2], lw=1.5, label=label)
         ax_psi.plot(r[:, 0], r[:, 3], lw=1.2, label=label)
-    for pose, name, style in ((start, 'start', 'bs'), (goal, 'goal', 'g*')):
-        ax_xy.plot(pose[0], pose[1], style, ms=12, label=name)
-        ax_xy.arrow(pose[0], pose[1], 0.8 * np.cos(pose[2]), 0.8 * np.sin(pose[2]), width=0.03,
-                    color=style[0])
-    ax_psi.axhline(goal[2], color='g', ls='--', lw=1, label='goal psi')
+    for poses, name, style in ((starts, 'start', 'bs'), (goals, 'goal', 'g*')):
+        for k, pose in enumerate(poses):
+            ax_xy.plot(pose[0], pose[1], style, ms=12, label=name if k == 0 else None)
+            ax_xy.arrow(pose[0], pose[1], 0.8 * np.cos(pose[2]), 0.8 * np.sin(pose[2]), width=0.03,
+                        color=style[0])
+    for k, psi in enumerate(sorted(set(goals[:, 2]))):
+        ax_psi.axhline(psi, color='g', ls='--', lw=1, label='goal psi' if k == 0 else None)
     pad = 1.0
     ax_xy.set(xlabel='x_W [m]', ylabel='y_W [m]', xlim=(min(xs) - pad, max(xs) + pad),
               ylim=(min(ys) - pad, max(ys) + pad), aspect='equal')

@@ -5,7 +5,7 @@ controller_node (`-r __ns:=/robotK`; every topic and service of theirs is a rela
 its own RunMonitor. The loops share one DdsSession: one claimed domain, one executor for the
 monitors and the recorder of the fleet's bag. Each sim_node simulates its own world with the
 same wall; the robots do not see each other. fleet_options places robot k's start and goal
-(core/fleet.py) and gives its controller the wall's n and d for that goal.
+(core/fleet_layout.py) and gives its controller the wall's n and d for that goal.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 from dhc_ros.closed_loop import ClosedLoop, DdsSession, LoopOptions, check_namespace
 from dhc_ros.core.camera_mount import CameraMount
-from dhc_ros.core.fleet import DEFAULT_SPACING, fleet_layout
+from dhc_ros.core.fleet_layout import DEFAULT_SPACING, fleet_layout
 from dhc_ros.core.scenario import Scenario
 
 if TYPE_CHECKING:

@@ -15,7 +15,7 @@ import pytest
 from dhc_ros import demo
 from dhc_ros.closed_loop import ClosedLoop, LoopOptions, check_namespace
 from dhc_ros.core.camera_mount import CameraMount
-from dhc_ros.core.fleet import fleet_layout
+from dhc_ros.core.fleet_layout import fleet_layout
 from dhc_ros.core.loop import L_E
 from dhc_ros.fleet import Fleet, fleet_namespaces, fleet_options
 from dhc_ros.processes import NodeProcesses

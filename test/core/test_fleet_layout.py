@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from dhc_ros.core.camera_mount import CameraMount
-from dhc_ros.core.fleet import MIN_GOAL_COVERAGE, MIN_SHARED_VIEW, fleet_layout, shared_view
+from dhc_ros.core.fleet_layout import MIN_GOAL_COVERAGE, MIN_SHARED_VIEW, fleet_layout, shared_view
 from dhc_ros.core.homography import plane_in_camera
 from dhc_ros.core.render import PlaneRenderer
 from dhc_ros.core.scenario import paper_scenario

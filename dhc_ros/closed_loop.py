@@ -303,26 +303,37 @@ class ClosedLoop:
             TimeoutError: if the service is not there or does not answer within timeout.
             RuntimeError: if it refuses.
         """
+        self.reset_vehicle(timeout)
+        self.drain()  # what came before the reset goes to both the monitor and the recorder
+        self.clear_record()
+
+    def reset_vehicle(self, timeout: float = 10.0) -> None:
+        """Call sim_node's reset service (restart's first half; raises as restart)."""
         from std_srvs.srv import Trigger
 
         client = self.monitor.create_client(Trigger, 'reset')
         try:
             if not self.spin_until(client.service_is_ready, timeout):
-                raise TimeoutError('sim_node reset service not available')
+                raise TimeoutError(f'sim_node reset service not available{self._where()}')
             future = client.call_async(Trigger.Request())
             if not self.spin_until(future.done, timeout):
-                raise TimeoutError('sim_node reset did not answer')
+                raise TimeoutError(f'sim_node reset did not answer{self._where()}')
             if not future.result().success:
-                raise RuntimeError(f'sim_node refused the reset: {future.result().message}')
+                raise RuntimeError(f'sim_node{self._where()} refused the reset: {future.result().message}')
         finally:
             self.monitor.destroy_client(client)
-        self.drain()  # what came before the reset goes to both the monitor and the recorder
+
+    def clear_record(self) -> None:
+        """Drop what the monitor collected and start the run's clock (restart's second half)."""
         rec = self.monitor.rec
         rec.poses.clear()
         rec.cmds.clear()
         rec.tracker_history.clear()
         self.t_start = self.monitor.now()
         self.t_arrived = None
+
+    def _where(self) -> str:
+        return f' in {self.namespace}' if self.namespace else ''
 
     def run_to_goal(self, on_tick: Callable[[ClosedLoop], None] | None = None,
                     tick: float = 1.0) -> bool:

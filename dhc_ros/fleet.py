@@ -139,9 +139,16 @@ class Fleet:
         return self.session.drain(max_seconds)
 
     def restart(self, timeout: float = 10.0) -> None:
-        """Every robot back at its start pose, its clock and record started again (ClosedLoop.restart)."""
+        """Every robot back at its start pose, its clock and record started again (ClosedLoop.restart).
+
+        All resets first, then one drain and every record cleared at once: a robot's record
+        then starts with the bag's (armed right after), not a reset or two earlier.
+        """
         for loop in self.loops:
-            loop.restart(timeout)
+            loop.reset_vehicle(timeout)
+        self.drain()
+        for loop in self.loops:
+            loop.clear_record()
 
     def dead(self) -> dict[str, list[str]]:
         """Namespace -> names of that robot's started processes that have exited (only robots with some)."""

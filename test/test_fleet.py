@@ -153,9 +153,10 @@ def test_two_robots_reach_their_own_goals_with_no_crosstalk(tmp_path):
     assert np.hypot(goals[0][0] - goals[1][0], goals[0][1] - goals[1][1]) > 1.0
     for o, loop, entry in zip(robots, fleet.loops, summary['robots'], strict=True):
         rec = loop.monitor.rec
-        # Ground truth from the robot's own odom and goal_pose: its own start and goal.
+        # Ground truth from the robot's own odom and goal_pose: its own start and goal (the
+        # starts are 1.5 m apart; the record begins a few odom periods after the resets).
         assert rec.goal == pytest.approx(tuple(o.sim['goal_pose']), abs=1e-9)
-        assert np.allclose(rec.poses[0][1:], o.sim['start_pose'], atol=0.05), rec.poses[0]
+        assert np.allclose(rec.poses[0][1:], o.sim['start_pose'], atol=0.25), rec.poses[0]
         assert entry['reached'] and entry['final_distance'] < L_E and entry['namespace'] == o.namespace
         assert entry['dead_processes'] == [] and all(c == 0 for c in loop.exit_codes.values())
     # The graph: each robot's nodes under its namespace, and every topic's publishers and

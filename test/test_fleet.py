@@ -200,3 +200,33 @@ def test_demo_with_two_robots_writes_one_entry_and_one_bag_namespace_per_robot(t
     assert (run / 'fig5.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
     assert (run / 'logs' / 'robot2' / 'sim_node.log').is_file()
     assert proc.stdout.count('GOAL REACHED') == 2
+
+
+@pytest.mark.slow
+def test_demo_with_two_robots_interrupted_leaves_no_process_behind(tmp_path):
+    import signal
+    import time
+
+    import psutil
+
+    exe = Path(sys.executable).parent / 'dhc'
+    proc = subprocess.Popen([str(exe), 'demo', '--robots', '2', '--out', str(tmp_path), '--no-bag'],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 30.0
+        kids = []
+        while time.monotonic() < deadline and len(kids) < 6:
+            time.sleep(0.5)
+            kids = psutil.Process(proc.pid).children(recursive=True)
+        assert len(kids) >= 6
+        time.sleep(3.0)  # nodes up and talking
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, out[-2000:]
+    _gone, alive = psutil.wait_procs(kids, timeout=5)
+    assert not alive, [p.cmdline() for p in alive]
+    summary = json.loads(next(tmp_path.iterdir()).joinpath('summary.json').read_text())
+    assert summary['interrupted'] and not summary['reached'] and len(summary['robots']) == 2

@@ -32,6 +32,18 @@ if TYPE_CHECKING:
 NODES = ('sim_node', 'tracker_node', 'controller_node')
 
 
+@dataclass(frozen=True)
+class Placement:
+    """Where one node process runs: an argv prefix for another host, and its DDS settings.
+
+    prefix: e.g. `ip netns exec NS` (netns.TestHosts.exec_prefix); empty: this host.
+    env: variables for that process alone, e.g. FASTRTPS_DEFAULT_PROFILES_FILE of its host.
+    """
+
+    prefix: tuple[str, ...] = ()
+    env: dict = field(default_factory=dict)
+
+
 @dataclass
 class LoopOptions:
     """Scenario and settings of one run; overrides are -p values on top of config/*.yaml."""
@@ -77,15 +89,28 @@ class ClosedLoop:
     """Three node processes and a monitor in this process, on a private DDS domain."""
 
     def __init__(self, opts: LoopOptions, log_dir: str | os.PathLike | None = None,
-                 bag_path: str | os.PathLike | None = None):
+                 bag_path: str | os.PathLike | None = None, dds_env: dict | None = None,
+                 placement: dict[str, Placement] | None = None):
+        """The loop of opts; DDS on localhost unless dds_env says otherwise.
+
+        dds_env: DDS variables for this process and every node instead of localhost-only
+        discovery (e.g. a Fast DDS profile with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT, so
+        that the profile alone decides). placement: per node, where it runs.
+        """
+        unknown = set(placement or {}) - set(NODES)
+        if unknown:
+            raise ValueError(f'placement names unknown nodes {sorted(unknown)}; nodes are {NODES}')
         self.opts = opts
         self._bag_path = None if bag_path is None else Path(bag_path)
         self.recorder: RunRecorder | None = None
+        self.placement = dict(placement or {})
         self.env = dict(os.environ)
         self.domain_id = isolate_dds(self.env)
-        # This process joins the same domain as its children (rclpy reads the environment).
-        os.environ['ROS_DOMAIN_ID'] = self.env['ROS_DOMAIN_ID']
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.env.update(dds_env or {})
+        # This process joins the same domain as its children, with the same discovery (rclpy
+        # and Fast DDS read the environment).
+        for var in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', *(dds_env or {})):
+            os.environ[var] = self.env[var]
         self.procs = NodeProcesses(self.env, log_dir)
         self.context = None
         self.executor = None
@@ -136,7 +161,9 @@ class ClosedLoop:
         """(Re)start one node with its config file and overrides."""
         overrides = {'sim_node': self.opts.sim, 'tracker_node': self.opts.tracker,
                      'controller_node': self.opts.controller}[name]
-        self.procs.start(name, [config_file(name.replace('_node', '') + '.yaml')], overrides)
+        where = self.placement.get(name, Placement())
+        self.procs.start(name, [config_file(name.replace('_node', '') + '.yaml')], overrides,
+                         prefix=list(where.prefix), env=where.env)
 
     def __exit__(self, *exc) -> None:
         import rclpy

@@ -38,3 +38,46 @@ def large_sample_warning(what: str, size: int, environ=os.environ) -> str | None
             'default shared-memory segment of Fast DDS and travel over UDP in fragments, where '
             'best-effort subscribers lose many of them; set FASTRTPS_DEFAULT_PROFILES_FILE to '
             f'{profile} for this process (see that file)')
+
+
+def link_profile(address: str, peers: list[str], shm_segment: int = 16 * 1024 * 1024,
+                 socket_buffer: int = 4 * 1024 * 1024) -> str:
+    """A Fast DDS profile for a host whose DDS talks only over one link (see the XML's comment)."""
+    from xml.sax.saxutils import escape
+
+    def locator(addr: str) -> str:
+        return f'<locator><udpv4><address>{escape(addr)}</address></udpv4></locator>'
+
+    peer_list = ''.join(locator(p) for p in [address, *peers])
+    return f'''<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>dhc_shm</transport_id>
+      <type>SHM</type>
+      <segment_size>{shm_segment}</segment_size>
+    </transport_descriptor>
+    <transport_descriptor>
+      <transport_id>dhc_link</transport_id>
+      <type>UDPv4</type>
+      <sendBufferSize>{socket_buffer}</sendBufferSize>
+      <receiveBufferSize>{socket_buffer}</receiveBufferSize>
+      <interfaceWhiteList><address>{escape(address)}</address></interfaceWhiteList>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="dhc_ros_link" is_default_profile="true">
+    <rtps>
+      <builtin>
+        <metatrafficUnicastLocatorList>{locator(address)}</metatrafficUnicastLocatorList>
+        <initialPeersList>{peer_list}</initialPeersList>
+      </builtin>
+      <defaultUnicastLocatorList>{locator(address)}</defaultUnicastLocatorList>
+      <userTransports>
+        <transport_id>dhc_shm</transport_id>
+        <transport_id>dhc_link</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+'''

@@ -54,11 +54,16 @@ class NodeProcesses:
         self.stop_all()
 
     def start(self, name: str, params: list[str | os.PathLike] = (), overrides: dict | None = None,
-              exe: str | None = None) -> subprocess.Popen:
-        """Start node executable `exe` (default: name) with params files and -p overrides."""
+              exe: str | None = None, prefix: list[str] = (), env: dict | None = None) -> subprocess.Popen:
+        """Start node executable `exe` (default: name) with params files and -p overrides.
+
+        prefix: argv that runs the node elsewhere, e.g. `ip netns exec NS` (another host, see
+        netns.py); it must exec the node, so that the PID and process group stay the node's.
+        env: variables added to this group's environment for this node alone (its DDS profile).
+        """
         if name in self.procs and self.procs[name].poll() is None:
             raise RuntimeError(f'{name} is already running')
-        argv = [str(executable(exe or name)), '--ros-args']
+        argv = [*prefix, str(executable(exe or name)), '--ros-args']
         for p in params:
             argv += ['--params-file', str(p)]
         for key, value in (overrides or {}).items():
@@ -70,7 +75,7 @@ class NodeProcesses:
         else:
             out = subprocess.DEVNULL
         # Own process group: a signal to the group reaches the node and anything it spawned.
-        proc = subprocess.Popen(argv, env=self.env, stdout=out, stderr=subprocess.STDOUT,
+        proc = subprocess.Popen(argv, env={**self.env, **(env or {})}, stdout=out, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, start_new_session=True)
         self.procs[name] = proc
         return proc

@@ -13,6 +13,7 @@ COMMANDS = {
     'bench': ('dhc_ros.bench.cli', 'measure speed and memory, write JSON'),
     'experiments': ('dhc_ros.experiments.cli', "reproduce the paper's Section IV: tables, JSON, figures"),
     'bag': ('dhc_ros.bag.cli', 'rosbag2 tools: record, play, process offline, info'),
+    'link-profile': ('dhc_ros.link', 'DDS only over the robot-companion link: Fast DDS profile, firewall'),
 }
 
 

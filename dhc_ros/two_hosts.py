@@ -34,7 +34,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from dhc_ros.fastdds import link_profile
+from dhc_ros.link import link_firewall, link_profile
 from dhc_ros.netns import Link, TestHosts, set_link_state
 
 __all__ = ['run_outside_attack', 'run_over_link']
@@ -62,6 +62,15 @@ def _profiles(hosts: TestHosts, links: dict[str, Link], folder: Path) -> dict[st
         path.write_text(link_profile(link.address(host), [link.address(peer)]))
         paths[host] = str(path)
     return paths
+
+
+def _load_firewall(hosts: TestHosts, host: str, link: Link, folder: Path) -> None:
+    """Load link_firewall for host's end of link on that host (nft)."""
+    rules = folder / f'{host}.nft'
+    rules.write_text(link_firewall(link.address(host), link.a_if if host == link.a else link.b_if))
+    done = subprocess.run(hosts.exec_prefix(host) + ['nft', '-f', str(rules)], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f'nft -f {rules} failed on {host}: {done.stderr.strip()}')
 
 
 def _run_child(hosts: TestHosts, spec: dict, folder: Path, timeout: float) -> dict:
@@ -95,16 +104,20 @@ def _run_child(hosts: TestHosts, spec: dict, folder: Path, timeout: float) -> di
 
 
 def run_over_link(cut_s: float = 5.0, t_max: float = 90.0, log_dir: str | os.PathLike | None = None,
-                  sim: dict | None = None) -> dict:
+                  sim: dict | None = None, firewall: bool = True) -> dict:
     """The closed loop with sim_node on the robot and tracker + controller on the companion.
 
+    Both hosts run the link profile; firewall: both load link_firewall too (nft).
     Returns the figures (see `_loop_scenario`).
     """
     with TestHosts(['robot', 'companion']) as hosts, tempfile.TemporaryDirectory(prefix='dhc-link-') as tmp:
         folder = Path(log_dir) if log_dir else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         links = {'companion': hosts.link('robot', 'companion')}
-        spec = {'scenario': 'loop', 'cut_s': cut_s, 't_max': t_max,
+        if firewall:
+            for host in ('robot', 'companion'):
+                _load_firewall(hosts, host, links['companion'], folder)
+        spec = {'scenario': 'loop', 'firewall': firewall, 'cut_s': cut_s, 't_max': t_max,
                 'profiles': _profiles(hosts, links, folder),
                 'robot_netns': hosts.netns('robot'), 'robot_if': links['companion'].a_if,
                 'sim': {**COLOUR, **(sim or {})}, 'log_dir': str(folder / 'logs')}
@@ -112,8 +125,13 @@ def run_over_link(cut_s: float = 5.0, t_max: float = 90.0, log_dir: str | os.Pat
 
 
 def run_outside_attack(robot_profile: bool = True, attack_s: float = 4.0,
-                       log_dir: str | os.PathLike | None = None) -> dict:
+                       log_dir: str | os.PathLike | None = None, routed: bool = False,
+                       firewall: bool = False) -> dict:
     """sim_node and controller_node on the robot; `cmd_vel` and `homography` from outside.
+
+    robot_profile: the robot runs the link profile (else DDS as it comes). routed: the outside
+    host sends to the robot's address on the link, routed through the robot's outside address
+    (else to that outside address). firewall: the robot loads link_firewall (nft).
 
     Returns how far the base moved while the outside publisher ran, what the controller
     received, and how many subscribers the outside publisher matched.
@@ -123,11 +141,22 @@ def run_outside_attack(robot_profile: bool = True, attack_s: float = 4.0,
         folder = Path(log_dir) if log_dir else Path(tmp)
         folder.mkdir(parents=True, exist_ok=True)
         links = {'companion': hosts.link('robot', 'companion'), 'outside': hosts.link('robot', 'outside')}
+        target = links['outside'].a_addr
+        if routed:
+            # The outside host routes the link's subnet through the robot and aims at the
+            # robot's address on the link: Linux accepts a packet for any of its addresses on
+            # any interface, so only a firewall stops this one (docs/two-hosts.md).
+            subprocess.run(['ip', '-n', hosts.netns('outside'), 'route', 'add',
+                            f'{links["companion"].a_addr}/32', 'via', links['outside'].a_addr], check=True)
+            target = links['companion'].a_addr
+        if firewall:
+            _load_firewall(hosts, 'robot', links['companion'], folder)
         spec = {'scenario': 'attack', 'attack_s': attack_s, 'robot_profile': robot_profile,
+                'routed': routed, 'firewall': firewall,
                 'profiles': _profiles(hosts, links, folder), 'log_dir': str(folder / 'logs'),
                 # The outside publisher tries both discovery paths: multicast on its link and
                 # unicast to the robot's address there.
-                'robot_outside_address': links['outside'].a_addr}
+                'robot_outside_address': target}
         return _run_child(hosts, spec, folder, timeout=attack_s + 90.0)
 
 
@@ -165,7 +194,7 @@ def _loop_scenario(spec: dict) -> dict:
     opts = LoopOptions(t_max=spec['t_max'], sim=spec['sim'], controller=dict(FAST))
     cmd_timeout = 0.5  # sim_node's default (config/sim.yaml)
     out: dict = {'camera_rate_hz': 30.0, 'encoding': spec['sim'].get('encoding', 'mono8'),
-                 'cut_s': spec['cut_s']}
+                 'cut_s': spec['cut_s'], 'firewall': spec['firewall']}
     with ClosedLoop(opts, log_dir=spec['log_dir'], dds_env=_dds(profiles['robot']),
                     placement={'tracker_node': companion, 'controller_node': companion}) as loop:
         if not loop.spin_until(lambda: loop.monitor.rec.tracker.get('state') == 'tracking', 60.0):
@@ -230,7 +259,7 @@ def _attack_scenario(spec: dict) -> dict:
     env.update(_dds(spec['profiles']['robot'] if spec['robot_profile'] else None))
     os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
                                            'FASTRTPS_DEFAULT_PROFILES_FILE')})
-    out: dict = {'robot_profile': spec['robot_profile'], 'attack_s': spec['attack_s']}
+    out: dict = {k: spec[k] for k in ('robot_profile', 'routed', 'firewall', 'attack_s')}
     context = Context()
     rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
     monitor = RunMonitor(context=context)

@@ -8,7 +8,7 @@ STAMP := $(VENV)/.dhc-installed
 # DDS never leaves this machine (tests, CI and demo alike).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv demo test lint docs clean
+.PHONY: venv demo test lint docs clean sysdeps
 
 venv: $(STAMP)
 
@@ -22,9 +22,20 @@ $(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py setup.c
 demo: $(STAMP)
 	$(VENV)/bin/dhc demo $(DEMO_ARGS)
 
-test: $(STAMP)
+test: $(STAMP) sysdeps
 	$(VENV)/bin/ruff check dhc_ros test
 	$(PY) -m pytest $(PYTEST_ARGS)
+
+# The two-host tests (test/test_two_hosts.py) make network namespaces (ip, from iproute2) and
+# load the link firewall (nft, from nftables). As root with apt-get, install what is missing;
+# otherwise, or if the install fails, those tests skip and say why.
+sysdeps:
+	@if ! command -v ip >/dev/null 2>&1 || ! command -v nft >/dev/null 2>&1; then \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1; then \
+	    (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends \
+	      iproute2 nftables >/dev/null) || echo 'note: could not install iproute2/nftables: the two-host tests will skip'; \
+	  else echo 'note: ip or nft missing and not root with apt-get: the two-host tests will skip'; fi; \
+	fi
 
 # Regenerate the parameter tables in docs/ from the nodes' tables (dhc_ros/params).
 docs: $(STAMP)

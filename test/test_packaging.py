@@ -107,7 +107,8 @@ def test_ament_index_finds_the_executables(install_space):
     prefix, share = Path(out[0]), Path(out[1])
     assert prefix == install_space / 'dhc_ros'
     assert (share / 'package.xml').is_file()
-    for name in ('controller.yaml', 'sim.yaml', 'tracker.yaml', 'fastdds_large_images.xml'):
+    for name in ('controller.yaml', 'sim.yaml', 'tracker.yaml', 'fastdds_large_images.xml',
+                 'fastdds_robot_link.xml'):
         assert (share / 'config' / name).is_file(), name
     for exe in EXECUTABLES:
         path = prefix / 'lib' / 'dhc_ros' / exe  # what `ros2 run dhc_ros EXE` executes

@@ -19,6 +19,7 @@ BENCHES = {
     'tracker': 'dhc_ros.bench.tracker',
     'bag': 'dhc_ros.bench.bag',
     'loop': 'dhc_ros.bench.loop',
+    'link': 'dhc_ros.bench.link',
 }
 
 

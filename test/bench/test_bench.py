@@ -7,10 +7,13 @@ the benchmarks pin themselves to one core and set OpenCV's thread count for thei
 """
 
 import json
+import shutil
 import subprocess
 import sys
 
 import pytest
+
+from dhc_ros import netns
 
 
 def bench(tmp_path, *args, timeout=180):
@@ -76,3 +79,20 @@ def test_loop(tmp_path):
     assert 0 < f['latency_ms_p50'] <= f['latency_ms_p99'] <= f['latency_ms_max']
     assert set(f['cpu_percent']) == {'sim_node', 'tracker_node', 'controller_node'}
     assert f['cpu_percent_total'] == pytest.approx(sum(f['cpu_percent'].values()), abs=0.2)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(netns.unavailable_reason() is not None or shutil.which('nft') is None,
+                    reason='needs root, ip netns and nft (see test/test_two_hosts.py)')
+def test_link(tmp_path):
+    f = bench(tmp_path, 'link', '--cut', '1', '--runs', '1', timeout=240)
+    (run,) = f['runs']
+    assert f['all_reached'] is run['reached'] is True and run['cut_s'] == 1.0 and run['firewall']
+    assert f['range']['image_rate_hz'] == [run['image_rate_hz']] * 2 and run['image_rate_hz'] > 0
+
+
+def test_link_refuses_a_cut_out_of_range(tmp_path):
+    proc = subprocess.run([sys.executable, '-m', 'dhc_ros.cli', 'bench', 'link', '--cut', '0.1', '--json',
+                           str(tmp_path / 'f.json')], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2 and '--cut must be within 0.5..60 s, got 0.1' in proc.stderr
+    assert not (tmp_path / 'f.json').exists()

@@ -54,6 +54,24 @@ def _positive_float(text: str) -> float:
     return v
 
 
+def _scheduler(text: str) -> str:
+    # workers.py imports no Dask at module level, so `dhc --help` stays fast.
+    from dhc_ros.experiments.workers import parse_scheduler
+    try:
+        return parse_scheduler(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def open_workers(args: argparse.Namespace):
+    """The workers that --jobs or --scheduler chose (default: --jobs = the CPUs available)."""
+    from dhc_ros.experiments import runner, workers
+
+    if args.scheduler is not None:
+        return workers.open_workers(scheduler=args.scheduler)
+    return workers.open_workers(jobs=args.jobs or runner.cpu_count())
+
+
 class _Range(argparse.Action):
     """LOW HIGH, two positive numbers with LOW <= HIGH, stored as a tuple."""
 
@@ -72,8 +90,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--runs', type=_positive_int, default=1000,
                         help='runs per condition (default 1000, as in the paper)')
     parser.add_argument('--seed', type=_seed, default=0, help='base seed (default 0)')
-    parser.add_argument('--jobs', type=_positive_int, default=None,
-                        help='worker processes (default: the CPUs available)')
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument('--jobs', type=_positive_int, default=None,
+                       help='worker processes (default: the CPUs available)')
+    where.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
+                       help='run on a Dask cluster: the scheduler\'s address (tcp://host:8786) or '
+                            'local:N (a local cluster of N worker processes); same results as --jobs '
+                            '(see docs/experiments.md)')
     parser.add_argument('--out', default=os.path.join('runs', 'experiments'),
                         help='output directory, replaced as a whole (default runs/experiments)')
     parser.add_argument('--dt', type=_positive_float, default=None,
@@ -211,18 +234,17 @@ def _run(args: argparse.Namespace) -> int:
     if ARRIVAL_NAMES != ARRIVALS:  # pragma: no cover (guarded by a test)
         raise RuntimeError(f'cli.ARRIVAL_NAMES {ARRIVAL_NAMES} differs from {ARRIVALS}')
     names = list(NAMES) if args.name == 'all' else [args.name]
-    jobs = args.jobs or runner.cpu_count()
     settings = _settings(args)
     total = sum(args.runs * len(definitions.experiment(n).conditions) for n in names)
     t0 = time.perf_counter()
     results, timing = {}, {}
-    with runner.worker_pool(jobs) as pool, \
+    with open_workers(args) as workers, \
             tqdm(total=total, unit='run', disable=args.no_progress, file=sys.stderr,
                  dynamic_ncols=True) as bar:
         for name in names:
             bar.set_description(name)
-            res = runner.run_experiment(name, args.runs, args.seed, jobs, settings,
-                                        progress=bar.update, pool=pool)
+            res = runner.run_experiment(name, args.runs, args.seed, settings,
+                                        progress=bar.update, workers=workers)
             results[name] = res
             timing[name] = res.wall_s
     sim_wall = time.perf_counter() - t0
@@ -269,14 +291,14 @@ def _run(args: argparse.Namespace) -> int:
             figures = ['fig5_paths.png', 'yaw_jitter.png']
         payload = {
             'command': ['dhc', 'experiments', args.name, '--runs', str(args.runs), '--seed',
-                        str(args.seed), '--jobs', str(jobs)]
+                        str(args.seed), *workers.command()]
                        + ([] if args.dt is None else ['--dt', str(args.dt)])
                        + ([] if args.fit_method is None else ['--fit-method', args.fit_method])
                        + ([] if args.arrival is None else ['--arrival', args.arrival])
                        + ([] if args.feature_factors is None
                           else ['--feature-factors', *map(str, args.feature_factors)])
                        + ([] if args.d_factors is None else ['--d-factors', *map(str, args.d_factors)]),
-            'name': args.name, 'runs': args.runs, 'seed': args.seed, 'jobs': jobs,
+            'name': args.name, 'runs': args.runs, 'seed': args.seed, **workers.describe(),
             'settings': {**settings.as_dict(), **_settings_doc()},
             'timing': {'simulation_wall_s': sim_wall, 'experiments_wall_s': timing,
                        'total_wall_s': time.perf_counter() - t0, 'cpus': runner.cpu_count(),
@@ -293,5 +315,5 @@ def _run(args: argparse.Namespace) -> int:
         report.write_json(os.path.join(tmp, report.MARKER), payload)
     print('\n'.join(markdown[n] for n in names))
     print(f'wrote {os.path.abspath(args.out)} in {time.perf_counter() - t0:.1f} s '
-          f'({jobs} jobs)', file=sys.stderr)
+          f'({workers})', file=sys.stderr)
     return 0

@@ -200,9 +200,13 @@ def _note_estimate(info: dict, est, n_true, t: float, travel: float) -> None:
             info['checkpoints_deg'][i] = _angle_deg(est.n, n_true) if est.trustworthy else math.nan
 
 
-def _work(task) -> list[dict]:
+def _work(task) -> tuple[tuple[int, int], list[dict]]:
     level, start, stop, seed, loop = task
-    return [run_one(r, level, seed, loop) for r in range(start, stop)]
+    return (level, start), [run_one(r, level, seed, loop) for r in range(start, stop)]
+
+
+def _task_key(task) -> tuple[int, int]:
+    return task[0], task[1]
 
 
 def _stats(values) -> dict:
@@ -322,30 +326,21 @@ def run(args: argparse.Namespace, loop: FeatureLoopSettings) -> int:
     """Run the experiment with the command line of `dhc experiments` and write its outputs."""
     import platform
 
-    import cv2
     from tqdm import tqdm
 
     from dhc_ros.experiments import report, runner
+    from dhc_ros.experiments.cli import open_workers
 
-    jobs = args.jobs or runner.cpu_count()
     t0 = time.perf_counter()
     tasks = [(lv, s, min(s + _CHUNK, args.runs), args.seed, loop)
              for lv in range(len(LEVELS)) for s in range(0, args.runs, _CHUNK)]
     rows: list[list[dict]] = [[None] * args.runs for _ in LEVELS]
-    with runner.worker_pool(jobs) as pool, \
+    with open_workers(args) as workers, \
             tqdm(total=args.runs * len(LEVELS), unit='run', disable=args.no_progress,
                  file=sys.stderr, dynamic_ncols=True, desc=NAME) as bar:
-        if pool is None:
-            threads = cv2.getNumThreads()
-            cv2.setNumThreads(1)
-            try:
-                results = [_work(t) for t in tasks]
-            finally:
-                cv2.setNumThreads(threads)
-        else:
-            results = pool.imap(_work, tasks)
-        for task, chunk in zip(tasks, results, strict=True):
-            rows[task[0]][task[1]:task[1] + len(chunk)] = chunk
+        # Results come in any order; each lands at its (level, start).
+        for (level, start), chunk in workers.run(_work, tasks, _task_key):
+            rows[level][start:start + len(chunk)] = chunk
             bar.update(len(chunk))
     wall = time.perf_counter() - t0
     summary = summarize(rows)
@@ -356,8 +351,8 @@ def run(args: argparse.Namespace, loop: FeatureLoopSettings) -> int:
         write_figure(os.path.join(tmp, 'normal_estimate_accuracy.png'), summary)
         report.write_json(os.path.join(tmp, report.MARKER), {
             'command': ['dhc', 'experiments', NAME, '--runs', str(args.runs), '--seed', str(args.seed),
-                        '--jobs', str(jobs)],
-            'name': NAME, 'runs': args.runs, 'seed': args.seed, 'jobs': jobs,
+                        *workers.command()],
+            'name': NAME, 'runs': args.runs, 'seed': args.seed, **workers.describe(),
             'settings': {**loop.as_dict(), 'time_limit_s': TIME_LIMIT, 'gamma_deg': GAMMA_DEG,
                          'd_m': D_RANGE, 'start_distance_m': START_DISTANCE,
                          'start_bearing_deg': START_BEARING_DEG, 'start_yaw_deg': START_YAW_DEG,
@@ -372,6 +367,6 @@ def run(args: argparse.Namespace, loop: FeatureLoopSettings) -> int:
             'runs_detail': rows,
         })
     print(text)
-    print(f'wrote {os.path.abspath(args.out)} in {time.perf_counter() - t0:.1f} s ({jobs} jobs)',
+    print(f'wrote {os.path.abspath(args.out)} in {time.perf_counter() - t0:.1f} s ({workers})',
           file=sys.stderr)
     return 0

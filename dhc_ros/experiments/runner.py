@@ -5,8 +5,8 @@ SeedSequence(S, spawn_key=(index of E in NAMES, i)) for the normal's error and t
 offsets, and two streams of its own for the optional multiplicative feature noise
 (spawn_key=(index, i, 1)) and error of d (spawn_key=(index, i, 2)), so that switching either
 on leaves the other draws unchanged. The result of a run depends on nothing else: not on
-the number of jobs, the chunking, the order in which workers finish, or the
-other experiments of the same command. OpenCV runs single-threaded in every process, and
+the number of jobs, the Dask cluster (workers.py), the chunking, the order in which workers
+finish, or the other experiments of the same command. OpenCV runs single-threaded in every process, and
 the robust fit is seeded before each call (robust_fit.FitParams.seed).
 """
 
@@ -17,13 +17,14 @@ import dataclasses
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from dhc_ros.experiments.definitions import NAMES, Condition, Experiment, draw_normal_counted, experiment
 from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopSettings, LawSpec, Outcome, simulate
+from dhc_ros.experiments.workers import Workers, open_workers
 
 __all__ = [
     'ENDS',
@@ -115,23 +116,17 @@ def _row(run: int, draw: Draw, outs: list[Outcome]) -> dict:
     }
 
 
-def _init_worker() -> None:
-    import signal
-
-    import cv2
-    cv2.setNumThreads(1)
-    # Ctrl-C goes to the whole process group; the parent alone decides to stop (it cancels
-    # the queued chunks), so the workers do not die with a traceback each.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
-def _work(task: tuple) -> tuple[int, int, list[dict]]:
+def _work(task: tuple) -> tuple[tuple[int, int], list[dict]]:
     exp_name, cond_index, start, stop, seed, settings = task
     rows = []
     for run in range(start, stop):
         draw, outs = run_one(exp_name, cond_index, run, seed, settings)
         rows.append(_row(run, draw, outs))
-    return cond_index, start, rows
+    return (cond_index, start), rows
+
+
+def _task_key(task: tuple) -> tuple[int, int]:
+    return task[1], task[2]
 
 
 @dataclass
@@ -145,81 +140,40 @@ class ExperimentRun:
     settings: FeatureLoopSettings = dataclasses.field(default_factory=FeatureLoopSettings)
 
 
-def run_experiment(name: str, runs: int, seed: int, jobs: int, settings: FeatureLoopSettings,
+def run_experiment(name: str, runs: int, seed: int, settings: FeatureLoopSettings,
                    progress: Callable[[int], None] | None = None,
-                   pool=None) -> ExperimentRun:
+                   workers: Workers | None = None) -> ExperimentRun:
     """Run every condition of an experiment `runs` times.
 
     Args:
         name: experiment name.
         runs: runs per condition, >= 1.
         seed: base seed.
-        jobs: worker processes (1: in this process); ignored when pool is given.
         settings: simulation settings.
         progress: called with the number of runs just finished.
-        pool: a multiprocessing pool from worker_pool, to reuse across experiments.
+        workers: where the runs run (workers.open_workers; reused across experiments);
+            None: in this process.
     """
     if runs < 1:
         raise ValueError(f'runs must be >= 1, got {runs}')
-    if jobs < 1:
-        raise ValueError(f'jobs must be >= 1, got {jobs}')
     exp = experiment(name)
     t0 = time.perf_counter()
     tasks = [(name, ci, start, min(start + _CHUNK, runs), seed, settings)
              for ci in range(len(exp.conditions)) for start in range(0, runs, _CHUNK)]
     rows: list[list[dict | None]] = [[None] * runs for _ in exp.conditions]
-
-    def take(result):
-        ci, start, chunk = result
-        rows[ci][start:start + len(chunk)] = chunk
-        if progress:
-            progress(len(chunk))
-
-    if pool is None and jobs == 1:
-        import cv2
-        threads = cv2.getNumThreads()
-        cv2.setNumThreads(1)
-        try:
-            for task in tasks:
-                take(_work(task))
-        finally:
-            cv2.setNumThreads(threads)
-    elif pool is None:
-        with worker_pool(jobs) as own:
-            for result in own.imap(_work, tasks):
-                take(result)
-    else:
-        for result in pool.imap(_work, tasks):
-            take(result)
+    with contextlib.ExitStack() as stack:
+        if workers is None:
+            workers = stack.enter_context(open_workers(jobs=1))
+        # Results come in any order; each lands at its (condition, start).
+        for (ci, start), chunk in workers.run(_work, tasks, _task_key):
+            rows[ci][start:start + len(chunk)] = chunk
+            if progress:
+                progress(len(chunk))
     noise_free = []
     for ci in range(len(exp.conditions)):
         draw, outs = run_one(name, ci, 0, seed, settings, noise_free=True)
         noise_free.append(_row(0, draw, outs))
     return ExperimentRun(exp, rows, noise_free, time.perf_counter() - t0, settings)
-
-
-@contextlib.contextmanager
-def worker_pool(jobs: int) -> Iterator:
-    """A pool of `jobs` worker processes (None for 1: run in this process).
-
-    The workers are fresh interpreters ('spawn'), never forks of a process whose OpenCV or
-    BLAS threads may hold locks. On an exception (Ctrl-C) the pool is terminated at once, so
-    no queued chunk keeps running.
-    """
-    if jobs <= 1:
-        yield None
-        return
-    import multiprocessing
-    pool = multiprocessing.get_context('spawn').Pool(jobs, initializer=_init_worker)
-    try:
-        yield pool
-    except BaseException:
-        pool.terminate()
-        raise
-    else:
-        pool.close()
-    finally:
-        pool.join()
 
 
 def cpu_count() -> int:

@@ -62,9 +62,9 @@ def test_command_is_registered():
 
 
 def test_same_seed_same_numbers_and_other_seed_differs():
-    a = runner.run_experiment('alpha', 3, 11, 1, SETTINGS)
-    b = runner.run_experiment('alpha', 3, 11, 1, SETTINGS)
-    c = runner.run_experiment('alpha', 3, 12, 1, SETTINGS)
+    a = runner.run_experiment('alpha', 3, 11, SETTINGS)
+    b = runner.run_experiment('alpha', 3, 11, SETTINGS)
+    c = runner.run_experiment('alpha', 3, 12, SETTINGS)
     assert a.rows == b.rows
     assert a.rows != c.rows
 
@@ -157,7 +157,7 @@ def test_no_temporary_directories_are_left(all_out):
 
 
 def test_convergence_rate_of_the_papers_scenario():
-    res = runner.run_experiment('normal-error', 20, 0, 1, SETTINGS)
+    res = runner.run_experiment('normal-error', 20, 0, SETTINGS)
     row = runner.summarize(res)[0]
     assert row['convergence_rate'] >= NORMAL_ERROR_FLOOR
     assert row['noise_free_run'][0]['end'] == 'reached'

@@ -160,7 +160,7 @@ def test_table_ii_has_exact_n_rows_with_the_same_pixel_noise():
 
 
 def test_exact_n_rows_report_wins_ties_and_the_f3_split():
-    res = runner.run_experiment('compete', 2, 3, 1, SETTINGS)
+    res = runner.run_experiment('compete', 2, 3, SETTINGS)
     rows = {r['key']: r for r in runner.summarize(res)}
     for lo, hi in definitions.EXACT_N_LEVELS:
         r = rows[f'nu_f=[{lo:g},{hi:g}]{definitions.EXACT_N_SUFFIX}']

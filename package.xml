@@ -29,6 +29,10 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-psutil</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
+  <!-- The Dask cluster of dhc experiments (scheduler option); python3-dask brings the
+       `dask scheduler` and `dask worker` commands. -->
+  <exec_depend>python3-dask</exec_depend>
+  <exec_depend>python3-distributed</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>

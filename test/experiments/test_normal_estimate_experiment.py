@@ -30,16 +30,18 @@ def test_a_run_reaches_the_goal_with_the_estimate_and_is_reproducible():
     assert a['estimate']['trusted_error_deg'] < 2.0
 
 
-def test_one_job_and_two_jobs_give_identical_outputs(tmp_path):
+def test_one_job_two_jobs_and_a_dask_cluster_give_identical_outputs(tmp_path):
     out = {}
-    for jobs in (1, 2):
-        d = tmp_path / f'j{jobs}'
-        assert main(['experiments', 'normal-estimate', '--runs', '2', '--jobs', str(jobs),
+    for where in (('--jobs', '1'), ('--jobs', '2'), ('--scheduler', 'local:2')):
+        d = tmp_path / where[1].replace(':', '')
+        assert main(['experiments', 'normal-estimate', '--runs', '2', *where,
                      '--no-progress', '--out', str(d)]) == 0
         data = json.loads((d / 'results.json').read_text())
-        out[jobs] = data['runs_detail']
+        out[where] = data['runs_detail'], data['levels']
+        assert data['command'][-2:] == list(where)
         assert (d / 'normal_estimate_accuracy.png').stat().st_size > 0
-    assert out[1] == out[2]
+    assert out['--jobs', '1'] == out['--jobs', '2'] == out['--scheduler', 'local:2']
+    assert data['scheduler'] == 'local:2' and data['workers'] == 2
 
 
 def test_trusted_share_counts_only_the_runs_that_travelled_that_far():

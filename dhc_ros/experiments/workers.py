@@ -149,6 +149,7 @@ class Workers:
 
     def _dask_results(self, fn, tasks) -> Iterator:
         from distributed import KilledWorker, as_completed
+        from distributed.client import FutureCancelledError
 
         client = self._client
         # pure=False: a new key per submission, so a second sweep never reuses cached results.
@@ -161,6 +162,10 @@ class Workers:
                     raise WorkerError(
                         f'Dask gave up on a task after its workers died repeatedly '
                         f'(distributed.scheduler.allowed-failures) at {self.scheduler}: {exc}') from None
+                except FutureCancelledError as exc:
+                    # The scheduler went away (or someone cancelled the sweep's tasks there).
+                    raise WorkerError(f'lost the Dask scheduler at {self.scheduler}: the sweep\'s '
+                                      f'tasks were cancelled ({exc})') from None
                 future.release()
                 yield result
         finally:

@@ -6,6 +6,8 @@ import json
 import os
 import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 
@@ -158,6 +160,43 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
         return s.getsockname()[1]
+
+
+def test_the_docs_commands_make_a_cluster_and_a_lost_scheduler_is_a_clear_error(tmp_path, capsys):
+    # `dask scheduler` and `dask worker` as docs/experiments.md starts them on several machines.
+    dask_cli = os.path.join(os.path.dirname(sys.executable), 'dask')
+    address = f'tcp://127.0.0.1:{_free_port()}'
+    procs = [subprocess.Popen([dask_cli, 'scheduler', '--host', '127.0.0.1', '--port',
+                               address.rsplit(':', 1)[1], '--no-dashboard'],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        procs.append(subprocess.Popen([dask_cli, 'worker', address, '--nworkers', '2', '--nthreads',
+                                       '1', '--no-dashboard'],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        with Client(address, timeout=30, set_as_default=False) as spy:
+            spy.wait_for_workers(2, timeout=30)
+        out = tmp_path / 'ok'
+        assert main(['experiments', 'alpha', '--runs', '10', '--scheduler', address,
+                     '--no-progress', '--out', str(out)]) == 0
+        assert _results(out)['scheduler'] == address and _results(out)['workers'] == 2
+
+        def lose_the_scheduler(n):
+            if procs[0].poll() is None:
+                procs[0].kill()
+                procs[0].wait()
+        with workers.open_workers(scheduler=address) as dask_workers:
+            with pytest.raises(workers.WorkerError, match=f'lost the Dask scheduler at {address}'):
+                runner.run_experiment('alpha', 60, 0, SETTINGS, progress=lose_the_scheduler,
+                                      workers=dask_workers)
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 def test_an_unreachable_scheduler_is_a_clear_error_not_a_hang(tmp_path, capsys, monkeypatch):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import ipaddress
 import os
 import shutil
+import signal
 import subprocess
 from dataclasses import dataclass
 
@@ -145,6 +146,18 @@ class TestHosts:
         return ['ip', 'netns', 'exec', self.netns(host)]
 
     def close(self) -> None:
-        """Remove every namespace made here (their veth ends go with them)."""
+        """Remove every namespace made here (their veth ends go with them).
+
+        A process still running in one (a node whose parent died before it could stop it) was
+        started here, in a namespace made here: it is killed by its PID, so that nothing
+        outlives the hosts. Deleting a namespace alone would leave it running, detached.
+        """
         while self._made:
-            _ip('netns', 'del', self._made.pop(), check=False)
+            ns = self._made.pop()
+            listed = _ip('netns', 'pids', ns, check=False)
+            for pid in listed.stdout.split() if listed.returncode == 0 else ():
+                try:
+                    os.kill(int(pid), signal.SIGKILL)
+                except (ProcessLookupError, ValueError):
+                    pass
+            _ip('netns', 'del', ns, check=False)

@@ -79,3 +79,12 @@ def test_a_host_sees_only_its_loopback_and_its_link_ends():
 def test_host_names_must_be_distinct():
     with pytest.raises(ValueError, match='distinct'):
         TestHosts(['robot', 'robot'])
+
+
+def test_a_process_left_running_on_a_host_is_stopped_with_it():
+    with TestHosts(['robot']) as hosts:
+        orphan = subprocess.Popen(hosts.exec_prefix('robot') + ['sleep', '600'], start_new_session=True)
+        pid = subprocess.run(['ip', 'netns', 'pids', hosts.netns('robot')], capture_output=True, text=True,
+                             check=True).stdout.split()
+        assert str(orphan.pid) in pid
+    assert orphan.wait(timeout=5) == -9

@@ -32,6 +32,18 @@ if TYPE_CHECKING:
 NODES = ('sim_node', 'tracker_node', 'controller_node')
 
 
+@dataclass(frozen=True)
+class Placement:
+    """Where one node process runs: an argv prefix for another host, and its DDS settings.
+
+    prefix: e.g. `ip netns exec NS` (netns.TestHosts.exec_prefix); empty: this host.
+    env: variables for that process alone, e.g. FASTRTPS_DEFAULT_PROFILES_FILE of its host.
+    """
+
+    prefix: tuple[str, ...] = ()
+    env: dict = field(default_factory=dict)
+
+
 @dataclass
 class LoopOptions:
     """Scenario and settings of one run; overrides are -p values on top of config/*.yaml."""
@@ -81,12 +93,20 @@ class DdsSession:
     robot's monitor). SIGINT, SIGTERM and SIGHUP unwind like Ctrl-C while it is open.
     """
 
-    def __init__(self):
+    def __init__(self, dds_env: dict | None = None):
+        """Claim a domain id; DDS on localhost unless dds_env says otherwise.
+
+        dds_env: DDS variables for this process and every node instead of localhost-only
+        discovery (e.g. a Fast DDS profile with ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT, so
+        that the profile alone decides).
+        """
         self.env = dict(os.environ)
         self.domain_id = isolate_dds(self.env)
-        # This process joins the same domain as its children (rclpy reads the environment).
-        os.environ['ROS_DOMAIN_ID'] = self.env['ROS_DOMAIN_ID']
-        os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+        self.env.update(dds_env or {})
+        # This process joins the same domain as its children, with the same discovery (rclpy
+        # and Fast DDS read the environment).
+        for var in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', *(dds_env or {})):
+            os.environ[var] = self.env[var]
         self.context = None
         self.executor = None
         self._old_handlers: dict = {}
@@ -181,13 +201,25 @@ class ClosedLoop:
     """
 
     def __init__(self, opts: LoopOptions, log_dir: str | os.PathLike | None = None,
-                 bag_path: str | os.PathLike | None = None, session: DdsSession | None = None):
+                 bag_path: str | os.PathLike | None = None, dds_env: dict | None = None,
+                 placement: dict[str, Placement] | None = None, session: DdsSession | None = None):
+        """The loop of opts; DDS on localhost unless dds_env says otherwise (DdsSession).
+
+        placement: per node, where it runs. session: a shared one (whose DDS settings then
+        hold; dds_env is refused with it).
+        """
+        unknown = set(placement or {}) - set(NODES)
+        if unknown:
+            raise ValueError(f'placement names unknown nodes {sorted(unknown)}; nodes are {NODES}')
+        if session is not None and dds_env:
+            raise ValueError('dds_env goes to the shared session (DdsSession(dds_env)), not to one loop')
         self.opts = opts
         self.namespace = check_namespace(opts.namespace)
         self._bag_path = None if bag_path is None else Path(bag_path)
         self.recorder: RunRecorder | None = None
+        self.placement = dict(placement or {})
         self._own_session = session is None
-        self.session = DdsSession() if session is None else session
+        self.session = DdsSession(dds_env) if session is None else session
         self.env = self.session.env
         self.domain_id = self.session.domain_id
         self.procs = NodeProcesses(self.env, log_dir)
@@ -236,8 +268,9 @@ class ClosedLoop:
         """(Re)start one node with its config file and overrides."""
         overrides = {'sim_node': self.opts.sim, 'tracker_node': self.opts.tracker,
                      'controller_node': self.opts.controller}[name]
+        where = self.placement.get(name, Placement())
         self.procs.start(name, [config_file(name.replace('_node', '') + '.yaml')], overrides,
-                         namespace=self.namespace)
+                         prefix=list(where.prefix), env=where.env, namespace=self.namespace)
 
     def __exit__(self, *exc) -> None:
         self.exit_codes = self.procs.stop_all()

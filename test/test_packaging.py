@@ -21,7 +21,8 @@ ROSDEP_KEYS = {
     'diagnostic_msgs': 'diagnostic_msgs', 'geometry_msgs': 'geometry_msgs', 'nav_msgs': 'nav_msgs',
     'rcl_interfaces': 'rcl_interfaces', 'rclpy': 'rclpy', 'sensor_msgs': 'sensor_msgs',
     'std_msgs': 'std_msgs', 'std_srvs': 'std_srvs',
-    'cv2': 'python3-opencv', 'matplotlib': 'python3-matplotlib', 'numpy': 'python3-numpy',
+    'cv2': 'python3-opencv', 'dask': 'python3-dask', 'distributed': 'python3-distributed',
+    'matplotlib': 'python3-matplotlib', 'numpy': 'python3-numpy',
     'psutil': 'python3-psutil', 'rosbags': 'python3-rosbags-pip', 'skimage': 'python3-skimage',
     'tqdm': 'python3-tqdm', 'yaml': 'python3-yaml',
     'hypothesis': 'python3-hypothesis', 'mcap': 'python3-mcap-pip',
@@ -107,7 +108,8 @@ def test_ament_index_finds_the_executables(install_space):
     prefix, share = Path(out[0]), Path(out[1])
     assert prefix == install_space / 'dhc_ros'
     assert (share / 'package.xml').is_file()
-    for name in ('controller.yaml', 'sim.yaml', 'tracker.yaml', 'fastdds_large_images.xml'):
+    for name in ('controller.yaml', 'sim.yaml', 'tracker.yaml', 'fastdds_large_images.xml',
+                 'fastdds_robot_link.xml'):
         assert (share / 'config' / name).is_file(), name
     for exe in EXECUTABLES:
         path = prefix / 'lib' / 'dhc_ros' / exe  # what `ros2 run dhc_ros EXE` executes

@@ -54,12 +54,15 @@ class NodeProcesses:
         self.stop_all()
 
     def start(self, name: str, params: list[str | os.PathLike] = (), overrides: dict | None = None,
-              exe: str | None = None, prefix: list[str] = (), env: dict | None = None) -> subprocess.Popen:
+              exe: str | None = None, prefix: list[str] = (), env: dict | None = None,
+              namespace: str = '') -> subprocess.Popen:
         """Start node executable `exe` (default: name) with params files and -p overrides.
 
         prefix: argv that runs the node elsewhere, e.g. `ip netns exec NS` (another host, see
         netns.py); it must exec the node, so that the PID and process group stay the node's.
         env: variables added to this group's environment for this node alone (its DDS profile).
+        namespace: e.g. '/robot1', the node's `-r __ns:=` remapping: its relative topic and
+        service names move under it, as `ros2 run ... --ros-args -r __ns:=/robot1` does.
         """
         if name in self.procs and self.procs[name].poll() is None:
             raise RuntimeError(f'{name} is already running')
@@ -68,6 +71,8 @@ class NodeProcesses:
             argv += ['--params-file', str(p)]
         for key, value in (overrides or {}).items():
             argv += ['-p', f'{key}:={_ros_value(value)}']
+        if namespace:
+            argv += ['-r', f'__ns:={namespace}']
         if self.log_dir is not None:
             self.log_dir.mkdir(parents=True, exist_ok=True)
             out = open(self.log_dir / f'{name}.log', 'a')  # closed in stop()

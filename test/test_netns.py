@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -31,6 +32,11 @@ while True:
     data, peer = s.recvfrom(16)
     s.sendto(data, peer)
 '''
+
+
+def pids(ns: str) -> list[str]:
+    out = subprocess.run(['ip', 'netns', 'pids', ns], capture_output=True, text=True, check=True)
+    return out.stdout.split()
 
 
 def namespaces() -> set[str]:
@@ -84,7 +90,9 @@ def test_host_names_must_be_distinct():
 def test_a_process_left_running_on_a_host_is_stopped_with_it():
     with TestHosts(['robot']) as hosts:
         orphan = subprocess.Popen(hosts.exec_prefix('robot') + ['sleep', '600'], start_new_session=True)
-        pid = subprocess.run(['ip', 'netns', 'pids', hosts.netns('robot')], capture_output=True, text=True,
-                             check=True).stdout.split()
-        assert str(orphan.pid) in pid
+        # `ip netns exec` enters the namespace a moment after it starts (later under load).
+        deadline = time.monotonic() + 10.0
+        while str(orphan.pid) not in pids(hosts.netns('robot')) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert str(orphan.pid) in pids(hosts.netns('robot'))
     assert orphan.wait(timeout=5) == -9

@@ -161,6 +161,25 @@ class DdsSession:
             self.spin_once(0.02)
         return bool(predicate())
 
+    def run_until(self, done: Callable[[], bool], failed: Callable[[], object], t_max: float,
+                  on_tick: Callable[[], None] | None = None, tick: float = 1.0) -> bool:
+        """Spin until done(), until failed() is true (a node died), or for t_max s; returns done().
+
+        on_tick is called every `tick` seconds (the progress lines).
+        """
+        t_end = time.monotonic() + t_max
+        next_tick = time.monotonic()
+        while time.monotonic() < t_end:
+            if done():
+                return True
+            if failed():
+                return False
+            self.spin_once(0.02)
+            if on_tick is not None and time.monotonic() >= next_tick:
+                on_tick()
+                next_tick += tick
+        return done()
+
     def drain(self, max_seconds: float = 2.0) -> bool:
         """Run callbacks until none is ready: the messages received so far, in all nodes.
 
@@ -371,18 +390,8 @@ class ClosedLoop:
     def run_to_goal(self, on_tick: Callable[[ClosedLoop], None] | None = None,
                     tick: float = 1.0) -> bool:
         """Spin until arrival, the time limit, or a node dying; returns whether it arrived."""
-        t_end = time.monotonic() + self.opts.t_max
-        next_tick = time.monotonic()
-        while time.monotonic() < t_end:
-            if self.arrived():
-                return True
-            if self.dead():
-                return False
-            self.session.spin_once(0.02)
-            if on_tick is not None and time.monotonic() >= next_tick:
-                on_tick(self)
-                next_tick += tick
-        return self.arrived()
+        return self.session.run_until(self.arrived, self.dead, self.opts.t_max,
+                                      None if on_tick is None else lambda: on_tick(self), tick)
 
     def summary(self, reached: bool) -> dict:
         """Figures of the run so far, JSON-ready."""

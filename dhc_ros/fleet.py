@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import copy
 import os
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -161,18 +160,8 @@ class Fleet:
 
     def run_to_goal(self, on_tick: Callable[[Fleet], None] | None = None, tick: float = 1.0) -> bool:
         """Spin until every robot arrived, t_max, or a node dying; returns whether all arrived."""
-        t_end = time.monotonic() + self.t_max
-        next_tick = time.monotonic()
-        while time.monotonic() < t_end:
-            if self.arrived():
-                return True
-            if self.dead():
-                return False
-            self.session.spin_once(0.02)
-            if on_tick is not None and time.monotonic() >= next_tick:
-                on_tick(self)
-                next_tick += tick
-        return self.arrived()
+        return self.session.run_until(self.arrived, self.dead, self.t_max,
+                                      None if on_tick is None else lambda: on_tick(self), tick)
 
     def summary(self) -> dict:
         """Figures of the run so far, one entry per robot (ClosedLoop.summary), JSON-ready."""

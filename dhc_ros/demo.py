@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from dhc_ros.cli import positive_int
+
 # sim_node overrides for a base with the dynamics of a small omnidirectional base (assumed,
 # typical values; docs/simulator.md, "The base", says why each): 80 ms from command to wheels,
 # a 0.15 s velocity loop, nav2-style acceleration limits below nav2's defaults, and speed
@@ -151,20 +153,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-bag', action='store_true', help='do not record an MCAP bag')
     parser.add_argument('--law-only', action='store_true',
                         help='close the loop on analytic homographies (no images, no DDS)')
-    parser.add_argument('--robots', type=_robots, default=1, metavar='N',
+    parser.add_argument('--robots', type=positive_int, default=1, metavar='N',
                         help='N robots under /robot1../robotN on one DDS domain, each with its own three '
                              'nodes and its own start and goal along the wall (docs/fleets.md; default 1: '
                              'one robot, no namespace)')
-
-
-def _robots(text: str) -> int:
-    try:
-        n = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'must be a whole number >= 1, got {text!r}') from None
-    if n < 1:
-        raise argparse.ArgumentTypeError(f'must be a whole number >= 1, got {text}')
-    return n
 
 
 def run(args: argparse.Namespace) -> int:

@@ -12,6 +12,8 @@ import platform
 import sys
 import time
 
+from dhc_ros.cli import positive_int
+
 # The experiment names, without importing the simulation (kept equal to definitions.NAMES;
 # a test checks it).
 NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
@@ -22,16 +24,6 @@ FIT_METHOD_NAMES = ('magsac', 'ransac', 'usac_fast')
 FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
 # feature_loop.ARRIVALS, spelled out for the same reason.
 ARRIVAL_NAMES = ('crossing', 'step')
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f'expected a whole number, got {text!r}') from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f'must be >= 1, got {v}')
-    return v
 
 
 def _seed(text: str) -> int:
@@ -87,11 +79,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('name', choices=NAMES + EXTRA + ('all',), metavar='NAME',
                         help=f'experiment: {", ".join(NAMES + EXTRA)} or all ({", ".join(EXTRA)} '
                              f'is not part of all)')
-    parser.add_argument('--runs', type=_positive_int, default=1000,
+    parser.add_argument('--runs', type=positive_int, default=1000,
                         help='runs per condition (default 1000, as in the paper)')
     parser.add_argument('--seed', type=_seed, default=0, help='base seed (default 0)')
     where = parser.add_mutually_exclusive_group()
-    where.add_argument('--jobs', type=_positive_int, default=None,
+    where.add_argument('--jobs', type=positive_int, default=None,
                        help='worker processes (default: the CPUs available)')
     where.add_argument('--scheduler', type=_scheduler, default=None, metavar='ADDRESS',
                        help='run on a Dask cluster: the scheduler\'s address (tcp://host:8786) or '

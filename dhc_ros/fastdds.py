@@ -38,5 +38,3 @@ def large_sample_warning(what: str, size: int, environ=os.environ) -> str | None
             'default shared-memory segment of Fast DDS and travel over UDP in fragments, where '
             'best-effort subscribers lose many of them; set FASTRTPS_DEFAULT_PROFILES_FILE to '
             f'{profile} for this process (see that file)')
-
-

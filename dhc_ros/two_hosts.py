@@ -244,65 +244,47 @@ def _loop_scenario(spec: dict) -> dict:
 
 def _attack_scenario(spec: dict) -> dict:
     """How far the outside publisher moved the base (in the robot's namespace)."""
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.signals import SignalHandlerOptions
-
-    from dhc_ros.domain import isolate_dds
+    from dhc_ros.closed_loop import DdsSession
     from dhc_ros.nodes.monitor import RunMonitor
     from dhc_ros.package_files import config_file
     from dhc_ros.processes import NodeProcesses, stop_child
 
-    env = dict(os.environ)
-    domain = isolate_dds(env)
-    env.update(_dds(spec['profiles']['robot'] if spec['robot_profile'] else None))
-    os.environ.update({k: env[k] for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE',
-                                           'FASTRTPS_DEFAULT_PROFILES_FILE')})
     out: dict = {k: spec[k] for k in ('robot_profile', 'routed', 'firewall', 'attack_s')}
-    context = Context()
-    rclpy.init(context=context, domain_id=domain, signal_handler_options=SignalHandlerOptions.NO)
-    monitor = RunMonitor(context=context)
-    executor = SingleThreadedExecutor(context=context)
-    executor.add_node(monitor)
-
-    def spin_until(pred, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not pred():
-            executor.spin_once(timeout_sec=0.05)
-        return pred()
-
     attacker = None
-    try:
-        with NodeProcesses(env, spec['log_dir']) as procs:
+    monitor = None
+    session = DdsSession(_dds(spec['profiles']['robot'] if spec['robot_profile'] else None))
+    with session, NodeProcesses(session.env, spec['log_dir']) as procs:
+        try:
+            monitor = RunMonitor(context=session.context)
+            session.executor.add_node(monitor)
             procs.start('sim_node', [config_file('sim.yaml')])
             procs.start('controller_node', [config_file('controller.yaml')])
-            if not spin_until(lambda: monitor.rec.poses and monitor.rec.controller, 30.0):
+            if not session.spin_until(lambda: bool(monitor.rec.poses and monitor.rec.controller), 30.0):
                 raise RuntimeError('no odometry or controller status on the robot')
-            spin_until(lambda: False, 1.0)
+            session.spin(1.0)
             before = monitor.rec.poses[-1]
             received0 = int(monitor.rec.controller.get('received', 0))
-            attacker_env = dict(env, **_dds(None), ROS_STATIC_PEERS=spec['robot_outside_address'])
+            attacker_env = dict(session.env, **_dds(None), ROS_STATIC_PEERS=spec['robot_outside_address'])
             result_path = Path(spec['out']).with_name('attacker.json')
             attacker = subprocess.Popen(
                 spec['prefix']['outside'] + [sys.executable, '-m', 'dhc_ros.two_hosts', '--outside-publisher',
                                               str(spec['attack_s']), str(result_path)],
                 env=attacker_env, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                 stderr=subprocess.STDOUT)
-            spin_until(lambda: attacker.poll() is not None, spec['attack_s'] + 30.0)
-            spin_until(lambda: False, 1.0)
+            session.spin_until(lambda: attacker.poll() is not None, spec['attack_s'] + 30.0)
+            session.spin(1.0)
             after = monitor.rec.poses[-1]
             out['moved_m'] = float(math.dist(before[1:3], after[1:3]))
             out['turned_rad'] = float(abs(after[3] - before[3]))
             out['homographies_received'] = int(monitor.rec.controller.get('received', 0)) - received0
             out['outside_publisher'] = json.loads(result_path.read_text()) if result_path.exists() else None
             out['dead_processes'] = [n for n in procs.procs if not procs.alive(n)]
-    finally:
-        if attacker is not None:
-            stop_child(attacker)
-        executor.shutdown()
-        monitor.destroy_node()
-        rclpy.try_shutdown(context=context)
+        finally:
+            if attacker is not None:
+                stop_child(attacker)
+            if monitor is not None:
+                session.executor.remove_node(monitor)
+                monitor.destroy_node()
     return out
 
 

@@ -7,15 +7,17 @@ is sent to the machine's real interfaces: a namespace holds only its loopback an
 ends given to it.
 
 The addresses come from 198.18.0.0/15, the block reserved for network benchmark tests (RFC
-2544), which no real network routes. Every name made here carries the creating process's id
-(`dhc<pid>...`), so that parallel runs do not meet, and `close()` removes exactly what this
-object made. Creating namespaces needs root (CAP_SYS_ADMIN and CAP_NET_ADMIN):
-`unavailable_reason()` says why they cannot be made, for tests to skip with that reason.
+2544), which no real network routes. Every namespace made here carries the creating
+process's id and a count (`dhc<pid>n<k><host>`), so that parallel runs and objects do not
+meet, and `close()` removes exactly what this object made. Creating namespaces needs root
+(CAP_SYS_ADMIN and CAP_NET_ADMIN): `unavailable_reason()` says why they cannot be made, for
+tests to skip with that reason.
 """
 
 from __future__ import annotations
 
 import ipaddress
+import itertools
 import os
 import shutil
 import signal
@@ -25,6 +27,7 @@ from dataclasses import dataclass
 __all__ = ['Link', 'TestHosts', 'set_link_state', 'unavailable_reason']
 
 # RFC 2544's benchmark block: one /24 per link, .1 and .2 for its two ends.
+_instances = itertools.count()
 _BLOCK = ipaddress.ip_network('198.18.0.0/15')
 
 
@@ -75,6 +78,10 @@ class Link:
             return self.b_addr
         raise KeyError(f'{host} is not on the link {self.a} - {self.b}')
 
+    def interface(self, host: str) -> str:
+        """The interface of `host` on this link."""
+        self.address(host)  # KeyError for a host not on it
+        return self.a_if if host == self.a else self.b_if
 
 
 class TestHosts:
@@ -89,7 +96,8 @@ class TestHosts:
     def __init__(self, names: list[str]):
         if len(set(names)) != len(names) or not names:
             raise ValueError(f'host names must be distinct and at least one, got {names}')
-        self._tag = f'dhc{os.getpid()}'
+        # Namespace names are global: the PID and a count keep runs and instances apart.
+        self._tag = f'dhc{os.getpid()}n{next(_instances)}'
         self._names = list(names)
         self._made: list[str] = []
         self.links: list[Link] = []
@@ -125,8 +133,9 @@ class TestHosts:
         k = len(self.links)
         net = list(_BLOCK.subnets(new_prefix=24))[k]
         hosts = list(net.hosts())
-        # Interface names are at most 15 characters: the tag keeps them unique across runs.
-        link = Link(a, b, f'{self._tag}l{k}a'[-15:], f'{self._tag}l{k}b'[-15:], str(hosts[0]), str(hosts[1]))
+        # Interface names (at most 15 characters) need only be unique in a namespace: both ends
+        # are made in a's, which is this object's own.
+        link = Link(a, b, f'dhcl{k}a', f'dhcl{k}b', str(hosts[0]), str(hosts[1]))
         # Both ends are made in a's namespace, then b's end moves: no end ever exists in the
         # root namespace, where it could meet the real interfaces.
         _ip('link', 'add', link.a_if, 'type', 'veth', 'peer', 'name', link.b_if, netns=self.netns(a))

@@ -67,7 +67,7 @@ def _profiles(hosts: TestHosts, links: dict[str, Link], folder: Path) -> dict[st
 def _load_firewall(hosts: TestHosts, host: str, link: Link, folder: Path) -> None:
     """Load link_firewall for host's end of link on that host (nft)."""
     rules = folder / f'{host}.nft'
-    rules.write_text(link_firewall(link.address(host), link.a_if if host == link.a else link.b_if))
+    rules.write_text(link_firewall(link.address(host), link.interface(host)))
     done = subprocess.run(hosts.exec_prefix(host) + ['nft', '-f', str(rules)], capture_output=True, text=True)
     if done.returncode != 0:
         raise RuntimeError(f'nft -f {rules} failed on {host}: {done.stderr.strip()}')

@@ -77,9 +77,15 @@ def test_a_host_sees_only_its_loopback_and_its_link_ends():
                              check=True).stdout
         names = sorted(line.split(':')[1].strip().split('@')[0] for line in out.splitlines())
         assert names == sorted(['lo', ab.a_if, ac.a_if])
-        assert ab.address('b') == ab.b_addr
+        assert ab.address('b') == ab.b_addr and ab.interface('b') == ab.b_if
         with pytest.raises(KeyError, match="c is not on the link"):
-            ab.address('c')
+            ab.interface('c')
+
+
+def test_two_sets_of_hosts_in_one_process_do_not_share_a_namespace():
+    with TestHosts(['robot']) as one, TestHosts(['robot']) as two:
+        assert one.netns('robot') != two.netns('robot')
+        assert {one.netns('robot'), two.netns('robot')} <= namespaces()
 
 
 def test_host_names_must_be_distinct():

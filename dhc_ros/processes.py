@@ -19,7 +19,7 @@ from pathlib import Path
 
 from dhc_ros.package_files import PACKAGE, share_dir
 
-__all__ = ['NodeProcesses', 'executable', 'stop_child']
+__all__ = ['NodeProcesses', 'executable', 'stop_child', 'stop_group']
 
 
 def executable(name: str) -> Path:
@@ -101,17 +101,7 @@ class NodeProcesses:
         proc = self.procs.get(name)
         if proc is None:
             return None
-        for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
-            if proc.poll() is not None:
-                break
-            try:
-                os.killpg(proc.pid, sig)
-            except ProcessLookupError:
-                break
-            try:
-                proc.wait(timeout=wait)
-            except subprocess.TimeoutExpired:
-                continue
+        stop_group(proc, grace)
         log = self._logs.pop(name, None)
         if log is not None:
             log.close()
@@ -132,6 +122,26 @@ class NodeProcesses:
                 return True
             time.sleep(0.05)
         return False
+
+
+def stop_group(proc: subprocess.Popen, grace: float = 5.0) -> int | None:
+    """Stop a child that leads its own process group: SIGINT, then SIGTERM, then SIGKILL.
+
+    SIGINT first lets rclpy (or a ClosedLoop) shut down and stop what it started; returns the
+    exit code (None if even SIGKILL did not end it within 2 s).
+    """
+    for sig, wait in ((signal.SIGINT, grace), (signal.SIGTERM, 2.0), (signal.SIGKILL, 2.0)):
+        if proc.poll() is not None:
+            break
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            break
+        try:
+            proc.wait(timeout=wait)
+        except subprocess.TimeoutExpired:
+            continue
+    return proc.poll()
 
 
 def stop_child(proc: subprocess.Popen, grace: float = 10.0) -> int:

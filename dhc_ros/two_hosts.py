@@ -27,7 +27,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -36,6 +35,7 @@ from pathlib import Path
 
 from dhc_ros.link import link_firewall, link_profile
 from dhc_ros.netns import Link, TestHosts, set_link_state
+from dhc_ros.processes import stop_group
 
 __all__ = ['run_outside_attack', 'run_over_link']
 
@@ -87,13 +87,7 @@ def _run_child(hosts: TestHosts, spec: dict, folder: Path, timeout: float) -> di
         proc.wait(timeout=timeout)
     except BaseException:
         # SIGINT first: the child's ClosedLoop then stops the nodes it started.
-        for sig, wait in ((signal.SIGINT, 15.0), (signal.SIGKILL, 5.0)):
-            if proc.poll() is None:
-                os.killpg(proc.pid, sig)
-                try:
-                    proc.wait(timeout=wait)
-                except subprocess.TimeoutExpired:
-                    continue
+        stop_group(proc, grace=15.0)
         raise
     finally:
         log.close()
@@ -168,6 +162,18 @@ def _dds(profile: str | None) -> dict:
     return {'ROS_AUTOMATIC_DISCOVERY_RANGE': PROFILE_DISCOVERY, 'FASTRTPS_DEFAULT_PROFILES_FILE': profile}
 
 
+def _sim_setting(name: str, overrides: dict):
+    """What sim_node runs with: an override, else config/sim.yaml, else its declared default."""
+    from dhc_ros.package_files import config_file
+    from dhc_ros.params.files import load_parameter_files, overrides_for
+    from dhc_ros.params.sim_node import TABLE
+
+    if name in overrides:
+        return overrides[name]
+    return overrides_for('/sim_node', load_parameter_files([config_file('sim.yaml')])).get(
+        name, TABLE[name].default)
+
+
 def _tracker_counts(loop) -> tuple[float, int, int] | None:
     tr = loop.monitor.rec.tracker
     try:
@@ -192,8 +198,9 @@ def _loop_scenario(spec: dict) -> dict:
     profiles, prefix = spec['profiles'], spec['prefix']
     companion = Placement(tuple(prefix['companion']), _dds(profiles['companion']))
     opts = LoopOptions(t_max=spec['t_max'], sim=spec['sim'], controller=dict(FAST))
-    cmd_timeout = 0.5  # sim_node's default (config/sim.yaml)
-    out: dict = {'camera_rate_hz': 30.0, 'encoding': spec['sim'].get('encoding', 'mono8'),
+    cmd_timeout = _sim_setting('cmd_timeout', spec['sim'])
+    out: dict = {'camera_rate_hz': _sim_setting('camera_rate', spec['sim']),
+                 'encoding': _sim_setting('encoding', spec['sim']), 'cmd_timeout_s': cmd_timeout,
                  'cut_s': spec['cut_s'], 'firewall': spec['firewall']}
     with ClosedLoop(opts, log_dir=spec['log_dir'], dds_env=_dds(profiles['robot']),
                     placement={'tracker_node': companion, 'controller_node': companion}) as loop:

@@ -26,7 +26,7 @@ setup(
             'controller_node = dhc_ros.nodes.controller_node:main',
             'sim_node = dhc_ros.nodes.sim_node:main',
             'tracker_node = dhc_ros.nodes.tracker_node:main',
-            'dhc = dhc_ros.cli:main',
+            'dhc = dhc_ros.cli.main:main',
         ],
     },
 )

@@ -14,7 +14,7 @@
 
       export FASTRTPS_DEFAULT_PROFILES_FILE=/path/to/share/dhc_ros/config/fastdds_large_images.xml
 
-  `python -c "from dhc_ros.package_files import config_file; print(config_file('fastdds_large_images.xml'))"`
+  `python -c "from dhc_ros.params.package_files import config_file; print(config_file('fastdds_large_images.xml'))"`
   prints the installed path.
 
   UDP stays on the loopback interface (127.0.0.1), as for the three nodes on one robot

@@ -49,7 +49,7 @@
     camera_frame: camera_optical_frame    # frame_id of images and camera_info (x right, y down, z forward)
     # The base's dynamics (docs/simulator.md, "The base"). The defaults are the ideal base: the
     # velocity is the command, at once. `dhc demo --realistic-base` sets values of a small
-    # omnidirectional base (dhc_ros/demo.py, REALISTIC_BASE). A stale command (cmd_timeout) means a
+    # omnidirectional base (dhc_ros/cli/demo.py, REALISTIC_BASE). A stale command (cmd_timeout) means a
     # zero target, reached through these dynamics, as a base driver's watchdog does.
     actuation_delay: 0.0    # s: a command takes effect this long after it arrives
     velocity_time_constant: [0.0, 0.0, 0.0]  # s (run time), first-order lag [x, y, yaw]; 0 = none

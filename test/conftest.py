@@ -2,7 +2,7 @@
 
 import os
 
-from dhc_ros.domain import isolate_dds
+from dhc_ros.system.ros_domain import isolate_dds
 
 # Before any rclpy context exists, so every node and child process of this run uses it.
 DOMAIN_ID = isolate_dds(os.environ)

@@ -157,7 +157,7 @@ def test_venv_has_the_executables_on_path():
 
 
 def test_dhc_help_describes_every_subcommand():
-    from dhc_ros.cli import COMMANDS
+    from dhc_ros.cli.main import COMMANDS
     out = subprocess.run([str(VENV_BIN / 'dhc'), '--help'], capture_output=True, text=True, check=True).stdout
     for name in COMMANDS:
         assert name in out

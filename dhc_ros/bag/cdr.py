@@ -1,7 +1,7 @@
 """sensor_msgs/Image read straight from its CDR bytes, the pixels left in place.
 
 rosbags' deserializer copies the pixel array out of the message; `dhc bag process` only needs
-to read it once (conversions.msg_to_gray), so ImageView keeps a view of the serialized bytes
+to read it once (msgs/images.msg_to_gray), so ImageView keeps a view of the serialized bytes
 instead. The layout is fixed by the message definition and the CDR (XCDR1) rules ROS 2 uses:
 a 4-byte encapsulation header (byte 1: 0 big-endian, 1 little-endian), then the fields in
 order, each aligned to its size counted from the end of the header; strings are a u32 length

@@ -23,8 +23,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dhc_ros.bag.storage import BagError, BagReader, TopicRecord, normalize_topic
-from dhc_ros.fastdds import large_sample_warning
-from dhc_ros.stop_signals import catch_stop_signals, restore_signals
+from dhc_ros.nodes.fastdds_large_samples import large_sample_warning
+from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 
 __all__ = ['Player', 'message_class', 'play', 'playback_qos']
 

@@ -19,7 +19,8 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from dhc_ros.bag.storage import DEFAULT_EXCLUDED, BagError, BagWriter, ensure_type, is_hidden, normalize_topic
-from dhc_ros.stop_signals import catch_stop_signals, restore_signals
+from dhc_ros.msgs.stamps import split_ns
+from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 
 __all__ = ['Recorder', 'qos_from_rclpy', 'record', 'request_qos']
 
@@ -30,7 +31,7 @@ DEPTH = 100
 def _qos_time(ns: int):
     from rosbags.interfaces import QosTime
 
-    sec, nsec = divmod(int(ns), 10**9)
+    sec, nsec = split_ns(ns)
     return QosTime(sec, nsec)
 
 

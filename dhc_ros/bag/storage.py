@@ -420,10 +420,6 @@ class BagWriter:
             topic, msgtype, msgdef=msgdef, rihs01=digest, offered_qos_profiles=list(qos))
         self.counts[topic] = 0
 
-    def has_topic(self, topic: str) -> bool:
-        """Whether add_topic was called for this topic."""
-        return topic in self._connections
-
     def write(self, topic: str, timestamp_ns: int, data: bytes) -> None:
         """Append one serialized message received at timestamp_ns (ns since the epoch)."""
         self._writer.write(self._connections[topic], int(timestamp_ns), data)

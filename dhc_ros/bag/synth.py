@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from dhc_ros.bag.storage import BagWriter, canonical_cdr
+from dhc_ros.msgs.stamps import set_stamp
 
 __all__ = ['paper_path_poses', 'write_sim_bag']
 
@@ -27,7 +28,7 @@ def paper_path_poses(seconds: float, rate: float = 30.0, scenario=None) -> np.nd
     The loop runs for `seconds` (or until it arrives; then the last pose is held).
     """
     from dhc_ros.core.control import ControllerConfig
-    from dhc_ros.core.loop import run_analytic
+    from dhc_ros.core.law_sim import run_analytic
     from dhc_ros.core.scenario import paper_scenario
 
     sc = scenario or paper_scenario()
@@ -74,10 +75,10 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import CameraInfo, CompressedImage
 
-    from dhc_ros.conversions import image_to_msg
     from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture
     from dhc_ros.core.scenario import paper_scenario
     from dhc_ros.core.simulator import Simulator
+    from dhc_ros.msgs.images import image_to_msg
 
     sc = paper_scenario()
     sim = Simulator(sc, load_texture(texture or DEFAULT_TEXTURE))
@@ -103,12 +104,14 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
         image_type = 'sensor_msgs/msg/CompressedImage' if compressed else 'sensor_msgs/msg/Image'
         w.add_topic(image_topic, image_type, [_qos(False, False)])
         w.add_topic('/camera/camera_info', 'sensor_msgs/msg/CameraInfo', [_qos(False, False)])
-        stamp = Time(sec=start_ns // 10**9, nanosec=start_ns % 10**9)
+        stamp = Time()
+        set_stamp(stamp, start_ns)
         w.write('/camera/goal_image', start_ns,
                 ser(image_to_msg(sim.goal_image(mono), encoding, stamp, frame_id), 'sensor_msgs/msg/Image'))
         for i, pose in enumerate(poses):
             t = start_ns + (i + 1) * period
-            stamp = Time(sec=t // 10**9, nanosec=t % 10**9)
+            stamp = Time()
+            set_stamp(stamp, t)
             img = sim.render(pose, mono=mono)
             if compressed:
                 ok, buf = cv2.imencode('.jpg', img, [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)])

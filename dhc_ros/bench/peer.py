@@ -7,7 +7,7 @@ import subprocess
 import sys
 from contextlib import contextmanager
 
-from dhc_ros.processes import stop_child
+from dhc_ros.system.processes import stop_child
 
 
 @contextmanager
@@ -19,7 +19,7 @@ def node_with_peer(module: str, ros_args: list[str], peer_name: str, child_env: 
     in a context of their own. On exit the child is stopped (SIGINT, then SIGKILL) and the
     peer torn down. `child_env` adds variables to the child's environment only.
     """
-    from dhc_ros.domain import isolate_dds
+    from dhc_ros.system.ros_domain import isolate_dds
 
     env = dict(os.environ)
     isolate_dds(env)

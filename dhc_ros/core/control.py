@@ -36,7 +36,7 @@ import numpy as np
 
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.homography import alpha_estimate
-from dhc_ros.core.vehicle import Limits
+from dhc_ros.core.vehicle import Limits, saturate_twist
 
 __all__ = [
     'ALPHA_MODES',
@@ -49,7 +49,6 @@ __all__ = [
     'homography_error',
     'law_twist',
     'mounted_command',
-    'saturate_fast',
     'select_solution',
     'solutions',
 ]
@@ -220,19 +219,6 @@ def _select(n: tuple[float, float, float], alpha_s: float, policy: str,
     return ()
 
 
-def saturate_fast(vx: float, vy: float, wz: float, limits: Limits,
-                  keep_direction: bool) -> tuple[float, float, float]:
-    """Scalar saturation of (vx, vy, wz), as vehicle.saturate (hot path, no arrays)."""
-    if keep_direction:
-        ratio = max(abs(vx) / limits.vx_max, abs(vy) / limits.vy_max, 1.0)
-        vx, vy = vx / ratio, vy / ratio
-    else:
-        vx = min(max(vx, -limits.vx_max), limits.vx_max)
-        vy = min(max(vy, -limits.vy_max), limits.vy_max)
-    wz = min(max(wz, -limits.wz_max), limits.wz_max)
-    return vx, vy, wz
-
-
 class Command(NamedTuple):
     """A saturated body twist and how it was made (a tuple: cheap on the hot path)."""
 
@@ -292,7 +278,7 @@ def law_twist(h, cfg: ControllerConfig, alpha_s: float | None = None
 
 
 def _saturated(raw: tuple[float, float, float], solution: str, cfg: ControllerConfig) -> Command:
-    vx, vy, wz = saturate_fast(raw[0], raw[1], raw[2], cfg.limits, cfg.keep_direction)
+    vx, vy, wz = saturate_twist(raw[0], raw[1], raw[2], cfg.limits, cfg.keep_direction)
     return Command(vx, vy, wz, solution, (vx, vy, wz) != raw)
 
 

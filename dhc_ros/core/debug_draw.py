@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from dhc_ros.core.robust_fit import project_points
-from dhc_ros.core.tracking import TrackResult, check_gray
+from dhc_ros.core.tracker_gates import TrackResult, check_gray
 
 __all__ = ['draw_debug']
 

@@ -26,7 +26,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from dhc_ros.core.control import ZERO, Command, ControllerConfig, saturate_fast
+from dhc_ros.core.control import ZERO, Command, ControllerConfig
+from dhc_ros.core.vehicle import saturate_twist
 
 __all__ = ['Decomposition', 'decompose', 'decomposition_command']
 
@@ -135,5 +136,5 @@ def decomposition_command(h, cfg: ControllerConfig) -> Command:
     raw = (-cfg.c1 * t3, cfg.c1 * t1, cfg.c2 * sol.alpha)
     if not all(math.isfinite(v) for v in raw):
         return ZERO
-    vx, vy, wz = saturate_fast(*raw, cfg.limits, cfg.keep_direction)
+    vx, vy, wz = saturate_twist(*raw, cfg.limits, cfg.keep_direction)
     return Command(vx, vy, wz, 'C_H', (vx, vy, wz) != raw)

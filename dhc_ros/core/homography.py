@@ -25,6 +25,7 @@ Units: metres, radians, seconds. Arrays are numpy float64.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,6 +49,8 @@ __all__ = [
 
 def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
     """Wrap an angle (or array of angles) to [-pi, pi)."""
+    if isinstance(a, (float, int)):  # the same operations without numpy's per-call cost (hot loops)
+        return (a + math.pi) % (2.0 * math.pi) - math.pi
     return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
 
 

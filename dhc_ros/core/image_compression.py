@@ -12,11 +12,10 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-# The codecs the decoder (conversions.compressed_to_gray) reads: one list for both sides.
-from dhc_ros.conversions import COMPRESSED_CODECS as CODECS
-
 __all__ = ['CODECS', 'DEFAULT_JPEG_QUALITY', 'DEFAULT_PNG_LEVEL', 'compress', 'compressed_format']
 
+# The codecs encoded here and decoded by msgs/images.compressed_to_gray: one list for both sides.
+CODECS = ('jpeg', 'png')
 DEFAULT_JPEG_QUALITY = 95
 DEFAULT_PNG_LEVEL = 3
 _CHANNELS = {'mono8': 1, 'bgr8': 3}

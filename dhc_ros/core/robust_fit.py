@@ -28,7 +28,7 @@ from dhc_ros.core.homography import pixel_to_euclidean_sv, planar_motion_residua
 __all__ = [
     'FIT_METHODS',
     'Fit',
-    'FitParams',
+    'FitConfig',
     'check_points',
     'fit_homography',
     'project_points',
@@ -44,7 +44,7 @@ FIT_METHODS = {
 
 
 @dataclass(frozen=True)
-class FitParams:
+class FitConfig:
     """Parameters of the robust homography fit.
 
     Attributes:
@@ -156,7 +156,7 @@ def _collinear(*point_sets: np.ndarray) -> bool:
     return False
 
 
-def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None,  # noqa: N803
+def fit_homography(pts_goal, pts_cur, K, params: FitConfig | None = None,  # noqa: N803
                    level: np.ndarray | None = None) -> Fit | None:
     """Robust pixel homography goal -> current and its Euclidean normalization.
 
@@ -164,7 +164,7 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None,  # noq
         pts_goal: goal image points in pixels, shape (N, 2), N >= 4.
         pts_cur: the corresponding current image points in pixels, shape (N, 2).
         K: intrinsics of the camera that took both images, shape (3, 3).
-        params: the fit's parameters (FitParams() when None).
+        params: the fit's parameters (FitConfig() when None).
         level: rotation (3, 3) from the camera's optical frame to the level camera's; H (and
             its planar residual) is then the level camera's, level H level^T. None: the
             camera's own H (the identity mount).
@@ -177,7 +177,7 @@ def fit_homography(pts_goal, pts_cur, K, params: FitParams | None = None,  # noq
     Raises:
         ValueError: on bad shapes, non-finite values or N < 4.
     """
-    params = FitParams() if params is None else params
+    params = FitConfig() if params is None else params
     src = check_points(pts_goal, 'pts_goal')
     dst = check_points(pts_cur, 'pts_cur')
     if src.shape != dst.shape:

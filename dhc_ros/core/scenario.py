@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from dhc_ros.core import paper
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.homography import Plane, intrinsics_matrix, plane_in_camera
 
@@ -52,9 +53,9 @@ class Scenario:
         camera: the camera model.
     """
 
-    goal: tuple[float, float, float] = (2.0, 2.0, 0.0)
-    start: tuple[float, float, float] = (-4.0, -4.0, float(np.pi / 4))
-    plane_coefficients: tuple[float, float, float] = (1.0, 1.0, -10.0)
+    goal: tuple[float, float, float] = paper.GOAL
+    start: tuple[float, float, float] = paper.START
+    plane_coefficients: tuple[float, float, float] = paper.WALL
     wall_center: tuple[float, float, float] = (6.0, 4.0, 0.0)
     wall_size: tuple[float, float] = (16.0, 12.0)
     camera: CameraModel = field(default_factory=lambda: CAMERAS['tum_freiburg1'])

@@ -13,7 +13,8 @@ import numpy as np
 
 from dhc_ros.core.homography import wrap_angle
 
-__all__ = ['UNLIMITED_ACCEL', 'BaseDynamics', 'Limits', 'VelocityLoop', 'integrate_twist', 'saturate']
+__all__ = ['UNLIMITED_ACCEL', 'BaseDynamics', 'Limits', 'VelocityLoop', 'integrate_twist', 'saturate',
+           'saturate_twist']
 
 
 @dataclass(frozen=True)
@@ -35,14 +36,26 @@ class Limits:
         return np.array([self.vx_max, self.vy_max, self.wz_max])
 
 
-def saturate(cmd, limits: Limits, keep_direction: bool = False) -> np.ndarray:
-    """Clip a command (vx, vy, wz) to the limits.
+def saturate_twist(vx: float, vy: float, wz: float, limits: Limits,
+                   keep_direction: bool = False) -> tuple[float, float, float]:
+    """Clip a command (vx, vy, wz) to the limits, in floats (the controller's hot path).
 
-    Args:
-        cmd: (vx, vy, wz), shape (3,).
-        limits: actuator limits.
-        keep_direction: scale (vx, vy) together so that the translation keeps its direction
-            (the yaw rate is clipped on its own); otherwise each axis is clipped separately.
+    With keep_direction, (vx, vy) are scaled together so that the translation keeps its
+    direction, and never scaled up; the yaw rate is clipped on its own. Otherwise each axis is
+    clipped separately. The inputs must be finite (saturate checks; the law's callers do).
+    """
+    if keep_direction:
+        ratio = max(abs(vx) / limits.vx_max, abs(vy) / limits.vy_max, 1.0)
+        vx, vy = vx / ratio, vy / ratio
+    else:
+        vx = min(max(vx, -limits.vx_max), limits.vx_max)
+        vy = min(max(vy, -limits.vy_max), limits.vy_max)
+    wz = min(max(wz, -limits.wz_max), limits.wz_max)
+    return vx, vy, wz
+
+
+def saturate(cmd, limits: Limits, keep_direction: bool = False) -> np.ndarray:
+    """saturate_twist on an array command (vx, vy, wz), shape (3,).
 
     Returns:
         The saturated command, shape (3,). A non-finite input gives zeros: nothing unsafe is
@@ -53,12 +66,7 @@ def saturate(cmd, limits: Limits, keep_direction: bool = False) -> np.ndarray:
         raise ValueError(f'a command is (vx, vy, wz), got shape {u.shape}')
     if not np.all(np.isfinite(u)):
         return np.zeros(3)
-    lim = limits.as_array()
-    out = np.clip(u, -lim, lim)
-    if keep_direction:
-        ratio = max(abs(u[0]) / lim[0], abs(u[1]) / lim[1], 1.0)
-        out[:2] = u[:2] / ratio
-    return out
+    return np.array(saturate_twist(float(u[0]), float(u[1]), float(u[2]), limits, keep_direction))
 
 
 def integrate_twist(pose, twist, dt: float) -> np.ndarray:

@@ -27,7 +27,7 @@ from dhc_ros.core.decomposition import decomposition_command
 from dhc_ros.core.homography import plane_in_camera, relative_pose
 from dhc_ros.core.scenario import Scenario
 from dhc_ros.core.vehicle import Limits
-from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopSettings, LawSpec, simulate
+from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopOptions, LawSpec, simulate
 
 __all__ = ['NO_SATURATION', 'SCALES', 'command_gap_near_goal', 'noise_free_paths', 'path_gap']
 
@@ -50,7 +50,7 @@ def path_gap(a: dict, b: dict) -> dict:
             'max_dpsi_rad': float(np.abs(dpsi).max()) if k else 0.0, 'compared_steps': k}
 
 
-def noise_free_paths(camera: FeatureCamera, settings: FeatureLoopSettings) -> list[dict]:
+def noise_free_paths(camera: FeatureCamera, settings: FeatureLoopOptions) -> list[dict]:
     """C_D (alpha_s = 0 and alpha_s = alpha) against C_H, exact n and d, no pixel noise.
 
     Returns one entry per (saturation, direct law): its arrival, C_H's, and the path gap.

@@ -16,7 +16,7 @@ control step, for each vehicle:
    turns H into a saturated twist, computed with the erroneous normal n_hat;
 5. the vehicle model (vehicle.integrate_twist) holds the twist for one step.
 
-A vehicle has reached the goal when |(x, y, psi) - goal| < l_e (Section IV-A; loop.L_E).
+A vehicle has reached the goal when |(x, y, psi) - goal| < l_e (Section IV-A; core/paper.L_E).
 With arrival 'crossing' (the default) the test is on the continuous path: within each step
 the vehicle moves on the exact SE(2) arc of the held twist, and the first instant the arc
 enters the ball is found to arrival_resolution seconds (first_entry), so two arrivals in
@@ -37,9 +37,9 @@ import numpy as np
 
 from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.decomposition import decomposition_command
-from dhc_ros.core.homography import plane_in_camera, relative_pose
-from dhc_ros.core.loop import L_E
-from dhc_ros.core.robust_fit import FitParams, fit_homography
+from dhc_ros.core.homography import plane_in_camera, relative_pose, wrap_angle
+from dhc_ros.core.paper import L_E
+from dhc_ros.core.robust_fit import FitConfig, fit_homography
 from dhc_ros.core.scenario import Scenario
 from dhc_ros.core.vehicle import Limits, integrate_twist
 
@@ -49,7 +49,7 @@ __all__ = [
     'first_entry',
     'FeatureCamera',
     'Outcome',
-    'FeatureLoopSettings',
+    'FeatureLoopOptions',
     'Trace',
     'LawSpec',
     'simulate',
@@ -64,7 +64,7 @@ ARRIVALS = ('crossing', 'step')
 
 
 @dataclass(frozen=True)
-class FeatureLoopSettings:
+class FeatureLoopOptions:
     """Every choice of the simulation that the paper leaves open (all experiments share them).
 
     Attributes:
@@ -104,7 +104,7 @@ class FeatureLoopSettings:
     c1: float = ControllerConfig.c1
     c2: float = ControllerConfig.c2
     limits: Limits = field(default_factory=Limits)
-    fit: FitParams = field(default_factory=lambda: FitParams(method='usac_fast', reproj_threshold=5.0,
+    fit: FitConfig = field(default_factory=lambda: FitConfig(method='usac_fast', reproj_threshold=5.0,
                                                               refine=False))
     arrival: str = 'crossing'
     arrival_resolution: float = 1e-6
@@ -344,7 +344,7 @@ def first_entry(f: Callable[[float], float], a: float, fa: float, b: float, fb: 
 
 def _goal_error(pose, gx: float, gy: float, gpsi: float) -> np.ndarray:
     return np.array([float(pose[0]) - gx, float(pose[1]) - gy,
-                     (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi])
+                     wrap_angle(float(pose[2]) - gpsi)])
 
 
 def _crossing(prev_pose, u, dt: float, f_prev: float, f_now: float, goal, tolerance: float,
@@ -369,7 +369,7 @@ def _crossing(prev_pose, u, dt: float, f_prev: float, f_now: float, goal, tolera
 
 
 def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_range,
-             rng: np.random.Generator, settings: FeatureLoopSettings, *,
+             rng: np.random.Generator, settings: FeatureLoopOptions, *,
              yaw_noise: bool = False, d_hat: float | None = None,
              factor_rng: np.random.Generator | None = None) -> list[Outcome]:
     """Run the vehicles from the scenario's start until each has reached the goal or failed.
@@ -463,7 +463,7 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_ra
                 out.end, out.time, out.error = 'lost', t, _goal_error(pose, gx, gy, gpsi)
                 continue
             law = vehicles[i].law
-            alpha0 = (float(pose[2]) - gpsi + math.pi) % (2.0 * math.pi) - math.pi
+            alpha0 = wrap_angle(float(pose[2]) - gpsi)
             measured = uv if factors is None else principal + (uv - principal) * scale
             fit = fit_homography(camera.goal_uv[vis], measured[vis] + noise[vis], k_mat, fit_params)
             if fit is None:

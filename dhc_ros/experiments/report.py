@@ -19,6 +19,7 @@ from collections.abc import Iterator
 import numpy as np
 
 from dhc_ros.experiments.definitions import Experiment
+from dhc_ros.experiments.figures import draw_fig5, new_figure
 
 __all__ = [
     'MARKER',
@@ -241,13 +242,8 @@ def write_csv(path: str, exp: Experiment, result_rows: list[list[dict]]) -> None
                                 f"{v['yaw_noise']:.6g}"])
 
 
-def _figure(size):
-    from matplotlib.figure import Figure  # Agg through savefig; no pyplot, no global state
-    return Figure(figsize=size, dpi=110, layout='constrained')
-
-
 def write_fig5(path: str, traces: dict, scenario, label: str) -> None:
-    """The analogue of Fig. 5: C_D and C_H paths of one shared-noise run, and psi over time.
+    """The analogue of Fig. 5: C_D and C_H paths of one shared-noise run, psi and the yaw rate.
 
     Args:
         path: PNG file.
@@ -255,32 +251,14 @@ def write_fig5(path: str, traces: dict, scenario, label: str) -> None:
         scenario: the run's scenario (start, goal, wall).
         label: the noise level, for the title.
     """
-    fig = _figure((7.0, 9.5))
+    fig = new_figure((7.0, 9.5))
     ax_xy, ax_psi, ax_w = fig.subplots(3, 1, height_ratios=[1.4, 1.0, 0.8])
     names = {'direct': 'C_D (direct, alpha_s = 0)', 'decomposition': 'C_H (decomposition)'}
     styles = {'direct': dict(color='tab:blue', lw=1.6), 'decomposition': dict(color='tab:red', lw=1.0)}
-    a, b, c = scenario.plane_coefficients
-    along = np.array([-b, a]) / math.hypot(a, b)
-    centre = np.asarray(scenario.wall_center[:2])
-    half = scenario.wall_size[0] / 2
-    ends = np.array([centre - half * along, centre + half * along])
-    ax_xy.plot(ends[:, 0], ends[:, 1], color='0.3', lw=3, label='wall (feature plane)')
-    for law, tr in traces.items():
-        p = tr['poses']
-        ax_xy.plot(p[:, 0], p[:, 1], label=names.get(law, law), **styles.get(law, {}))
-        ax_psi.plot(tr['t'], np.degrees(p[:, 2]), label=names.get(law, law), **styles.get(law, {}))
-    ax_xy.plot(*scenario.start[:2], 'ko', label='start')
-    ax_xy.plot(*scenario.goal[:2], 'k*', ms=12, label='goal')
-    ax_xy.set_xlabel('x_W (m)')
-    ax_xy.set_ylabel('y_W (m)')
-    ax_xy.set_aspect('equal', adjustable='datalim')
-    ax_xy.grid(True, alpha=0.3)
-    ax_xy.legend(loc='upper left', fontsize=8)
+    draw_fig5(ax_xy, ax_psi, {names.get(law, law): (tr['t'], tr['poses']) for law, tr in traces.items()},
+              scenario.start, scenario.goal, scenario.wall_endpoints(),
+              {names.get(law, law): styles[law] for law in traces if law in styles})
     ax_xy.set_title(f'One run with {label}: paths in the world frame')
-    ax_psi.axhline(math.degrees(scenario.goal[2]), color='k', lw=0.8, ls='--')
-    ax_psi.set_xlabel('t (s)')
-    ax_psi.set_ylabel('psi (deg)')
-    ax_psi.grid(True, alpha=0.3)
     ax_psi.set_title('Orientation over time (colours as above)')
     # Inset: the second half of psi, where the jitter would show.
     ins = ax_psi.inset_axes([0.42, 0.3, 0.55, 0.6])
@@ -308,7 +286,7 @@ def write_jitter_figure(path: str, rows: list[dict]) -> None:
     the successive differences of the command (linear scale), which also contain the smooth
     change of the command along the path.
     """
-    fig = _figure((8.0, 6.5))
+    fig = new_figure((8.0, 6.5))
     axes = fig.subplots(2, 1, sharex=True)
     labels = [r['label'].replace('nu_f in ', '') for r in rows]
     x = np.arange(len(rows))

@@ -7,7 +7,7 @@ offsets, and two streams of its own for the optional multiplicative feature nois
 on leaves the other draws unchanged. The result of a run depends on nothing else: not on
 the number of jobs, the Dask cluster (workers.py), the chunking, the order in which workers
 finish, or the other experiments of the same command. OpenCV runs single-threaded in every process, and
-the robust fit is seeded before each call (robust_fit.FitParams.seed).
+the robust fit is seeded before each call (robust_fit.FitConfig.seed).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dhc_ros.experiments.definitions import NAMES, Condition, Experiment, draw_normal_counted, experiment
-from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopSettings, LawSpec, Outcome, simulate
+from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopOptions, LawSpec, Outcome, simulate
 from dhc_ros.experiments.workers import Workers, open_workers
 
 __all__ = [
@@ -58,7 +58,7 @@ def _camera(exp_name: str, cond: Condition) -> FeatureCamera:
     return _cameras[key]
 
 
-def run_one(exp_name: str, cond_index: int, run: int, seed: int, settings: FeatureLoopSettings, *,
+def run_one(exp_name: str, cond_index: int, run: int, seed: int, settings: FeatureLoopOptions, *,
             record: bool = False, noise_free: bool = False) -> tuple[np.ndarray, list[Outcome]]:
     """One closed-loop run of a condition.
 
@@ -137,10 +137,10 @@ class ExperimentRun:
     rows: list[list[dict]]  # per condition, per run (in run order)
     noise_free: list[dict]  # per condition, the reference run's row
     wall_s: float
-    settings: FeatureLoopSettings = dataclasses.field(default_factory=FeatureLoopSettings)
+    settings: FeatureLoopOptions = dataclasses.field(default_factory=FeatureLoopOptions)
 
 
-def run_experiment(name: str, runs: int, seed: int, settings: FeatureLoopSettings,
+def run_experiment(name: str, runs: int, seed: int, settings: FeatureLoopOptions,
                    progress: Callable[[int], None] | None = None,
                    workers: Workers | None = None) -> ExperimentRun:
     """Run every condition of an experiment `runs` times.
@@ -242,7 +242,7 @@ def winner(cd: dict, ch: dict, tie_s: float | None = None) -> tuple[str, bool]:
     return ('cd_closest' if d_cd < d_ch else 'ch_closest'), True
 
 
-def _tie_s(settings: FeatureLoopSettings) -> float | None:
+def _tie_s(settings: FeatureLoopOptions) -> float | None:
     return settings.arrival_resolution if settings.arrival == 'crossing' else None
 
 

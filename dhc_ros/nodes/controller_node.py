@@ -1,6 +1,6 @@
 """controller_node: Euclidean homography in, saturated body twist out (direct homography control).
 
-Subscribes `homography` (std_msgs/Float64MultiArray, 3x3 row-major, see conversions.py) and
+Subscribes `homography` (std_msgs/Float64MultiArray, 3x3 row-major, see msgs/homography.py) and
 `estop` (std_msgs/Bool, reliable, transient-local: a latched e-stop is honoured); publishes
 `cmd_vel` (geometry_msgs/Twist, or TwistStamped with use_stamped_cmd_vel), `goal_reached`
 (std_msgs/Bool) and `controller/status` (diagnostic_msgs/DiagnosticArray, 1 Hz); serves
@@ -25,12 +25,14 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool
 
-from dhc_ros.conversions import msg_to_homography, odometry_pose
+from dhc_ros.behavior.supervisor import CommandSupervisor, Update
 from dhc_ros.core.control import Command
-from dhc_ros.core.supervisor import CommandSupervisor, Update
+from dhc_ros.msgs.homography_msg import msg_to_homography
+from dhc_ros.msgs.odometry import odometry_pose
+from dhc_ros.msgs.stamps import set_stamp
+from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
-from dhc_ros.params.controller_node import TABLE, ControllerSettings
-from dhc_ros.qos import LATCHED
+from dhc_ros.params.controller_params import TABLE, ControllerSettings
 
 __all__ = ['ControllerNode', 'main']
 
@@ -148,7 +150,7 @@ class ControllerNode(Node):
         est = update.estimate
         if est is not None and est.n is not None:
             msg = Vector3Stamped()
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+            set_stamp(msg.header.stamp, t_ns)
             msg.header.frame_id = self._settings.plane_normal_frame_id
             msg.vector.x, msg.vector.y, msg.vector.z = est.n
             self._normal_pub.publish(msg)
@@ -160,7 +162,7 @@ class ControllerNode(Node):
             out = TwistStamped()
             # The event's time, which the acceleration limits were applied for (as `dhc bag
             # process` stamps it).
-            out.header.stamp.sec, out.header.stamp.nanosec = divmod(int(t_ns), 1_000_000_000)
+            set_stamp(out.header.stamp, t_ns)
             out.header.frame_id = self._settings.cmd_frame_id
             out.twist = twist
             self._cmd_pub.publish(out)

@@ -99,7 +99,7 @@ def run_node(node_class, args=None) -> int:
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
-    from dhc_ros.stop_signals import catch_stop_signals, restore_signals
+    from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 
     stop = threading.Event()
     previous = catch_stop_signals(stop)

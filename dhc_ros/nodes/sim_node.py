@@ -28,19 +28,20 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
-from dhc_ros.conversions import image_to_msg
 from dhc_ros.core.image_compression import compress
 from dhc_ros.core.render import load_texture
 from dhc_ros.core.simulator import Simulator
 from dhc_ros.core.vehicle import BaseDynamics
-from dhc_ros.fastdds import large_sample_warning
+from dhc_ros.msgs.images import image_to_msg
+from dhc_ros.msgs.stamps import split_ns
+from dhc_ros.nodes.fastdds_large_samples import large_sample_warning
+from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
-from dhc_ros.params.sim_node import TABLE, SimNodeSettings
-from dhc_ros.qos import LATCHED
+from dhc_ros.params.sim_params import TABLE, SimSettings
 
 
 def _stamp(ns: int) -> TimeMsg:
-    sec, nanosec = divmod(int(ns), 1_000_000_000)
+    sec, nanosec = split_ns(ns)
     return TimeMsg(sec=sec, nanosec=nanosec)
 
 
@@ -56,7 +57,7 @@ class SimNode(Node):
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
-        self._params = NodeParameters(self, TABLE, SimNodeSettings.from_parameters,
+        self._params = NodeParameters(self, TABLE, SimSettings.from_parameters,
                                       on_change=self._on_settings)
         s = self._settings = self._params.settings
         self._stamped = s.use_stamped_cmd_vel
@@ -100,7 +101,7 @@ class SimNode(Node):
             f'compressed {s.compressed_codec if s.publish_compressed else "off"}')
 
     # -- parameters ---------------------------------------------------------------------
-    def _on_settings(self, old: SimNodeSettings, new: SimNodeSettings) -> None:
+    def _on_settings(self, old: SimSettings, new: SimSettings) -> None:
         self._settings = new
         self.sim.configure(new.sim)
         optics = (new.sim.blur_sigma, new.sim.vignetting) != (old.sim.blur_sigma, old.sim.vignetting)

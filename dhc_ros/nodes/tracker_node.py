@@ -29,7 +29,8 @@ image that arrives while another is still waiting replaces it and is counted in 
 so a slow step never processes a backlog; samples that DDS itself overwrote in that queue, or
 that a best-effort transport lost, never reach the node and are not counted.
 
-The estimation is dhc_ros.core.tracking; this node only turns messages into arrays and back.
+The estimation is dhc_ros.core.feature_tracker (behind behavior/tracker_pipeline); this node
+only turns messages into arrays and back.
 The node's behaviour is core.tracker_pipeline.TrackerPipeline (which `dhc bag process` drives
 too); this shell turns messages into calls and results into messages. A malformed image
 (unsupported encoding, step or data length that does not match, zero size, size different from
@@ -52,13 +53,14 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
 
-from dhc_ros.conversions import homography_to_msg, image_to_msg
+from dhc_ros.behavior.tracker_pipeline import TrackerPipeline
 from dhc_ros.core.debug_draw import draw_debug
-from dhc_ros.core.tracker_pipeline import TrackerPipeline
-from dhc_ros.core.tracking import set_opencv_threads
+from dhc_ros.core.tracker_config import set_opencv_threads
+from dhc_ros.msgs.homography_msg import homography_to_msg
+from dhc_ros.msgs.images import image_to_msg
+from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
-from dhc_ros.params.tracker_node import TABLE, TrackerSettings
-from dhc_ros.qos import LATCHED
+from dhc_ros.params.tracker_params import TABLE, TrackerSettings
 
 __all__ = ['TrackerNode', 'main']
 

@@ -16,13 +16,13 @@ import re
 import sys
 from pathlib import Path
 
-from dhc_ros.params import controller_node, sim_node, tracker_node
+from dhc_ros.params import controller_params, sim_params, tracker_params
 from dhc_ros.params.table import ParamTable
 
 __all__ = ['PAGES', 'TABLES', 'render', 'update']
 
-TABLES: dict[str, ParamTable] = {t.node: t for t in (controller_node.TABLE, tracker_node.TABLE,
-                                                     sim_node.TABLE)}
+TABLES: dict[str, ParamTable] = {t.node: t for t in (controller_params.TABLE, tracker_params.TABLE,
+                                                     sim_params.TABLE)}
 PAGES = {'controller_node': 'docs/controller.md', 'tracker_node': 'docs/tracker.md',
          'sim_node': 'docs/simulator.md'}
 _BLOCK = re.compile(r'(<!-- BEGIN GENERATED PARAMETERS (\w+) -->\n)(.*?)'

@@ -11,7 +11,7 @@ from rclpy_harness import Harness  # noqa: F401 (re-exported for the bag tests)
 
 from dhc_ros.bag.storage import BagReader, BagWriter, typestore
 
-DHC = [sys.executable, '-m', 'dhc_ros.cli']
+DHC = [sys.executable, '-m', 'dhc_ros.cli.main']
 
 
 def payloads(bag, topic: str) -> list[bytes]:
@@ -30,7 +30,7 @@ def string_bag(path: Path, storage: str = 'mcap', n: int = 20, period_ns: int = 
     from rclpy.serialization import serialize_message
     from std_msgs.msg import String
 
-    from dhc_ros.bag.process import _qos
+    from dhc_ros.bag.offline import _qos
 
     t0 = 1_700_000_000 * 10**9
     with BagWriter(path, storage) as w:
@@ -50,7 +50,7 @@ def run_dhc(*args, timeout: float = 60.0, **kw) -> subprocess.CompletedProcess:
 
 def dhc(capsys, *args) -> tuple[int, str, str]:
     """`dhc ARGS` in this process (exit status, stdout, stderr): fast, for the error paths."""
-    from dhc_ros.cli import main
+    from dhc_ros.cli.main import main
 
     capsys.readouterr()
     rc = main([str(a) for a in args])

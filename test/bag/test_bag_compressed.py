@@ -10,11 +10,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CompressedImage
 
 from dhc_ros.bag.info import summary
+from dhc_ros.bag.offline import ProcessOptions, process_bag
 from dhc_ros.bag.play import Player
-from dhc_ros.bag.process import ProcessOptions, process_bag
 from dhc_ros.bag.storage import BagError, BagReader, BagWriter
 from dhc_ros.bag.synth import write_sim_bag
-from dhc_ros.conversions import compressed_to_gray
+from dhc_ros.msgs.images import compressed_to_gray
 
 COMPRESSED = '/camera/image_raw/compressed'
 

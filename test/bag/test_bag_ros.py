@@ -17,11 +17,11 @@ from bag_helpers import DHC, Harness, decoded, payloads, string_bag
 from std_msgs.msg import String
 
 from dhc_ros.bag.info import summary
+from dhc_ros.bag.offline import ProcessOptions, process_bag
 from dhc_ros.bag.play import Player
-from dhc_ros.bag.process import ProcessOptions, process_bag
 from dhc_ros.bag.record import Recorder
 from dhc_ros.bag.storage import BagReader, BagWriter
-from dhc_ros.qos import LATCHED
+from dhc_ros.nodes.qos import LATCHED
 
 pytestmark = pytest.mark.slow
 

@@ -14,7 +14,7 @@ from sensor_msgs.msg import CameraInfo
 from dhc_ros.bag.info import format_info, summary
 from dhc_ros.bag.storage import BagError, BagReader, BagWriter, atomic_output_dir, ensure_type, typestore
 from dhc_ros.bag.synth import write_sim_bag
-from dhc_ros.conversions import image_to_msg
+from dhc_ros.msgs.images import image_to_msg
 
 
 @pytest.fixture(scope='module')

@@ -6,7 +6,7 @@ from rclpy.serialization import serialize_message
 
 from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.storage import typestore
-from dhc_ros.conversions import image_to_msg, msg_to_gray
+from dhc_ros.msgs.images import image_to_msg, msg_to_gray
 
 
 def _fields(m):

@@ -8,7 +8,7 @@ from rclpy.qos import qos_profile_sensor_data
 from sensor_msgs.msg import Image
 
 from dhc_ros.bag.run_recorder import IMAGE_TOPIC, LATCHED_TOPICS, RUN_TOPICS, RunRecorder
-from dhc_ros.qos import LATCHED
+from dhc_ros.nodes.qos import LATCHED
 
 
 @pytest.fixture

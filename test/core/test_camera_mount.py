@@ -8,7 +8,7 @@ import pytest
 from dhc_ros.core.camera_mount import R_BODY_OPTICAL, CameraMount
 from dhc_ros.core.control import ControllerConfig, direct_command, law_twist, mounted_command
 from dhc_ros.core.homography import euclidean_homography, plane_in_camera, wrap_angle
-from dhc_ros.core.loop import run_analytic
+from dhc_ros.core.law_sim import run_analytic
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.vehicle import Limits, integrate_twist, saturate
 

@@ -19,7 +19,8 @@ from dhc_ros.core.control import (
     solutions,
 )
 from dhc_ros.core.homography import Plane, euclidean_homography, plane_in_camera, wrap_angle
-from dhc_ros.core.loop import L_E, run_analytic
+from dhc_ros.core.law_sim import run_analytic
+from dhc_ros.core.paper import L_E
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.vehicle import Limits
 

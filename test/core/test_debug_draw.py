@@ -4,9 +4,9 @@ import cv2
 import numpy as np
 
 from dhc_ros.core.debug_draw import draw_debug
+from dhc_ros.core.feature_tracker import Tracker
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import Scenario
-from dhc_ros.core.tracking import Tracker
 
 cv2.setNumThreads(1)
 

@@ -7,7 +7,7 @@ from numpy.testing import assert_allclose
 from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.decomposition import decompose, decomposition_command
 from dhc_ros.core.homography import euclidean_homography, plane_in_camera, relative_pose
-from dhc_ros.core.loop import run_analytic
+from dhc_ros.core.law_sim import run_analytic
 from dhc_ros.core.scenario import paper_scenario
 
 SC = paper_scenario()

@@ -11,12 +11,12 @@ import cv2
 import numpy as np
 import pytest
 
-from dhc_ros.bench.tracker import camera_720p
+from dhc_ros.bench.tracker_bench import camera_720p
+from dhc_ros.core.feature_tracker import Tracker
 from dhc_ros.core.homography import euclidean_homography, intrinsics_matrix
 from dhc_ros.core.image_scale import downscale, process_size, scale_intrinsics
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.core.tracking import Tracker
 
 
 def test_process_size_keeps_the_aspect_and_never_upscales():

@@ -16,11 +16,11 @@ from dhc_ros.core.normal_estimate import (
     false_normal,
     frame_line,
 )
-from dhc_ros.core.robust_fit import FitParams, fit_homography
+from dhc_ros.core.robust_fit import FitConfig, fit_homography
 from dhc_ros.core.scenario import CAMERAS, Scenario, paper_scenario
 from dhc_ros.experiments.feature_loop import FeatureCamera
 
-FIT = FitParams(method='usac_fast', reproj_threshold=5.0, refine=False)
+FIT = FitConfig(method='usac_fast', reproj_threshold=5.0, refine=False)
 # Accuracy bound asserted over the random walls below (docs/normal-estimation.md, "Accuracy"):
 # once the estimator declares itself trustworthy its n is within this of the truth.
 BOUND_DEG = 2.0

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from dhc_ros.core.homography import euclidean_homography, euclidean_to_pixel, planar_motion_residual
-from dhc_ros.core.robust_fit import FitParams, check_points, fit_homography, project_points
+from dhc_ros.core.robust_fit import FitConfig, check_points, fit_homography, project_points
 from dhc_ros.core.scenario import Scenario
 
 cv2.setNumThreads(1)
@@ -33,7 +33,7 @@ def test_fit_recovers_known_homography_from_exact_points(refine, tol_px, tol_g, 
     for _ in range(5):
         g, h = random_pixel_homography(sc, rng)
         src, dst, _ = correspondences(g, 60, rng)
-        fit = fit_homography(src, dst, sc.camera.K, FitParams(refine=refine))
+        fit = fit_homography(src, dst, sc.camera.K, FitConfig(refine=refine))
         err = np.hypot(*(cv2.perspectiveTransform(src[None], fit.G)[0] - dst).T)
         assert err.max() < tol_px
         np.testing.assert_allclose(fit.G, g / g[2, 2], rtol=tol_g, atol=tol_g)
@@ -50,7 +50,7 @@ def test_fit_rejects_outliers_and_finds_the_inliers(method):
     rng = np.random.default_rng(2)
     g, h = random_pixel_homography(sc, rng)
     src, dst, bad = correspondences(g, 200, rng, noise=0.3, outliers=60)
-    fit = fit_homography(src, dst, sc.camera.K, FitParams(method=method))
+    fit = fit_homography(src, dst, sc.camera.K, FitConfig(method=method))
     expected = np.ones(200, bool)
     expected[bad] = False
     # A random outlier can land within the threshold by chance; all true inliers are found.
@@ -66,7 +66,7 @@ def test_fit_is_deterministic_whatever_ran_before():
     g, _ = random_pixel_homography(sc, rng)
     src, dst, _ = correspondences(g, 100, rng, noise=0.5, outliers=40)
     other = correspondences(g, 50, rng, noise=2.0, outliers=25)
-    for params in (FitParams(), FitParams(method='ransac')):
+    for params in (FitConfig(), FitConfig(method='ransac')):
         first = fit_homography(src, dst, sc.camera.K, params)
         fit_homography(other[0], other[1], sc.camera.K, params)
         cv2.setRNGSeed(12345)
@@ -82,7 +82,7 @@ def test_fit_refinement_on_inliers_helps_ransac_and_does_not_hurt_magsac():
         g, h = random_pixel_homography(sc, rng)
         src, dst, _ = correspondences(g, 150, rng, noise=0.7, outliers=40)
         for method, refine in err:
-            fit = fit_homography(src, dst, sc.camera.K, FitParams(method=method, refine=refine))
+            fit = fit_homography(src, dst, sc.camera.K, FitConfig(method=method, refine=refine))
             err[method, refine].append(np.linalg.norm(fit.H - h))
     mean = {key: np.mean(v) for key, v in err.items()}
     assert mean['ransac', True] < 0.9 * mean['ransac', False]
@@ -109,7 +109,7 @@ def test_fit_bad_input_raises_and_degenerate_input_gives_none():
     for bad in (dict(method='lmeds'), dict(reproj_threshold=0.0), dict(max_iters=0),
                 dict(confidence=1.0)):
         with pytest.raises(ValueError):
-            FitParams(**bad)
+            FitConfig(**bad)
 
 
 def test_project_points_matches_opencv_and_check_points_names_the_argument():

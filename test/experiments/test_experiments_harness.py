@@ -9,18 +9,19 @@ import os
 import numpy as np
 import pytest
 
+from dhc_ros.cli import experiments_command
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.experiments import cli, definitions, report, runner
-from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopSettings, LawSpec, simulate
+from dhc_ros.experiments import definitions, report, runner
+from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopOptions, LawSpec, simulate
 
-SETTINGS = FeatureLoopSettings()
+SETTINGS = FeatureLoopOptions()
 # Section IV-A reports 100 % in 1000 runs; 20 runs must reach at least this rate.
 NORMAL_ERROR_FLOOR = 0.95
 
 
 def _args(*argv):
     parser = argparse.ArgumentParser()
-    cli.add_arguments(parser)
+    experiments_command.add_arguments(parser)
     return parser.parse_args(list(argv))
 
 
@@ -34,22 +35,22 @@ def _conditions_without_timing(path):
 def all_out(tmp_path_factory):
     """One small `dhc experiments all` run shared by the output checks."""
     out = tmp_path_factory.mktemp('exp') / 'all'
-    assert cli.run(_args('all', '--runs', '3', '--seed', '7', '--jobs', '2', '--out', str(out),
-                         '--no-progress')) == 0
+    assert experiments_command.run(_args('all', '--runs', '3', '--seed', '7', '--jobs', '2',
+                                         '--out', str(out), '--no-progress')) == 0
     return str(out)
 
 
 def test_names_match_definitions():
     from dhc_ros.core.robust_fit import FIT_METHODS
 
-    assert cli.NAMES == definitions.NAMES
-    assert cli.FIT_METHOD_NAMES == tuple(FIT_METHODS)
+    assert experiments_command.NAMES == definitions.NAMES
+    assert experiments_command.FIT_METHOD_NAMES == tuple(FIT_METHODS)
 
 
 def test_fit_method_and_dt_come_from_the_command_line():
-    default = cli._settings(_args('alpha'))
+    default = experiments_command._settings(_args('alpha'))
     assert default.fit.method == 'usac_fast' and default.dt == SETTINGS.dt
-    chosen = cli._settings(_args('alpha', '--fit-method', 'magsac', '--dt', '0.25'))
+    chosen = experiments_command._settings(_args('alpha', '--fit-method', 'magsac', '--dt', '0.25'))
     assert chosen.fit.method == 'magsac' and chosen.dt == 0.25
     assert chosen.fit.reproj_threshold == default.fit.reproj_threshold
     with pytest.raises(SystemExit):
@@ -57,8 +58,8 @@ def test_fit_method_and_dt_come_from_the_command_line():
 
 
 def test_command_is_registered():
-    from dhc_ros.cli import COMMANDS
-    assert COMMANDS['experiments'][0] == 'dhc_ros.experiments.cli'
+    from dhc_ros.cli.main import COMMANDS
+    assert COMMANDS['experiments'][0] == 'dhc_ros.cli.experiments_command'
 
 
 def test_same_seed_same_numbers_and_other_seed_differs():
@@ -72,8 +73,8 @@ def test_same_seed_same_numbers_and_other_seed_differs():
 def test_one_job_and_two_jobs_give_identical_outputs(tmp_path):
     one, two = tmp_path / 'one', tmp_path / 'two'
     for out, jobs in ((one, '1'), (two, '2')):
-        assert cli.run(_args('alpha', '--runs', '6', '--seed', '5', '--jobs', jobs, '--out', str(out),
-                             '--no-progress')) == 0
+        assert experiments_command.run(_args('alpha', '--runs', '6', '--seed', '5', '--jobs', jobs,
+                                         '--out', str(out), '--no-progress')) == 0
     assert _conditions_without_timing(one) == _conditions_without_timing(two)
     assert (one / 'alpha_runs.csv').read_text() == (two / 'alpha_runs.csv').read_text()
     assert (one / 'alpha.md').read_text() == (two / 'alpha.md').read_text()
@@ -271,7 +272,7 @@ def test_winner_rules():
     (['alpha', '--dt', '-0.1'], 'must be finite and > 0'),
 ])
 def test_bad_arguments_give_a_clear_error(argv, message, capsys):
-    from dhc_ros.cli import main
+    from dhc_ros.cli.main import main
     with pytest.raises(SystemExit) as exc:
         main(['experiments'] + argv)
     assert exc.value.code == 2
@@ -279,7 +280,7 @@ def test_bad_arguments_give_a_clear_error(argv, message, capsys):
 
 
 def test_refuses_to_replace_a_foreign_directory(tmp_path, capsys):
-    from dhc_ros.cli import main
+    from dhc_ros.cli.main import main
     out = tmp_path / 'mine'
     out.mkdir()
     (out / 'notes.txt').write_text('keep me')

@@ -10,25 +10,26 @@ import os
 import numpy as np
 import pytest
 
+from dhc_ros.cli import experiments_command
 from dhc_ros.core.scenario import paper_scenario
 from dhc_ros.core.vehicle import integrate_twist
-from dhc_ros.experiments import cli, definitions, equivalence, runner
+from dhc_ros.experiments import definitions, equivalence, runner
 from dhc_ros.experiments import feature_loop as fl
 from dhc_ros.experiments.feature_loop import (
     FeatureCamera,
-    FeatureLoopSettings,
+    FeatureLoopOptions,
     LawSpec,
     first_entry,
     simulate,
 )
 
-SETTINGS = FeatureLoopSettings()
+SETTINGS = FeatureLoopOptions()
 STEP = dataclasses.replace(SETTINGS, arrival='step')
 
 
 def _args(*argv):
     parser = argparse.ArgumentParser()
-    cli.add_arguments(parser)
+    experiments_command.add_arguments(parser)
     return parser.parse_args(list(argv))
 
 
@@ -133,10 +134,10 @@ def test_winner_with_a_tie_resolution():
 
 def test_arrival_settings_are_checked():
     with pytest.raises(ValueError, match='arrival must be one of'):
-        FeatureLoopSettings(arrival='sometimes')
+        FeatureLoopOptions(arrival='sometimes')
     with pytest.raises(ValueError, match='arrival_resolution'):
-        FeatureLoopSettings(arrival_resolution=0.5)
-    assert cli.ARRIVAL_NAMES == fl.ARRIVALS
+        FeatureLoopOptions(arrival_resolution=0.5)
+    assert experiments_command.ARRIVAL_NAMES == fl.ARRIVALS
 
 
 # --- the exact-n rows -------------------------------------------------------------------------
@@ -227,7 +228,7 @@ def test_d_factors_scale_d_and_leave_the_rotation_alone(paper_camera):
     (['alpha', '--arrival', 'sometimes'], 'invalid choice'),
 ])
 def test_bad_noise_options_give_a_clear_error(argv, message, capsys):
-    from dhc_ros.cli import main
+    from dhc_ros.cli.main import main
     with pytest.raises(SystemExit) as exc:
         main(['experiments'] + argv)
     assert exc.value.code == 2
@@ -235,10 +236,10 @@ def test_bad_noise_options_give_a_clear_error(argv, message, capsys):
 
 
 def test_options_reach_the_settings():
-    s = cli._settings(_args('alpha', '--feature-factors', '0.999', '1.001', '--d-factors', '0.8', '1.2',
-                            '--arrival', 'step'))
+    s = experiments_command._settings(_args('alpha', '--feature-factors', '0.999', '1.001',
+                                        '--d-factors', '0.8', '1.2', '--arrival', 'step'))
     assert s.feature_factors == (0.999, 1.001) and s.d_factors == (0.8, 1.2) and s.arrival == 'step'
-    default = cli._settings(_args('alpha'))
+    default = experiments_command._settings(_args('alpha'))
     assert default.feature_factors is None and default.d_factors is None and default.arrival == 'crossing'
 
 
@@ -288,9 +289,9 @@ def test_compete_with_every_option_is_independent_of_jobs(tmp_path):
     outs = []
     for jobs in ('1', '2'):
         out = tmp_path / jobs
-        assert cli.run(_args('compete', '--runs', '3', '--seed', '9', '--jobs', jobs, '--out', str(out),
-                             '--feature-factors', '0.999', '1.001', '--d-factors', '0.9', '1.1',
-                             '--no-progress')) == 0
+        assert experiments_command.run(_args('compete', '--runs', '3', '--seed', '9', '--jobs', jobs,
+                                         '--out', str(out), '--feature-factors', '0.999', '1.001',
+                                         '--d-factors', '0.9', '1.1', '--no-progress')) == 0
         outs.append(out)
     assert _conditions(outs[0]) == _conditions(outs[1])
     assert (outs[0] / 'compete_runs.csv').read_text() == (outs[1] / 'compete_runs.csv').read_text()

@@ -15,18 +15,19 @@ import dask
 import pytest
 from distributed import Client, LocalCluster
 
-from dhc_ros.cli import main
-from dhc_ros.experiments import cli, runner, workers
-from dhc_ros.experiments.feature_loop import FeatureLoopSettings
+from dhc_ros.cli import experiments_command
+from dhc_ros.cli.main import main
+from dhc_ros.experiments import runner, workers
+from dhc_ros.experiments.feature_loop import FeatureLoopOptions
 
-SETTINGS = FeatureLoopSettings()
+SETTINGS = FeatureLoopOptions()
 # Where the results.json of two sweeps may differ: how long they took, and where they ran.
 WHERE = ('command', 'jobs', 'scheduler', 'workers', 'timing')
 
 
 def _args(*argv):
     parser = argparse.ArgumentParser()
-    cli.add_arguments(parser)
+    experiments_command.add_arguments(parser)
     return parser.parse_args(list(argv))
 
 
@@ -45,8 +46,8 @@ def test_a_local_cluster_gives_the_jobs_numbers_digit_for_digit(tmp_path):
     outs = {}
     for where in (('--jobs', '2'), ('--scheduler', 'local:2')):
         out = tmp_path / where[1].replace(':', '')
-        assert cli.run(_args('alpha', '--runs', '20', '--seed', '4', *where, '--out', str(out),
-                             '--no-progress')) == 0
+        assert experiments_command.run(_args('alpha', '--runs', '20', '--seed', '4', *where,
+                                             '--out', str(out), '--no-progress')) == 0
         outs[where[0]] = out
     jobs, dask_ = _results(outs['--jobs']), _results(outs['--scheduler'])
     assert {k: v for k, v in jobs.items() if k not in WHERE} == \

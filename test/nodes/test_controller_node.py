@@ -11,13 +11,13 @@ from rclpy_harness import Harness
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool
 
-from dhc_ros.conversions import homography_to_msg
 from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.ramp import min_transition_time
 from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.msgs.homography_msg import homography_to_msg
 from dhc_ros.nodes.controller_node import ControllerNode
-from dhc_ros.qos import LATCHED
+from dhc_ros.nodes.qos import LATCHED
 
 SC = paper_scenario()
 H_START = euclidean_homography(SC.goal, (0.0, 1.0, 0.2), SC.plane)

@@ -17,14 +17,14 @@ from rclpy_harness import Harness
 from dhc_ros.nodes.controller_node import ControllerNode
 from dhc_ros.nodes.sim_node import SimNode
 from dhc_ros.nodes.tracker_node import TrackerNode
-from dhc_ros.params import controller_node, sim_node, tracker_node
+from dhc_ros.params import controller_params, sim_params, tracker_params
 
 CONFIG = Path(__file__).resolve().parents[2] / 'config'
 NODES = {
-    'controller_node': (ControllerNode, controller_node.TABLE, controller_node.ControllerSettings,
+    'controller_node': (ControllerNode, controller_params.TABLE, controller_params.ControllerSettings,
                         'controller'),
-    'tracker_node': (TrackerNode, tracker_node.TABLE, tracker_node.TrackerSettings, 'tracker'),
-    'sim_node': (SimNode, sim_node.TABLE, sim_node.SimNodeSettings, 'sim'),
+    'tracker_node': (TrackerNode, tracker_params.TABLE, tracker_params.TrackerSettings, 'tracker'),
+    'sim_node': (SimNode, sim_params.TABLE, sim_params.SimSettings, 'sim'),
 }
 
 

@@ -12,15 +12,15 @@ from rclpy_harness import Harness
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
-from dhc_ros.conversions import msg_to_gray
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.lens import Lens
 from dhc_ros.core.render import DEFAULT_TEXTURE, load_texture, resized_camera
 from dhc_ros.core.scenario import CAMERAS, paper_scenario
 from dhc_ros.core.simulator import Simulator
+from dhc_ros.msgs.images import msg_to_gray
 from dhc_ros.nodes import sim_node as sim_node_module
+from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.sim_node import SimNode
-from dhc_ros.qos import LATCHED
 
 SC = paper_scenario()
 
@@ -230,8 +230,8 @@ def test_bgr8_frames_all_arrive_with_the_large_images_profile(monkeypatch):
     import time
 
     from dhc_ros.bench.peer import node_with_peer
-    from dhc_ros.fastdds import LARGE_IMAGES_PROFILE
-    from dhc_ros.package_files import config_file
+    from dhc_ros.nodes.fastdds_large_samples import LARGE_IMAGES_PROFILE
+    from dhc_ros.params.package_files import config_file
 
     for var in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE'):
         monkeypatch.setenv(var, os.environ[var])  # node_with_peer moves this process to its domain

@@ -14,15 +14,16 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
 
-from dhc_ros.conversions import image_to_msg, msg_to_homography
+from dhc_ros.behavior.tracker_pipeline import DROP_KINDS
 from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.lens import Lens
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.core.tracker_pipeline import DROP_KINDS
+from dhc_ros.msgs.homography_msg import msg_to_homography
+from dhc_ros.msgs.images import image_to_msg
 from dhc_ros.nodes import tracker_node as tn
+from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.tracker_node import TrackerNode
-from dhc_ros.qos import LATCHED
 
 SC = paper_scenario()
 POSES = [np.array(SC.goal) + d for d in ([-0.6, -0.5, 0.08], [-0.4, -0.3, 0.05], [-0.2, -0.2, 0.03])]

@@ -1,0 +1,554 @@
+"""`dhc bag process`: tracker and controller run offline on the images of a bag (no DDS).
+
+The offline path drives the objects the nodes drive, in the order the nodes would: the bag's
+messages are read in receive order; camera_info, goal images and camera images go to a
+core.tracker_pipeline.TrackerPipeline, as tracker_node's callbacks send them, frame after
+frame, so that its state (tracks from the previous frame, re-anchoring, re-detection) evolves
+as it did live. Each homography then goes to controller_node's core.supervisor.
+CommandSupervisor; between messages the node's watchdog is replayed on the recorded clock
+(ramps, then zero velocity at `rate` Hz for `zero_hold` while no valid homography is younger
+than `timeout`). A bag has no enable service or e-stop: the replay runs with `start_enabled`
+and the e-stop clear.
+
+Parameters are the nodes' own tables (dhc_ros/params): their defaults, overridden by ROS
+parameter files matched to `/tracker_node` and `/controller_node` as rcl matches them (`/**`
+sections apply to both), with the checks the nodes apply.
+
+Outputs (in DIR, which appears only when complete):
+- results/: a rosbag2 bag with `homography`, `tracker/status`, `cmd_vel` and `goal_reached`,
+  stamped with the receive time of the image (or of the watchdog tick) they answer;
+- results.csv: one row per frame and per watchdog tick with the tracker's figures, H, and
+  the command;
+- plots.png: ||H - I||_F, the commands and the inlier count over time (matplotlib, Agg);
+- summary.json: counts and the parameters used.
+Everything is a function of the bag and the parameters: no wall-clock time goes into the
+outputs, and the robust fit is seeded per frame.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from dhc_ros.bag.cdr import image_from_cdr
+from dhc_ros.bag.storage import (
+    BagError,
+    BagReader,
+    BagWriter,
+    atomic_output_dir,
+    normalize_topic,
+    typestore,
+)
+from dhc_ros.behavior.supervisor import CommandSupervisor
+from dhc_ros.behavior.tracker_pipeline import CameraIntrinsics, Status, TrackerPipeline
+from dhc_ros.core.control import homography_error
+from dhc_ros.core.lens import Lens, calibration_fields
+from dhc_ros.core.tracker_config import set_opencv_threads
+from dhc_ros.msgs.homography_msg import HOMOGRAPHY_LAYOUT
+from dhc_ros.msgs.odometry import odometry_pose
+from dhc_ros.msgs.stamps import split_ns, stamp_text
+from dhc_ros.params.controller_params import TABLE as CONTROLLER_TABLE
+from dhc_ros.params.controller_params import ControllerSettings
+from dhc_ros.params.files import load_parameter_files, overrides_for
+from dhc_ros.params.table import ParamTable
+from dhc_ros.params.tracker_params import TABLE as TRACKER_TABLE
+from dhc_ros.params.tracker_params import TrackerSettings
+
+__all__ = ['ControllerReplay', 'ProcessOptions', 'node_parameters', 'process_bag',
+           'read_camera_info_file']
+
+IMAGE_TYPE = 'sensor_msgs/msg/Image'
+COMPRESSED_TYPE = 'sensor_msgs/msg/CompressedImage'
+CAMERA_IMAGE_TYPES = (IMAGE_TYPE, COMPRESSED_TYPE)
+CAMERA_INFO_TYPE = 'sensor_msgs/msg/CameraInfo'
+ODOMETRY_TYPE = 'nav_msgs/msg/Odometry'
+PLOT_FILE = 'plots.png'
+
+
+@dataclass(frozen=True)
+class ProcessOptions:
+    """What to process and how.
+
+    Attributes:
+        image_topic: camera images (sensor_msgs/Image or CompressedImage). With the tracker's
+            image_transport compressed, image_transport's compressed stream of it
+            (image_topic + '/compressed'), as tracker_node subscribes.
+        camera_info_topic: calibration (sensor_msgs/CameraInfo); optional in the bag.
+        odom_topic: the base's odometry (nav_msgs/Odometry), read when the controller has
+            n_source estimate and use_odom (the estimate of d), as controller_node subscribes it.
+        goal_topic: goal image (sensor_msgs/Image), used when the tracker's goal_source is
+            'topic' and no goal_image_file is given.
+        params_files: ROS parameter YAML files, applied in order.
+        goal_image_file: goal image file; replaces the recorded goal image.
+        camera_info_file: camera calibration YAML (camera_calibration format); replaces the
+            recorded camera_info.
+        storage: results bag storage, 'mcap' or 'sqlite3'.
+        plots: write the PNG plots.
+    """
+
+    image_topic: str = '/camera/image_raw'
+    camera_info_topic: str = '/camera/camera_info'
+    goal_topic: str = '/camera/goal_image'
+    odom_topic: str = '/odom'
+    params_files: tuple[str, ...] = ()
+    goal_image_file: str | None = None
+    camera_info_file: str | None = None
+    storage: str = 'mcap'
+    plots: bool = True
+
+
+# --- parameters -------------------------------------------------------------------------------
+
+def node_parameters(table: ParamTable, sections: list[tuple[str, dict]]) -> dict:
+    """The node's values: its table's defaults overridden by the parameter files' sections.
+
+    The files apply to the node `/<table.node>` as rcl applies them (params/files.py): `/**`
+    sections and the node's own, later ones winning; names the node does not declare are
+    ignored, as the node ignores them.
+
+    Raises:
+        BagError: a value the node would refuse (type, range, choices), naming it.
+    """
+    overrides = overrides_for('/' + table.node, sections)
+    try:
+        return table.resolve(overrides)
+    except ValueError as exc:
+        raise BagError(f'{table.node}: {exc}') from exc
+
+
+def unknown_parameters(tables, sections: list[tuple[str, dict]]) -> list[str]:
+    """Warnings for names that the files give the nodes but that none of them declares."""
+    known = {n for t in tables for n in t.names}
+    warnings = []
+    for table in tables:
+        for name in overrides_for('/' + table.node, sections):
+            if name not in known:
+                warnings.append(f'{table.node}: unknown parameter {name} (ignored, as the node would)')
+    return warnings
+
+
+# --- the controller node's data path on the recorded clock ----------------------------------
+
+class ControllerReplay:
+    """controller_node's data path (core.supervisor.CommandSupervisor) on the recorded clock.
+
+    The node calls the same supervisor from its homography callback and its watchdog timer;
+    here the watchdog ticks every 1/rate s of recorded time from t0_ns. A bag has no enable
+    service and no e-stop: the replay runs with `start_enabled` and the e-stop clear.
+    Outputs are (t_ns, Command or None, goal_reached or None, source) with source
+    'homography' or the supervisor's state for a tick ('timed_out', 'ramping', ...): what the
+    node would publish on cmd_vel and goal_reached at t_ns (None: nothing).
+    """
+
+    def __init__(self, settings, t0_ns: int):
+        self.s = settings
+        self._sup = CommandSupervisor(settings)
+        self.counts = self._sup.counts
+        self.drop_reasons = self._sup.drop_reasons
+        self.odometry = 0  # odometry messages given to the supervisor
+        self._period_ns = int(1e9 / settings.rate)
+        self._next_tick = int(t0_ns)
+
+    def advance(self, t_ns: int) -> list[tuple]:
+        """Watchdog ticks up to and including t_ns that publish a command."""
+        out = []
+        while self._next_tick <= t_ns:
+            now = self._next_tick
+            self._next_tick += self._period_ns
+            up = self._sup.on_tick(now)
+            if up.command is not None:
+                out.append((now, up.command, up.goal_reached, up.state))
+        return out
+
+    def on_odometry(self, pose, t_ns: int) -> None:
+        """The base's odometry pose (x, y, yaw) received at t_ns (for the normal estimate's d)."""
+        self.odometry += 1
+        self._sup.on_odometry(pose, t_ns)
+
+    def on_homography(self, h: np.ndarray, t_ns: int) -> tuple[tuple | None, str | None]:
+        """One homography (3, 3) at t_ns: (output or None, drop reason or None).
+
+        An accepted H always gives an output (goal_reached is published with every valid H);
+        its command is None while cmd_vel is silent (after zero_hold at the goal).
+        """
+        up = self._sup.on_homography(h, t_ns)
+        if up.dropped is not None:
+            return None, up.dropped
+        return (t_ns, up.command, up.goal_reached, 'homography'), None
+
+
+def _odometry(ctrl: ControllerReplay, msg, t_ns: int) -> None:
+    with contextlib.suppress(ValueError):  # non-finite: the node ignores it (with a warning)
+        ctrl.on_odometry(odometry_pose(msg), t_ns)
+
+
+def read_camera_info_file(path: str, rectified: bool = False) -> CameraIntrinsics:
+    """The lens (intrinsics, distortion) and image size from a camera_calibration YAML file.
+
+    distortion_model and distortion_coefficients.data are read when present (absent: no
+    distortion); with `rectified` (tracker parameter) projection_matrix.data's left 3x3 is
+    the intrinsics and D is ignored, as for a CameraInfo.
+
+    Raises:
+        BagError: naming the file and the field, if the file is missing or malformed.
+    """
+    import yaml
+
+    p = Path(path)
+    if not p.is_file():
+        raise BagError(f'camera info file {p} does not exist')
+    try:
+        width, height, model, d, k, proj = calibration_fields(yaml.safe_load(p.read_text()))
+    except (yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise BagError(f'camera info file {p} is not a camera calibration file (needs image_width, '
+                       f'image_height and camera_matrix.data): {exc}') from exc
+    if k.size != 9:
+        raise BagError(f'camera info file {p}: camera_matrix.data must hold 9 numbers, got {k.size}')
+    try:
+        return CameraIntrinsics(Lens.from_fields(width, height, model, d, k, proj, rectified))
+    except ValueError as exc:
+        raise BagError(f'camera info file {p}: {exc}') from exc
+
+
+def _pick_image_topic(bag: BagReader, opts: ProcessOptions, transport: str = 'raw') -> str:
+    want = normalize_topic(opts.image_topic)
+    if transport == 'compressed' and not want.endswith('/compressed'):
+        want += '/compressed'  # image_transport's name of the compressed stream
+    goal = normalize_topic(opts.goal_topic)
+    images = sorted(t for ty in CAMERA_IMAGE_TYPES for t in bag.topics_of_type(ty) if t != goal)
+    if want in bag.topics:
+        if bag.topics[want].msgtype not in CAMERA_IMAGE_TYPES:
+            raise BagError(f'{bag.path}: {want} has type {bag.topics[want].msgtype}, not '
+                           f'{" or ".join(CAMERA_IMAGE_TYPES)}')
+        return want
+    if not images:
+        raise BagError(f'{bag.path} has no image topic ({" or ".join(CAMERA_IMAGE_TYPES)}) to process'
+                       f'{"" if not bag.topics else " (topics: " + ", ".join(sorted(bag.topics)) + ")"}')
+    if len(images) == 1 and opts.image_topic == ProcessOptions.image_topic:
+        return images[0]
+    raise BagError(f'{bag.path}: no image topic {want}; image topics in the bag: {", ".join(images)} '
+                   '(choose one with --image-topic)')
+
+
+# --- outputs ------------------------------------------------------------------------------------
+
+CSV_FIELDS = [
+    'event', 'time_s', 'stamp', 'frame', 'state', 'gate', 'reason', 'path', 'inliers',
+    'correspondences', 'inlier_ratio', 'rms_px', 'condition', 'planar_residual', 'h_error',
+    'h00', 'h01', 'h02', 'h10', 'h11', 'h12', 'h20', 'h21', 'h22', 'controller', 'vx', 'vy',
+    'wz', 'solution', 'saturated', 'goal_reached',
+]
+
+
+def _g(x) -> str:
+    """Exact text of a float (shortest repr that round-trips)."""
+    return '' if x is None else repr(float(x))
+
+
+def _qos(reliable: bool = True, latched: bool = False, depth: int = 10):
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+
+    inf = QosTime(9223372036, 854775807)
+    return Qos(QosHistory.KEEP_LAST, depth,
+               QosReliability.RELIABLE if reliable else QosReliability.BEST_EFFORT,
+               QosDurability.TRANSIENT_LOCAL if latched else QosDurability.VOLATILE,
+               inf, inf, QosLiveliness.AUTOMATIC, inf, False)
+
+
+class _Encoder:
+    """The results' messages as CDR, built as rosbags messages.
+
+    Serialized by rosbags (zeroed alignment padding: the same content always gives the same
+    bytes; rclpy's serializer leaves padding bytes uninitialized) and without a round trip
+    through rclpy's C structures, which cost more than the messages themselves.
+    """
+
+    def __init__(self):
+        self.ts = typestore()
+        self.T = self.ts.types
+
+    def _time(self, sec: int, nanosec: int):
+        return self.T['builtin_interfaces/msg/Time'](sec=int(sec), nanosec=int(nanosec))
+
+    def homography(self, h: np.ndarray) -> bytes:
+        """CDR of the Float64MultiArray that controller_node receives (msgs/homography.py's layout)."""
+        t = self.T
+        dims = [t['std_msgs/msg/MultiArrayDimension'](label=label, size=size, stride=stride)
+                for label, size, stride in HOMOGRAPHY_LAYOUT]
+        out = t['std_msgs/msg/Float64MultiArray'](
+            layout=t['std_msgs/msg/MultiArrayLayout'](dim=dims, data_offset=0),
+            data=np.asarray(h, dtype=np.float64).reshape(-1))
+        return bytes(self.ts.serialize_cdr(out, 'std_msgs/msg/Float64MultiArray'))
+
+    def status(self, header, status: Status) -> bytes:
+        """tracker/status as tracker_node publishes it (the pipeline's fields, no wall-clock timings)."""
+        t = self.T
+        status_cls = t['diagnostic_msgs/msg/DiagnosticStatus']
+        level = {'ok': status_cls.OK, 'warn': status_cls.WARN, 'stale': status_cls.STALE}[status.level]
+        keyvalue = t['diagnostic_msgs/msg/KeyValue']
+        st = status_cls(level=level, name=TRACKER_TABLE.node, message=status.message,
+                        hardware_id=str(header.frame_id) or 'camera',
+                        values=[keyvalue(key=k, value=v) for k, v in status.fields.items()])
+        arr = t['diagnostic_msgs/msg/DiagnosticArray'](
+            header=t['std_msgs/msg/Header'](stamp=self._time(header.stamp.sec, header.stamp.nanosec),
+                                            frame_id=str(header.frame_id)),
+            status=[st])
+        return bytes(self.ts.serialize_cdr(arr, 'diagnostic_msgs/msg/DiagnosticArray'))
+
+    def twist(self, cmd, stamped: bool, t_ns: int, frame_id: str) -> bytes:
+        """cmd_vel as controller_node publishes it (TwistStamped stamped with the event time)."""
+        t = self.T
+        vec = t['geometry_msgs/msg/Vector3']
+        twist = t['geometry_msgs/msg/Twist'](linear=vec(x=float(cmd.vx), y=float(cmd.vy), z=0.0),
+                                             angular=vec(x=0.0, y=0.0, z=float(cmd.wz)))
+        if not stamped:
+            return bytes(self.ts.serialize_cdr(twist, 'geometry_msgs/msg/Twist'))
+        out = t['geometry_msgs/msg/TwistStamped'](
+            header=t['std_msgs/msg/Header'](stamp=self._time(*split_ns(t_ns)), frame_id=frame_id),
+            twist=twist)
+        return bytes(self.ts.serialize_cdr(out, 'geometry_msgs/msg/TwistStamped'))
+
+    def boolean(self, value: bool) -> bytes:
+        """std_msgs/Bool."""
+        msg = self.T['std_msgs/msg/Bool'](data=bool(value))
+        return bytes(self.ts.serialize_cdr(msg, 'std_msgs/msg/Bool'))
+
+
+def _plots(rows: list[dict], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    frames = [r for r in rows if r['event'] == 'frame']
+    with_h = [r for r in frames if r['h_error'] != '']
+    cmds = [r for r in rows if r['vx'] != '']
+    meta = {'Software': None}  # no version string: the same input gives the same bytes
+    # zlib level 1: the default level spends about 10 ms more to save a few kB.
+    png = {'compress_level': 1}
+
+    # One figure, its five panels on one time axis: a drop in inliers lines up with the error
+    # and the commands it caused. Fixed margins and a title at a fixed height (y=1: where
+    # matplotlib puts it when nothing is drawn above the axes), because tight_layout and the
+    # automatic title position measure every tick label first, most of the plotting time.
+    fig, axes = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
+    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.05, top=0.96, hspace=0.12)
+    axes[0].plot([float(r['time_s']) for r in with_h], [float(r['h_error']) for r in with_h], '.-', ms=3)
+    axes[0].set_ylabel('||H - I||_F')
+    axes[0].set_title('homography error (tracked frames), commands (cmd_vel), inliers per frame', y=1.0)
+    t = [float(r['time_s']) for r in cmds]
+    for ax, key, label in zip(axes[1:4], ('vx', 'vy', 'wz'), ('vx (m/s)', 'vy (m/s)', 'wz (rad/s)'),
+                              strict=True):
+        ax.step(t, [float(r[key]) for r in cmds], where='post')
+        ax.set_ylabel(label)
+    axes[4].plot([float(r['time_s']) for r in frames], [int(r['inliers'] or 0) for r in frames], '.-', ms=3)
+    axes[4].set_ylabel('inliers')
+    axes[4].set_xlabel('time (s)')
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.savefig(out / PLOT_FILE, dpi=100, metadata=meta, pil_kwargs=png)
+    plt.close(fig)
+
+
+# --- the pipeline ---------------------------------------------------------------------------------
+
+def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
+    """Run the tracker and the controller on the images of a bag; write DIR `out`.
+
+    Returns:
+        A summary: frames, tracked, dropped, commands, seconds (wall time), fps.
+
+    Raises:
+        BagError: bad input (missing path, not a bag, corrupt, no image topic, unknown type,
+            bad parameter or calibration files), with nothing left in `out`.
+    """
+    enc = _Encoder()
+    opts = opts or ProcessOptions()
+    try:
+        sections = load_parameter_files(opts.params_files)
+    except ValueError as exc:
+        raise BagError(str(exc)) from exc
+    tparams = node_parameters(TRACKER_TABLE, sections)
+    cparams = node_parameters(CONTROLLER_TABLE, sections)
+    warnings = unknown_parameters((TRACKER_TABLE, CONTROLLER_TABLE), sections)
+    try:
+        tset = TrackerSettings.from_parameters(tparams)
+        cset = ControllerSettings.from_parameters(cparams)
+    except (ValueError, TypeError) as exc:
+        raise BagError(f'invalid parameters: {exc}') from exc
+    if tset.goal_source == 'capture' and not opts.goal_image_file:
+        raise BagError('tracker goal_source is capture, which needs the capture_goal service: '
+                       'give the goal with --goal-image')
+    pipe = TrackerPipeline(tset)
+    goal_file = opts.goal_image_file or (tset.goal_image_file if tset.goal_source == 'file' else None)
+    if opts.camera_info_file:
+        pipe.set_camera(read_camera_info_file(opts.camera_info_file, tset.rectified))
+    if goal_file:
+        try:
+            pipe.load_goal_file(goal_file)
+        except ValueError as exc:
+            raise BagError(str(exc)) from exc
+
+    t_start = time.perf_counter()
+    # The node's OpenCV thread count too (one by default, the fastest here), for this call only.
+    with _opencv_threads(tset.opencv_threads), BagReader(bag_path) as bag:
+        image_topic = _pick_image_topic(bag, opts, tset.image_transport)
+        info_topic = normalize_topic(opts.camera_info_topic)
+        goal_topic = normalize_topic(opts.goal_topic)
+        topics = [image_topic]
+        if not opts.camera_info_file and info_topic in bag.topics:
+            if bag.topics[info_topic].msgtype != CAMERA_INFO_TYPE:
+                raise BagError(f'{bag.path}: {info_topic} has type {bag.topics[info_topic].msgtype}, '
+                               f'not {CAMERA_INFO_TYPE}')
+            topics.append(info_topic)
+        elif not opts.camera_info_file:
+            warnings.append(f'no {info_topic} in the bag: K comes from the tracker parameter intrinsics '
+                            f'{list(tset.intrinsics)}, as tracker_node does until a camera_info arrives')
+        if not goal_file:
+            if goal_topic not in bag.topics:
+                raise BagError(f'{bag.path} has no goal image topic {goal_topic}: give the goal with '
+                               '--goal-image FILE or choose the topic with --goal-topic')
+            if bag.topics[goal_topic].msgtype != IMAGE_TYPE:
+                raise BagError(f'{bag.path}: {goal_topic} has type {bag.topics[goal_topic].msgtype}, '
+                               f'not {IMAGE_TYPE}')
+            topics.append(goal_topic)
+        odom_topic = normalize_topic(opts.odom_topic)
+        if cset.n_source == 'estimate' and cset.use_odom:
+            if odom_topic in bag.topics and bag.topics[odom_topic].msgtype == ODOMETRY_TYPE:
+                topics.append(odom_topic)
+            else:
+                warnings.append(f'use_odom is set but the bag has no {ODOMETRY_TYPE} on {odom_topic}: '
+                                'd is not estimated (choose the topic with --odom-topic)')
+        ts = typestore()
+        t0 = bag.start_ns or 0
+        ctrl = ControllerReplay(cset, t0)
+        n_images = 0
+        rows: list[dict] = []
+        stamped, cmd_frame = cset.use_stamped_cmd_vel, cset.cmd_frame_id
+
+        with atomic_output_dir(out) as tmp:
+            with BagWriter(tmp / 'results', opts.storage) as writer:
+                writer.add_topic('/homography', 'std_msgs/msg/Float64MultiArray', [_qos()])
+                writer.add_topic('/tracker/status', 'diagnostic_msgs/msg/DiagnosticArray', [_qos()])
+                cmd_type = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
+                writer.add_topic('/cmd_vel', cmd_type, [_qos()])
+                writer.add_topic('/goal_reached', 'std_msgs/msg/Bool', [_qos()])
+
+                def emit_cmd(t_ns, cmd, reached, base: dict):
+                    # What the node publishes: cmd_vel unless silent, goal_reached when given.
+                    if cmd is not None:
+                        writer.write('/cmd_vel', t_ns, enc.twist(cmd, stamped, t_ns, cmd_frame))
+                        base.update(vx=_g(cmd.vx), vy=_g(cmd.vy), wz=_g(cmd.wz), solution=cmd.solution,
+                                    saturated=str(bool(cmd.saturated)).lower())
+                    if reached is not None:
+                        writer.write('/goal_reached', t_ns, enc.boolean(reached))
+                        base['goal_reached'] = str(bool(reached)).lower()
+
+                def watchdog_until(t_ns):
+                    for tw, cmd, reached, state in ctrl.advance(t_ns):
+                        row = dict.fromkeys(CSV_FIELDS, '')
+                        row.update(event='watchdog', time_s=_g((tw - t0) * 1e-9),
+                                   controller='timeout' if state == 'timed_out' else state)
+                        emit_cmd(tw, cmd, reached, row)
+                        rows.append(row)
+
+                # Views of the bag's bytes: a raw image is read once, by msg_to_gray, in place
+                # (a CompressedImage is small: rosbags deserializes it).
+                for topic, msgtype, t_ns, data in bag.messages(topics, views=True):
+                    watchdog_until(t_ns)
+                    try:
+                        msg = (image_from_cdr(data) if msgtype == IMAGE_TYPE
+                               else ts.deserialize_cdr(bytes(data), msgtype))
+                    except Exception as exc:  # a message that does not decode is corrupt data
+                        raise BagError(f'{bag.path}: a {msgtype} message on {topic} at '
+                                       f'{(t_ns - t0) * 1e-9:.3f} s does not decode: {exc}') from exc
+                    if topic == info_topic:
+                        with contextlib.suppress(ValueError):  # the node ignores it (with a warning)
+                            pipe.on_camera_info(msg)
+                        continue
+                    if topic == goal_topic:
+                        pipe.on_goal_image(msg)
+                        continue
+                    if topic == odom_topic:
+                        _odometry(ctrl, msg, t_ns)
+                        continue
+                    n_images += 1
+                    row = dict.fromkeys(CSV_FIELDS, '')
+                    row.update(event='frame', time_s=_g((t_ns - t0) * 1e-9), frame=str(n_images - 1),
+                               stamp=stamp_text(msg.header.stamp))
+                    outcome = pipe.on_image(msg)
+                    if outcome.dropped is not None:
+                        kind, reason = outcome.dropped
+                        row.update(state='dropped', gate=kind, reason=reason)
+                        rows.append(row)
+                        continue
+                    result = outcome.result
+                    row.update(state=result.state, gate=result.gate or '',
+                               reason=result.reason or (pipe.goal_error if result.state == 'no_goal' else ''),
+                               path=result.path, inliers=str(result.n_inliers),
+                               correspondences=str(result.n_points), inlier_ratio=_g(result.inlier_ratio),
+                               rms_px=_g(result.rms), condition=_g(result.condition),
+                               planar_residual=_g(result.planar_residual))
+                    if result.H is not None:
+                        writer.write('/homography', t_ns, enc.homography(result.H))
+                        row['h_error'] = _g(homography_error(result.H))
+                        row.update({f'h{i}{j}': _g(result.H[i, j]) for i in range(3) for j in range(3)})
+                    writer.write('/tracker/status', t_ns, enc.status(msg.header, pipe.status(result)))
+                    if result.H is not None:
+                        out_cmd, reason = ctrl.on_homography(result.H, t_ns)
+                        if out_cmd is None:
+                            row['controller'] = f'dropped: {reason}'
+                        else:
+                            row['controller'] = 'accepted'
+                            emit_cmd(out_cmd[0], out_cmd[1], out_cmd[2], row)
+                    rows.append(row)
+                if bag.end_ns is not None:
+                    watchdog_until(bag.end_ns)
+            with open(tmp / 'results.csv', 'w', newline='') as f:
+                w = csv.DictWriter(f, fieldnames=CSV_FIELDS, lineterminator='\n')
+                w.writeheader()
+                w.writerows(rows)
+            summary = {
+                'bag': str(Path(bag_path)),
+                'image_topic': image_topic,
+                'images': n_images,
+                'frames': pipe.frames,
+                'tracked': pipe.frames_tracking,
+                'dropped': dict(pipe.dropped),
+                'controller': {**ctrl.counts, 'drop_reasons': ctrl.drop_reasons,
+                               'odometry': ctrl.odometry},
+                'commands': sum(1 for r in rows if r['vx'] != ''),
+                'warnings': warnings,
+                'tracker_parameters': {k: _jsonable(v) for k, v in sorted(tparams.items())},
+                'controller_parameters': {k: _jsonable(v) for k, v in sorted(cparams.items())},
+            }
+            (tmp / 'summary.json').write_text(json.dumps(summary, indent=2, sort_keys=True) + '\n')
+            if opts.plots:
+                _plots(rows, tmp)
+    seconds = time.perf_counter() - t_start
+    frames = pipe.frames
+    return {**summary, 'seconds': seconds, 'fps': frames / seconds if seconds > 0 else math.inf}
+
+
+@contextlib.contextmanager
+def _opencv_threads(n: int):
+    previous = set_opencv_threads(n)
+    try:
+        yield
+    finally:
+        set_opencv_threads(previous)
+
+
+def _jsonable(v):
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, float) and not math.isfinite(v):
+        return str(v)
+    return v

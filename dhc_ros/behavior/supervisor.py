@@ -1,0 +1,362 @@
+"""The controller node's behaviour without ROS: checks, law, goal, watchdog, ramps, enable, e-stop.
+
+It also decides when cmd_vel falls silent. controller_node drives it with its clock
+(homography callback, watchdog timer, `enable` service, `estop` topic); `dhc bag process`
+drives it with recorded times (homographies and watchdog ticks only: it replays with
+`start_enabled` and no e-stop), so the commands of a replay are those the live node would have
+sent. Times are integers in nanoseconds on whatever clock the caller uses.
+
+Rules (docs/controller.md "What it guarantees" says them for users):
+- Every published command is within max_accel / max_decel of the previously published one,
+  for the true time between them and never more than one watchdog period's worth: after a
+  gap (the base held the old command all along) a command still moves by at most
+  limit / rate, so a timeout ramps down instead of jumping to zero (nav2 issue 3481). The one
+  exception is the e-stop: zero at once.
+- Stopped (e-stop, disabled, timed out, or at the goal with stop_at_goal): the command ramps to
+  zero, zero is published for `zero_hold` s, then nothing until servoing publishes again.
+  While disabled, e-stopped or timed out the watchdog tick publishes the ramp and the zeros;
+  at the goal the homographies do, as before.
+- Servoing, a tick publishes only while the command is still ramping toward the law's (when
+  homographies come slower than `rate`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from dhc_ros.core.control import (
+    ZERO,
+    Command,
+    GoalDetector,
+    check_homography,
+    homography_error,
+    mounted_command,
+)
+from dhc_ros.core.normal_estimate import NormalEstimate, NormalEstimator
+from dhc_ros.core.ramp import ramp_toward
+
+if TYPE_CHECKING:
+    from dhc_ros.params.controller_params import ControllerSettings
+
+__all__ = ['STATES', 'STOP_STATES', 'CommandSupervisor', 'Update']
+
+# Why the base is still, in priority order, then the two servoing states.
+STOP_STATES = ('estop', 'disabled', 'timed_out', 'goal_reached')
+STATES = STOP_STATES + ('ramping', 'controlling')
+
+
+@dataclass(frozen=True)
+class Update:
+    """What one event (homography, tick, e-stop) gives the node to publish, and what happened.
+
+    Attributes:
+        command: the command to publish on cmd_vel; None: publish nothing.
+        goal_reached: the value to publish on goal_reached; None: publish nothing. Every valid
+            homography gives one (also while cmd_vel is silent), a tick with its command.
+        resumed: True on the first valid H after a timeout (or at start).
+        dropped: why H did not reach the law; None when it did.
+        timed_out: True on the tick that started a timeout.
+        silenced: True on the event that ended the zero hold (cmd_vel goes quiet).
+        state: the supervisor's state after the event (one of STATES).
+        estimate: with n_source 'estimate', the normal estimate after this H (else None).
+    """
+
+    command: Command | None
+    goal_reached: bool | None = None
+    resumed: bool = False
+    dropped: str | None = None
+    timed_out: bool = False
+    silenced: bool = False
+    state: str = ''
+    estimate: NormalEstimate | None = None
+
+
+def _is_zero(cmd: Command) -> bool:
+    return cmd.vx == 0.0 and cmd.vy == 0.0 and cmd.wz == 0.0
+
+
+def _same_twist(a: Command, b: Command) -> bool:
+    return a.vx == b.vx and a.vy == b.vy and a.wz == b.wz
+
+
+class CommandSupervisor:
+    """Turns homographies into commands within the limits, and keeps the wheels safe without them.
+
+    Attributes:
+        counts: received, accepted, dropped, timeouts.
+        drop_reasons: reason (without its figures) -> count.
+        timed_out: True until the first valid homography, and after `timeout` without one.
+        enabled: servoing allowed (start_enabled, then the enable service; an e-stop clears it).
+        estop: the e-stop input is active.
+        silent: the zero hold is over: nothing is published until servoing publishes again.
+        last_cmd: the last published command; last_error: ||H - I||_F of the last valid H.
+        law_cmd: the law's command for the last valid H (what servoing ramps toward).
+        estimator: the NormalEstimator with n_source 'estimate', else None.
+    """
+
+    def __init__(self, settings: ControllerSettings):
+        self.counts = {'received': 0, 'accepted': 0, 'dropped': 0, 'timeouts': 0}
+        self.drop_reasons: dict[str, int] = {}
+        self.timed_out = True
+        self.enabled = bool(settings.start_enabled)
+        self.estop = False
+        self.silent = False
+        self.last_cmd: Command = ZERO
+        self.law_cmd: Command = ZERO
+        self.last_error = math.nan
+        self._last_valid_ns: int | None = None
+        self._last_pub_ns: int | None = None
+        self._zero_since_ns: int | None = None  # when the published command became zero in a stop
+        self._after_estop = False  # disabled by an e-stop (for the status message)
+        self.estimator: NormalEstimator | None = None
+        self._odom: tuple[int, tuple[float, float, float]] | None = None  # (t_ns, (x, y, yaw))
+        self.configure(settings)
+
+    def configure(self, settings: ControllerSettings) -> None:
+        """Take new settings (the goal streak starts again; the limits apply from the next command).
+
+        The normal estimate is kept across a change of the other parameters (the initial guess
+        n included), and starts again when n_source or the estimator's thresholds change.
+        """
+        old = getattr(self, 'settings', None)
+        self.settings = settings
+        self.goal = GoalDetector(settings.goal_tolerance, settings.goal_consecutive)
+        if settings.n_source != 'estimate':
+            self.estimator = None
+        elif (self.estimator is None or old is None or old.n_source != 'estimate'
+              or old.estimator != settings.estimator):
+            self.estimator = NormalEstimator(settings.estimator)
+        self._law_cache: tuple | None = None
+        self._period_ns = max(1, round(1e9 / settings.rate))
+
+    # -- state ----------------------------------------------------------------------------
+    @property
+    def stop_reason(self) -> str | None:
+        """Why servoing is stopped (one of STOP_STATES), or None while servoing."""
+        if self.estop:
+            return 'estop'
+        if not self.enabled:
+            return 'disabled'
+        if self.timed_out:
+            return 'timed_out'
+        if self.goal.reached and self.settings.stop_at_goal:
+            return 'goal_reached'
+        return None
+
+    @property
+    def target(self) -> Command:
+        """What the command ramps toward: zero when stopped, else the law's command."""
+        return ZERO if self.stop_reason else self.law_cmd
+
+    @property
+    def state(self) -> str:
+        """One of STATES: the stop reason, or 'ramping' / 'controlling' while servoing."""
+        reason = self.stop_reason
+        if reason:
+            return reason
+        return 'controlling' if _same_twist(self.last_cmd, self.law_cmd) else 'ramping'
+
+    @property
+    def output(self) -> str:
+        """What cmd_vel carries now: 'ramping' (toward the target), 'zero', 'silent' or 'law'."""
+        if self.silent:
+            return 'silent'
+        if not _same_twist(self.last_cmd, self.target):
+            return 'ramping'
+        return 'zero' if self.stop_reason else 'law'
+
+    def status(self) -> tuple[str, str, str]:
+        """(level 'ok' or 'warn', state, message) for controller/status."""
+        state, out = self.state, self.output
+        tail = {'ramping': 'ramping down within max_decel', 'zero': 'publishing zero (zero_hold)',
+                'silent': 'cmd_vel silent, free for other sources'}.get(out, '')
+        if state == 'estop':
+            text = 'e-stop active: zero at once; call enable(true) after it clears'
+        elif state == 'disabled':
+            text = ('disabled since the e-stop (now clear): call enable(true) to resume' if self._after_estop
+                    else 'disabled: call enable(true) to servo')
+        elif state == 'timed_out':
+            text = 'waiting for valid homography'
+        elif state == 'goal_reached':
+            text = 'goal reached'
+        elif state == 'ramping':
+            text = "ramping toward the law's command within max_accel / max_decel"
+        else:
+            text = 'controlling'
+        level = 'warn' if state in ('estop', 'timed_out') else 'ok'
+        return level, state, f'{text}; {tail}' if tail and state in STOP_STATES else text
+
+    # -- inputs ---------------------------------------------------------------------------
+    def drop(self, reason: str) -> str:
+        """Count an input that must not reach the law; returns the reason."""
+        self.counts['dropped'] += 1
+        key = reason.split(' (')[0]
+        self.drop_reasons[key] = self.drop_reasons.get(key, 0) + 1
+        return reason
+
+    def on_odometry(self, pose, t_ns: int) -> None:
+        """The base's odometry pose (x, y, yaw) at t_ns, for the normal estimate's d.
+
+        Odometry older than `timeout` when a homography comes does not describe that frame's
+        pose and is not used (controller_node and `dhc bag process` both call this).
+        """
+        self._odom = (int(t_ns), tuple(float(v) for v in pose))
+
+    def on_invalid(self, reason: str) -> Update:
+        """A message that could not even be read as a homography."""
+        self.counts['received'] += 1
+        return Update(None, dropped=self.drop(reason), state=self.state)
+
+    def law_config(self):
+        """The law's configuration now: the parameters', with n (and d) from a trustworthy estimate.
+
+        Before the estimate is trustworthy the law drives with the initial guess (parameters n
+        and d) at the set gains: Theorem 1 keeps it stable for any n of the right sign inside
+        (17), and moving is what creates the parallax the estimate needs (docs/normal-estimation.md).
+        """
+        law = self.settings.law
+        est = self.estimator.estimate if self.estimator is not None else None
+        if est is None or not est.trustworthy:
+            return law
+        d = est.d if est.d_trustworthy else law.d
+        key = (est.n, d)
+        if self._law_cache is None or self._law_cache[0] != key:
+            try:
+                cfg = dataclasses.replace(law, n=est.n, d=d)
+            except ValueError:  # e.g. the policy's solution unusable for this n: keep the guess
+                cfg = law
+            self._law_cache = (key, cfg)
+        return self._law_cache[1]
+
+    def on_homography(self, h: np.ndarray, t_ns: int, odom=None) -> Update:
+        """One homography received at t_ns: what to publish, or why H was dropped.
+
+        odom: with n_source 'estimate', the base's odometry pose (x, y, yaw) at t_ns; None takes
+            the last on_odometry pose if it is younger than `timeout` (else no odometry).
+        """
+        t_ns = int(t_ns)
+        if odom is None and self._odom is not None \
+                and t_ns - self._odom[0] <= round(self.settings.timeout * 1e9):
+            odom = self._odom[1]
+        self.counts['received'] += 1
+        s = self.settings
+        reason = check_homography(h, s.input_max_condition, s.input_max_planar_residual)
+        if reason is not None:
+            return Update(None, dropped=self.drop(reason), state=self.state)
+        self.counts['accepted'] += 1
+        self._last_valid_ns = t_ns
+        resumed, self.timed_out = self.timed_out, False
+        self.last_error = homography_error(h)
+        est = self.estimator.update(h, t_ns, odom) if self.estimator is not None else None
+        reached = self.goal.update(h)
+        # At the goal the target is zero whatever the law says (stop_at_goal), as before.
+        # The law's level-camera twist, mapped to the base by the mount, then saturated.
+        self.law_cmd = (ZERO if (reached and s.stop_at_goal)
+                        else mounted_command(h, self.law_config(), s.camera_mount))
+        stop = self.stop_reason
+        cmd, silenced = None, False
+        if stop is None:
+            cmd = self._publish(self._step(t_ns), t_ns)
+        elif stop == 'goal_reached':
+            cmd, silenced = self._stop_output(t_ns)
+        # Disabled or e-stopped: the watchdog tick alone ramps and holds (one stream of zeros).
+        return Update(cmd, reached, resumed, silenced=silenced, state=self.state, estimate=est)
+
+    def on_tick(self, t_ns: int) -> Update:
+        """Watchdog tick at t_ns: the timeout, the ramps and the zero hold."""
+        t_ns = int(t_ns)
+        # In integer nanoseconds: (t - t0) * 1e-9 rounds, and puts an H exactly `timeout` old
+        # on the stale side for some timeouts (0.3 s) and not others (0.5 s).
+        stale = (self._last_valid_ns is None
+                 or t_ns - self._last_valid_ns > round(self.settings.timeout * 1e9))
+        newly = stale and not self.timed_out
+        if newly:
+            self.timed_out = True
+            self.counts['timeouts'] += 1
+            self.goal.reset()
+        stop = self.stop_reason
+        cmd, silenced = None, False
+        if stop in ('estop', 'disabled', 'timed_out'):
+            cmd, silenced = self._stop_output(t_ns)
+        elif not _same_twist(self.last_cmd, self.target):
+            # Fresh input but the command is still ramping: carry the ramp on at `rate`, so it
+            # proceeds at the limit however slowly homographies come.
+            cmd = (self._stop_output(t_ns)[0] if stop else self._publish(self._step(t_ns), t_ns))
+        reached = None if cmd is None else (self.goal.reached and not self.timed_out)
+        return Update(cmd, reached, timed_out=newly, silenced=silenced, state=self.state)
+
+    def on_estop(self, active: bool, t_ns: int) -> Update:
+        """The e-stop input: true gives zero at once (no ramp) and disables servoing.
+
+        Servoing stays off after it clears until set_enabled(True). A repeated true publishes
+        nothing new (the watchdog holds the zero); false only clears the input.
+        """
+        t_ns = int(t_ns)
+        if not active:
+            self.estop = False
+            return Update(None, state=self.state)
+        rising = not self.estop
+        self.estop, self.enabled, self._after_estop = True, False, True
+        if not rising:
+            return Update(None, state=self.state)
+        # Safety first: the one command that ignores max_decel. The zero hold starts now.
+        self._publish(ZERO, t_ns)
+        self._zero_since_ns = t_ns
+        return Update(ZERO, state=self.state)
+
+    def set_enabled(self, on: bool) -> tuple[bool, str]:
+        """The enable service: (success, message). Enabling is refused while the e-stop is active."""
+        if on:
+            if self.estop:
+                return False, 'e-stop is active: clear it (estop false) before enabling'
+            was = self.enabled
+            self.enabled, self._after_estop = True, False
+            return True, 'already enabled' if was else 'enabled: servoing on valid homographies'
+        was = self.enabled
+        self.enabled = False
+        return True, ('disabled: ramping to zero within max_decel, zero for zero_hold, then silent'
+                      if was else 'already disabled')
+
+    # -- commands -------------------------------------------------------------------------
+    def _step(self, t_ns: int) -> Command:
+        """One step from the last published command toward the target, within the limits."""
+        target = self.target
+        if self._last_pub_ns is None:
+            dt_ns = self._period_ns
+        else:
+            # The true elapsed time, but at most one period: after a gap the base has held the
+            # old command all along, so the change is still one period's worth.
+            dt_ns = min(max(t_ns - self._last_pub_ns, 0), self._period_ns)
+        prev = self.last_cmd
+        v = ramp_toward((prev.vx, prev.vy, prev.wz), (target.vx, target.vy, target.wz),
+                        self.settings.accel, dt_ns * 1e-9)
+        if v == (target.vx, target.vy, target.wz):
+            return target
+        return Command(v[0], v[1], v[2], target.solution, target.saturated)
+
+    def _publish(self, cmd: Command, t_ns: int) -> Command:
+        self.last_cmd, self._last_pub_ns, self.silent = cmd, t_ns, False
+        if not (self.stop_reason and _is_zero(cmd)):
+            self._zero_since_ns = None
+        elif self._zero_since_ns is None:
+            self._zero_since_ns = t_ns
+        return cmd
+
+    def _stop_output(self, t_ns: int) -> tuple[Command | None, bool]:
+        """Stopped: (the ramp step, a held zero, or None once silent; whether it fell silent now)."""
+        if self.silent:
+            return None, False
+        if not _is_zero(self.last_cmd):
+            return self._publish(self._step(t_ns), t_ns), False
+        if self._zero_since_ns is None:  # still from the start (or zero when the stop began)
+            self._zero_since_ns = t_ns
+        hold = self.settings.zero_hold
+        if hold < 0 or t_ns - self._zero_since_ns <= round(hold * 1e9):
+            return self._publish(ZERO, t_ns), False
+        self.silent = True
+        return None, True

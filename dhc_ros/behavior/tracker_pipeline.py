@@ -1,0 +1,509 @@
+"""tracker_node's behaviour without ROS: camera info, goal image, the per-frame step, the status.
+
+tracker_node drives a TrackerPipeline from its callbacks; `dhc bag process` drives the same
+object with a bag's messages in receive order, so a replay is the live node's run. Messages are
+read through their fields only (dhc_ros.msgs), so rclpy's, rosbags' and bag/cdr.py's
+messages all work.
+
+A frame that cannot be used is dropped with a kind (DROP_KINDS) and a reason: the decoding
+checks of msgs/images.msg_to_gray and compressed_to_gray, a size that differs from the
+CameraInfo or the goal image, a CameraInfo that was refused ('camera_info': an unknown
+distortion model, say: the lens cannot be modelled, so nothing is published until a usable
+CameraInfo comes), and a failure inside the tracker. Nothing about one image can stop the
+pipeline.
+
+The lens (core/lens.py) comes from CameraInfo: K and D for raw images, or P's left 3x3 with
+the `rectified` setting. The camera_mount setting's roll and pitch make the published H the
+level camera's (core/camera_mount.py).
+
+Images arrive at their native size (the size camera_info, the goal image and a saved goal
+are in); with process_width they are downscaled before tracking and the tracker's lens is
+scaled to match (core.image_scale), so H is the same at any processing width.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import math
+import os
+import tempfile
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from dhc_ros.core.feature_tracker import Tracker
+from dhc_ros.core.homography import intrinsics_matrix
+from dhc_ros.core.image_scale import downscale, process_size, scale_intrinsics
+from dhc_ros.core.lens import Lens, calibration_fields
+from dhc_ros.core.tracker_gates import TrackResult
+from dhc_ros.msgs.images import ImageError, image_msg_to_gray
+
+if TYPE_CHECKING:
+    from dhc_ros.params.tracker_params import TrackerSettings
+
+__all__ = ['DROP_KINDS', 'CameraIntrinsics', 'FrameOutcome', 'GoalCalibration', 'Status', 'TrackerPipeline',
+           'goal_sidecar_path']
+
+DROP_KINDS = ImageError.KINDS + ('size', 'camera_info', 'processing')
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """The camera's lens (intrinsics K, distortion) and the image size (0 x 0: unknown)."""
+
+    lens: Lens
+
+    @property
+    def K(self) -> np.ndarray:  # noqa: N802 (the usual symbol)
+        return self.lens.K
+
+    @property
+    def width(self) -> int:
+        return self.lens.width
+
+    @property
+    def height(self) -> int:
+        return self.lens.height
+
+    @classmethod
+    def from_msg(cls, msg, rectified: bool = False) -> CameraIntrinsics:
+        """From a sensor_msgs/CameraInfo; ValueError naming what cannot be used.
+
+        rectified: the images are image_proc's image_rect: P's left 3x3, no distortion.
+        """
+        return cls(Lens.from_camera_info(msg, rectified))
+
+    @classmethod
+    def from_matrix(cls, k, width: int, height: int, distortion_model: str = '',
+                    d=()) -> CameraIntrinsics:
+        """From K (3, 3) and optionally a distortion; ValueError if unusable."""
+        return cls(Lens.from_fields(width, height, distortion_model, d, np.asarray(k, dtype=float)))
+
+    def size_problem(self, gray: np.ndarray, what: str) -> str | None:
+        """Why an image (H, W) does not belong to this camera, or None."""
+        if self.width and gray.shape != (self.height, self.width):
+            return (f'{what} is {gray.shape[1]}x{gray.shape[0]} but camera_info says '
+                    f'{self.width}x{self.height}')
+        return None
+
+
+def goal_sidecar_path(image_path: str) -> str:
+    """The calibration file saved beside a goal image: the same name with .yaml (goal.png -> goal.yaml)."""
+    return os.path.splitext(image_path)[0] + '.yaml'
+
+
+@dataclass(frozen=True)
+class GoalCalibration:
+    """What a goal image's sidecar file says about the camera that took it.
+
+    The file is in camera_calibration's YAML layout (image_width, image_height, camera_matrix,
+    distortion_model, distortion_coefficients; `dhc bag process --camera-info` reads it too)
+    plus the image's name, its SHA-256 and where K came from.
+    """
+
+    K: np.ndarray  # noqa: N815 (the usual symbol)
+    width: int
+    height: int
+    sha256: str
+    intrinsics: str  # 'camera_info' or 'parameters'
+
+    @classmethod
+    def load(cls, path: str) -> GoalCalibration:
+        """Read a sidecar file; ValueError naming the file and the field."""
+        import yaml
+
+        try:
+            with open(path) as f:
+                doc = yaml.safe_load(f)
+            width, height, _model, _d, k, _p = calibration_fields(doc)
+            return cls(k.reshape(3, 3), width, height, str(doc.get('image_sha256', '')),
+                       str(doc.get('intrinsics', '')))
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ValueError(f'goal calibration file {path!r} cannot be read (needs image_width, '
+                             f'image_height and camera_matrix.data with 9 numbers): {exc}') from exc
+
+
+def _atomic_write(path: str, data: bytes) -> None:
+    """Write data to path through a temporary file in its folder: a reader sees the old or the new file."""
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix='.' + os.path.basename(path) + '.', suffix='.tmp')
+    try:
+        with os.fdopen(fd, 'wb') as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+@dataclass(frozen=True)
+class FrameOutcome:
+    """What the pipeline made of one camera image.
+
+    Attributes:
+        result: the tracker's result; None when the image was dropped.
+        dropped: (kind, reason) when the image was dropped, else None.
+        gray: the decoded image (None if it could not be decoded), for the debug view.
+        goal: the goal image the frame was compared with (None without one).
+        capture: (success, message) of a goal capture requested with this frame, else None.
+    """
+
+    result: TrackResult | None
+    dropped: tuple[str, str] | None = None
+    gray: np.ndarray | None = None
+    goal: np.ndarray | None = None
+    capture: tuple[bool, str] | None = None
+
+    @property
+    def H(self) -> np.ndarray | None:  # noqa: N802 (the paper's symbol)
+        """The Euclidean homography to publish, or None."""
+        return None if self.result is None else self.result.H
+
+
+@dataclass(frozen=True)
+class Status:
+    """tracker/status content: level 'ok', 'warn' or 'stale', a message, key -> text fields."""
+
+    level: str
+    message: str
+    fields: dict[str, str]
+
+
+class TrackerPipeline:
+    """The tracker node's state and per-message steps.
+
+    Attributes:
+        settings: the current TrackerSettings.
+        tracker: the core Tracker (its state carries tracks from frame to frame).
+        camera: intrinsics from camera info (or a calibration file), or None: the `intrinsics`
+            parameter is used until one comes.
+        camera_error: why the last CameraInfo was refused ('' if it was not); while set, every
+            image is dropped (kind 'camera_info').
+        dropped: drop kind -> count.
+        skipped: images the driver received but replaced by a newer one before they were
+            processed (tracker_node counts them; a bag replay processes every image).
+        frames, frames_tracking: images processed, and those that gave a homography.
+        goal_native: the goal image at its native size (what is saved), or None.
+        goal_calibration: the sidecar of the goal image file, when it had one.
+        goal_origin, goal_error: where the goal came from; why the last goal was refused.
+        last_result, last_drop: the last processed frame's result and the last drop ('kind: why').
+    """
+
+    def __init__(self, settings: TrackerSettings):
+        self.settings = settings
+        self.camera: CameraIntrinsics | None = None
+        self.camera_error = ''
+        self.tracker = Tracker(None, intrinsics_matrix(*settings.intrinsics), settings.tracker,
+                               level=_level(settings))
+        self.goal_origin = 'none'
+        self.goal_error = ''
+        self.dropped = dict.fromkeys(DROP_KINDS, 0)
+        self.skipped = 0
+        self.goal_native: np.ndarray | None = None
+        self.goal_calibration: GoalCalibration | None = None
+        self.goal_saved = ''
+        # (sx, sy) from native to processed pixels, for the native size last seen.
+        self._scale = (1.0, 1.0)
+        self.frames = 0
+        self.frames_tracking = 0
+        self.last_result: TrackResult | None = None
+        self.last_drop = ''
+
+    # -- settings ------------------------------------------------------------------------
+    def check(self, settings: TrackerSettings) -> None:
+        """ValueError if `settings` would refuse the current goal image (e.g. min_goal_features grew)."""
+        if settings.tracker != self.settings.tracker and self.tracker.has_goal:
+            Tracker(self.tracker.goal_image, self.tracker.K, settings.tracker)
+
+    def configure(self, settings: TrackerSettings) -> None:
+        """Take new settings; the goal is kept (check() them first), the tracks start again."""
+        old, self.settings = self.settings, settings
+        if settings.tracker != old.tracker:
+            self.tracker = Tracker(self.tracker.goal_image, self.tracker.K, settings.tracker,
+                                   self.tracker.lens, self.tracker.level)
+        if self.camera is None:
+            self._apply_intrinsics()
+        if settings.camera_mount != old.camera_mount:
+            self.tracker.set_level_rotation(_level(settings))
+
+    # -- processing size -------------------------------------------------------------------
+    def _native_k(self) -> np.ndarray:
+        """K at the images' native size: the camera's, or the intrinsics parameter's."""
+        return self.camera.K if self.camera is not None else intrinsics_matrix(*self.settings.intrinsics)
+
+    def _apply_intrinsics(self) -> None:
+        """The tracker's lens: the camera's (or the intrinsics parameter's), scaled to the processing size."""
+        if self.camera is not None:
+            self.tracker.set_lens(self.camera.lens.scaled(*self._scale))
+        else:
+            self.tracker.set_intrinsics(scale_intrinsics(self._native_k(), *self._scale))
+
+    def _processed(self, gray: np.ndarray) -> np.ndarray:
+        """The image at the processing size; the tracker's lens is scaled for it."""
+        h, w = gray.shape
+        size = process_size(w, h, self.settings.process_width)
+        scale = (size[0] / w, size[1] / h)
+        if scale != self._scale:
+            self._scale = scale
+            self._apply_intrinsics()
+        return downscale(gray, size)
+
+    # -- camera ------------------------------------------------------------------------------
+    def set_camera(self, camera: CameraIntrinsics) -> bool:
+        """Use this lens from the next frame on; True if it changed (K or distortion)."""
+        self.camera_error = ''
+        changed = self.camera is None or camera.lens != self.camera.lens
+        self.camera = camera
+        if changed:
+            self._apply_intrinsics()
+        return changed
+
+    def on_camera_info(self, msg) -> bool:
+        """A sensor_msgs/CameraInfo; True if the lens changed.
+
+        ValueError if it cannot be used (malformed K, unknown distortion model, ...): the
+        lens stays, but images are dropped (kind 'camera_info') until a usable one comes, so
+        nothing is published with a lens the tracker cannot model.
+        """
+        try:
+            camera = CameraIntrinsics.from_msg(msg, self.settings.rectified)
+        except ValueError as exc:
+            self.camera_error = f'camera_info refused: {exc}'
+            raise
+        return self.set_camera(camera)
+
+    # -- the goal ------------------------------------------------------------------------------
+    def set_goal(self, gray: np.ndarray, origin: str) -> str | None:
+        """Make gray (native size) the goal; the reason if refused (the previous goal stays)."""
+        problem = None if self.camera is None else self.camera.size_problem(gray, 'goal image')
+        if problem:
+            return problem
+        previous = self._scale
+        try:
+            self.tracker.set_goal(self._processed(gray))
+        except ValueError as exc:
+            if self._scale != previous:
+                self._scale = previous
+                self._apply_intrinsics()
+            return str(exc)
+        self.goal_native = gray.copy()
+        self.goal_origin, self.goal_error = origin, ''
+        self.goal_calibration = None
+        return None
+
+    def load_goal_file(self, path: str) -> None:
+        """Read a goal image file (and its calibration file, if beside it); ValueError naming the file.
+
+        The calibration file (goal_sidecar_path) must describe an image of the goal's size and,
+        when it records one, the goal's SHA-256: a pair that does not belong together is refused.
+        """
+        if not os.path.isfile(path):
+            raise ValueError(f'goal image file {path!r} does not exist')
+        img = cv2.imread(path, cv2.IMREAD_GRAYSCALE)
+        if img is None:
+            raise ValueError(f'goal image file {path!r} cannot be read as an image')
+        calibration = None
+        sidecar = goal_sidecar_path(path)
+        if os.path.isfile(sidecar) and sidecar != path:
+            calibration = GoalCalibration.load(sidecar)
+            if (calibration.width, calibration.height) != (img.shape[1], img.shape[0]):
+                raise ValueError(f'goal image file {path!r} is {img.shape[1]}x{img.shape[0]} but its '
+                                 f'calibration {sidecar!r} says {calibration.width}x{calibration.height}')
+            with open(path, 'rb') as f:
+                digest = hashlib.sha256(f.read()).hexdigest()
+            if calibration.sha256 and calibration.sha256 != digest:
+                raise ValueError(f'goal calibration {sidecar!r} was saved with another image than {path!r} '
+                                 '(SHA-256 differs): capture the goal again')
+        reason = self.set_goal(img, f'file {path}')
+        if reason:
+            raise ValueError(f'goal image file {path!r} is refused: {reason}')
+        self.goal_calibration = calibration
+
+    def goal_camera_problem(self) -> str | None:
+        """Why the current camera is not the one the goal file was saved with, or None.
+
+        A different size is refused (every frame is then dropped as 'size'); a different K is
+        a warning: the homography assumes one camera for the goal and the current image.
+        """
+        cal, cam = self.goal_calibration, self.camera
+        if cal is None or cam is None:
+            return None
+        if cam.width and (cam.width, cam.height) != (cal.width, cal.height):
+            return (f'camera_info says {cam.width}x{cam.height} but the goal image was saved from a '
+                    f'{cal.width}x{cal.height} camera: every frame is dropped; capture the goal again')
+        if not np.allclose(cam.K, cal.K, rtol=1e-3, atol=0.5):
+            now, then = (np.round(k[:2].reshape(-1), 2).tolist() for k in (cam.K, cal.K))
+            return (f'camera_info K {now} differs from the K the goal was saved with {then}: the '
+                    'homography assumes one camera (tracking goes on)')
+        return None
+
+    def save_goal(self, path: str) -> None:
+        """Save the goal (native size) as PNG at path and its calibration beside it; OSError/ValueError.
+
+        Each file is written to a temporary file and renamed over the old one, so neither is
+        ever half-written; the calibration records the image's SHA-256, so a pair left
+        mismatched by a crash between the two renames is refused when loaded.
+        """
+        import yaml
+
+        if self.goal_native is None:
+            raise ValueError('there is no goal image to save')
+        ok, png = cv2.imencode('.png', self.goal_native)
+        if not ok:
+            raise ValueError('the goal image could not be encoded as PNG')
+        data = png.tobytes()
+        k = self._native_k()
+        h, w = self.goal_native.shape
+        doc = {
+            'image': os.path.basename(path),
+            'image_sha256': hashlib.sha256(data).hexdigest(),
+            'image_width': int(w),
+            'image_height': int(h),
+            'intrinsics': 'camera_info' if self.camera is not None else 'parameters',
+            'camera_matrix': {'rows': 3, 'cols': 3, 'data': [float(v) for v in k.reshape(-1)]},
+        }
+        if self.camera is not None and not self.camera.lens.is_pinhole:
+            lens = self.camera.lens
+            d = [float(v) for v in np.asarray(lens.D, dtype=float).reshape(-1)]
+            doc['distortion_model'] = lens.model
+            doc['distortion_coefficients'] = {'rows': 1, 'cols': len(d), 'data': d}
+        text = ('# dhc_ros goal calibration: the camera that took the goal image beside this file\n'
+                + yaml.safe_dump(doc, sort_keys=False))
+        _atomic_write(path, data)
+        _atomic_write(goal_sidecar_path(path), text.encode())
+
+    def on_goal_image(self, msg) -> str | None:
+        """A goal image message (used with goal_source topic); the reason if refused."""
+        if self.settings.goal_source != 'topic':
+            return None
+        try:
+            reason = self.set_goal(image_msg_to_gray(msg), 'camera/goal_image')
+        except ImageError as exc:
+            reason = str(exc)
+        if reason:
+            self.goal_error = f'goal image from camera/goal_image refused: {reason}'
+        return reason
+
+    # -- frames ----------------------------------------------------------------------------------
+    def _drop(self, kind: str, reason: str, gray=None, capture=None) -> FrameOutcome:
+        self.dropped[kind] += 1
+        self.last_drop = f'{kind}: {reason}'
+        return FrameOutcome(None, (kind, reason), gray, self.tracker.goal_image, capture)
+
+    def on_image(self, msg, capture: bool = False) -> FrameOutcome:
+        """One camera image message (sensor_msgs/Image or CompressedImage): decode, check its size, track.
+
+        With capture=True the image first becomes the goal (if it can), and the outcome's
+        `capture` says how that went. The outcome's gray is the image as processed (downscaled
+        with process_width).
+        """
+        try:
+            gray = image_msg_to_gray(msg)
+        except ImageError as exc:
+            return self._drop(exc.kind, str(exc))
+        if self.camera_error:
+            return self._drop('camera_info', self.camera_error, gray)
+        problem = None if self.camera is None else self.camera.size_problem(gray, 'image')
+        if problem:
+            return self._drop('size', problem, gray)
+        captured = self._capture(gray) if capture else None
+        goal = self.goal_native if self.tracker.has_goal else None
+        if goal is not None and gray.shape != goal.shape:
+            return self._drop('size', f'image is {gray.shape[1]}x{gray.shape[0]} but the goal image is '
+                                      f'{goal.shape[1]}x{goal.shape[0]}', gray, captured)
+        gray = self._processed(gray)
+        goal = self.tracker.goal_image
+        try:
+            result = self.tracker.process(gray)
+        except Exception as exc:  # noqa: BLE001 (no image may stop the node)
+            return self._drop('processing', f'{type(exc).__name__}: {exc}', gray, captured)
+        self.frames += 1
+        if result.H is not None:
+            self.frames_tracking += 1
+        self.last_result = result
+        return FrameOutcome(result, None, gray, goal, captured)
+
+    def _capture(self, gray: np.ndarray) -> tuple[bool, str]:
+        reason = self.set_goal(gray, 'capture_goal')
+        if reason:
+            self.goal_error = f'captured goal image refused: {reason}'
+            return False, reason
+        n_kp, n_c = self.tracker.n_goal_features
+        message = f'goal captured: {gray.shape[1]}x{gray.shape[0]}, {n_kp} keypoints, {n_c} corners'
+        path = self.settings.goal_save_file
+        if path:
+            try:
+                self.save_goal(path)
+            except (OSError, ValueError) as exc:
+                self.goal_saved = f'failed: {exc}'
+                return True, f'{message}; NOT saved to {path}: {exc}'
+            self.goal_saved = path
+            message += f'; saved to {path} and {goal_sidecar_path(path)}'
+        return True, message
+
+    # -- status ---------------------------------------------------------------------------------
+    def status(self, result: TrackResult | None, processing_ms: float | None = None,
+               stale: str = '') -> Status:
+        """tracker/status for a frame's result (or None), or a stale notice.
+
+        processing_ms None leaves out the wall-clock timing fields (a replay's outputs are then
+        a function of its input alone).
+        """
+        if stale:
+            level, message = 'stale', stale
+        elif self.camera_error:
+            level, message = 'warn', self.camera_error
+        elif result is None or result.state == 'no_goal':
+            level = 'warn'
+            message = 'no goal image' + (f' ({self.goal_error})' if self.goal_error else '')
+        elif result.state == 'tracking':
+            level, message = 'ok', 'tracking'
+        else:
+            level, message = 'warn', f'lost: {result.gate}: {result.reason}'
+        none = result is None
+        kv = {
+            'state': 'no_goal' if none else result.state,
+            'gate': '' if none else (result.gate or ''),
+            'reason': '' if none else result.reason,
+            'path': 'none' if none else result.path,
+            'anchored': str(not none and result.anchored).lower(),
+            'inliers': 0 if none else result.n_inliers,
+            'correspondences': 0 if none else result.n_points,
+            'inlier_ratio': f'{0.0 if none else result.inlier_ratio:.4f}',
+            'rms_px': f'{math.nan if none else result.rms:.4f}',
+            'condition': f'{math.nan if none else result.condition:.4g}',
+            'planar_residual': f'{math.nan if none else result.planar_residual:.5f}',
+        }
+        if processing_ms is not None:
+            kv['processing_ms'] = f'{processing_ms:.3f}'
+            for step in ('track', 'anchor', 'detect'):
+                kv[f'{step}_ms'] = f'{0.0 if none else result.timings[step]:.3f}'
+        kv.update({'frames': self.frames, 'frames_tracking': self.frames_tracking, 'skipped': self.skipped,
+                   'dropped': sum(self.dropped.values())})
+        kv.update({f'dropped_{k}': v for k, v in self.dropped.items()})
+        n_kp, n_c = self.tracker.n_goal_features
+        kv.update({
+            'goal': self.goal_origin if self.tracker.has_goal else 'none',
+            'goal_keypoints': n_kp,
+            'goal_corners': n_c,
+            'goal_error': self.goal_error,
+            'goal_saved': self.goal_saved,
+            'intrinsics': 'camera_info' if self.camera is not None else 'parameters',
+            'lens': 'pinhole' if self.camera is None else self.camera.lens.describe(),
+            'camera_error': self.camera_error,
+        })
+        return Status(level, message, {k: str(v) for k, v in kv.items()})
+
+
+def _level(settings: TrackerSettings) -> np.ndarray | None:
+    """The level rotation of the settings' camera_mount, or None for a level mount."""
+    mount = settings.camera_mount
+    if mount.roll == 0.0 and mount.pitch == 0.0:
+        return None
+    return mount.level_rotation()

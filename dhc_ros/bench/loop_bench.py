@@ -1,0 +1,95 @@
+"""Latency image capture -> command, and CPU of each node, of the closed loop at 30 Hz.
+
+The three node processes run as in `dhc demo` (paper scenario, 640x480 at 30 Hz). For every
+frame whose homography was published (tracker/status, stamped with the image's capture time
+s and carrying the tracker's processing time p), the latency is the receive time of the first
+cmd_vel that arrives after s + p, minus s. The homography cannot leave the tracker before
+s + p, so that command is the frame's own or a later one: the figure is an upper bound, and it
+includes this process's own DDS receive delay. The clock is the system clock that stamps the
+images (all processes are on this machine). CPU is user + system time of each process over
+the measured window, in percent of one core.
+"""
+
+from __future__ import annotations
+
+import argparse
+import bisect
+import time
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `dhc bench loop`."""
+    parser.add_argument('--frames', type=int, default=450,
+                        help='camera frames to measure (default 450 = 15 s at 30 Hz; at least 300)')
+    parser.add_argument('--warmup', type=float, default=3.0, help='seconds before measuring (default 3)')
+
+
+def run(args: argparse.Namespace) -> dict:
+    """Run the loop, measure, return the figures."""
+    import numpy as np
+    import psutil
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+
+    from dhc_ros.msgs.diagnostics import status_fields
+    from dhc_ros.system.closed_loop import ClosedLoop, LoopOptions
+
+    if args.frames < 300:
+        raise ValueError(f'--frames must be >= 300, got {args.frames}')
+    frames: list[tuple[int, float, str]] = []  # (stamp ns, processing ms, state)
+    cmd_ns: list[int] = []
+    measuring = False
+
+    def on_status(msg: DiagnosticArray) -> None:
+        if measuring:
+            f = status_fields(msg)
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            frames.append((stamp, float(f.get('processing_ms', 'nan')), f.get('state', '')))
+
+    def on_cmd(msg: Twist) -> None:
+        cmd_ns.append(time.time_ns())
+
+    opts = LoopOptions(t_max=args.warmup + args.frames / 30.0 + 30.0)
+    with ClosedLoop(opts) as loop:
+        loop.monitor.create_subscription(DiagnosticArray, 'tracker/status', on_status, 100)
+        loop.monitor.create_subscription(Twist, 'cmd_vel', on_cmd, 100)
+        if not loop.spin_until(lambda: loop.monitor.rec.tracker.get('state') == 'tracking', 30.0):
+            raise RuntimeError(f'the tracker did not start tracking: {loop.monitor.rec.tracker}')
+        loop.spin(args.warmup)
+        procs = {name: psutil.Process(p.pid) for name, p in loop.procs.procs.items()}
+        cpu0 = {n: p.cpu_times() for n, p in procs.items()}
+        wall0 = time.monotonic()
+        measuring = True
+        if not loop.spin_until(lambda: len(frames) >= args.frames, args.frames / 30.0 * 3 + 10.0):
+            raise RuntimeError(f'only {len(frames)} frames in the time allowed')
+        measuring = False
+        wall = time.monotonic() - wall0
+        cpu = {n: round(100.0 * ((p.cpu_times().user - cpu0[n].user)
+                                 + (p.cpu_times().system - cpu0[n].system)) / wall, 1)
+               for n, p in procs.items()}
+        loop.spin(0.2)  # the last commands
+        dead = loop.dead()
+    if dead:
+        raise RuntimeError(f'processes died during the benchmark: {dead}')
+    cmd_ns.sort()
+    lat = []
+    for stamp, proc_ms, state in frames:
+        if state != 'tracking' or not np.isfinite(proc_ms):
+            continue
+        i = bisect.bisect_right(cmd_ns, stamp + int(proc_ms * 1e6))
+        if i < len(cmd_ns):
+            lat.append((cmd_ns[i] - stamp) / 1e6)
+    if len(lat) < 0.9 * len(frames):
+        raise RuntimeError(f'only {len(lat)} of {len(frames)} frames gave a command')
+    lat = np.array(lat)
+    return {
+        'latency_ms_p50': round(float(np.percentile(lat, 50)), 2),
+        'latency_ms_p99': round(float(np.percentile(lat, 99)), 2),
+        'latency_ms_max': round(float(lat.max()), 2),
+        'cpu_percent': cpu,
+        'cpu_percent_total': round(sum(cpu.values()), 1),
+        'frames': len(frames),
+        'frames_with_command': int(len(lat)),
+        'measured_s': round(wall, 2),
+        'frame_rate_hz': round(len(frames) / wall, 2),
+    }

@@ -1,0 +1,331 @@
+"""Drive the simulated vehicle to the goal image through sim_node, tracker_node and controller_node.
+
+The three nodes run as three processes from their installed executables with config/*.yaml
+(what `ros2 run dhc_ros ...` starts on a Jazzy system), DDS kept on localhost on a private
+domain. The run stops when the vehicle is within the paper's tolerance of the goal (0.05 on
+(x, y, psi), ground truth) and the controller reports goal_reached, or at the time limit. A run
+folder gets summary.json, fig5.png (path and psi over time, like the paper's Fig. 5) and an
+MCAP rosbag of the run. Exit status 0 only when the goal was reached.
+
+With --law-only, the loop is closed on the kinematic model with analytic homographies instead
+(the law alone: no images, no DDS). With --realistic, the simulated camera looks like a real one
+(REALISTIC: a tilted, offset camera, lens distortion, compressed transport, 1280x720, exposure
+drift, noise, blur, vignetting; docs/simulator.md "Camera realism").
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from dhc_ros.cli.args import positive_int
+from dhc_ros.params.presets import REALISTIC, REALISTIC_BASE, apply_preset
+
+
+def _pose(text: str) -> tuple[float, float, float]:
+    try:
+        vals = tuple(float(v) for v in text.split(','))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'pose must be x,y,psi (numbers), got {text!r}') from None
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f'pose must be three finite numbers x,y,psi, got {text!r}')
+    return vals
+
+
+def _fraction(text: str) -> float:
+    v = float(text)
+    if not 0.0 <= v < 1.0:
+        raise argparse.ArgumentTypeError(f'must be in [0, 1), got {text}')
+    return v
+
+
+def _non_negative(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and v >= 0.0):
+        raise argparse.ArgumentTypeError(f'must be a finite number >= 0, got {text}')
+    return v
+
+
+def _negative(text: str) -> float:
+    v = float(text)
+    if not (math.isfinite(v) and v < 0.0):
+        raise argparse.ArgumentTypeError(f'gains must be < 0 (Theorem 1), got {text}')
+    return v
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of `dhc demo`."""
+    parser.add_argument('--start', type=_pose, default=None, metavar='X,Y,PSI',
+                        help="start pose in the world frame (default: the paper's -4,-4,0.785)")
+    parser.add_argument('--texture', default=None,
+                        help='texture of the wall: a scikit-image photo name or an image file')
+    parser.add_argument('--noise', type=_non_negative, default=None, metavar='STD',
+                        help='Gaussian pixel noise of the camera (grey levels, default 0)')
+    parser.add_argument('--drop', type=_fraction, default=0.0, metavar='P',
+                        help='probability that a camera frame is dropped (default 0)')
+    parser.add_argument('--realistic-base', action='store_true',
+                        help='a base with dynamics (delay, lag, acceleration limits, velocity noise: '
+                             'params/presets.py) instead of the ideal one')
+    parser.add_argument('--realistic', action='store_true',
+                        help='a camera and a base like real ones: tilted and offset camera, distortion, '
+                             'compressed transport, 1280x720, exposure drift, noise, blur, and the base of '
+                             '--realistic-base (--noise still overrides its noise)')
+    parser.add_argument('--c1', type=_negative, default=None, help='translation gain (< 0)')
+    parser.add_argument('--c2', type=_negative, default=None, help='rotation gain (< 0)')
+    parser.add_argument('--t-max', type=_non_negative, default=120.0, help='time limit in seconds')
+    parser.add_argument('--out', default='runs', help='parent folder of the run folder (default runs/)')
+    parser.add_argument('--no-bag', action='store_true', help='do not record an MCAP bag')
+    parser.add_argument('--law-only', action='store_true',
+                        help='close the loop on analytic homographies (no images, no DDS)')
+    parser.add_argument('--robots', type=positive_int, default=1, metavar='N',
+                        help='N robots under /robot1../robotN on one DDS domain, each with its own three '
+                             'nodes and its own start and goal along the wall (docs/fleets.md; default 1: '
+                             'one robot, no namespace)')
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the demo; exit status 0 only if the goal was reached (by every robot)."""
+    robots = getattr(args, 'robots', 1)
+    if robots > 1:
+        given = {'--law-only': args.law_only, '--start': args.start is not None}
+        refused = [flag for flag, on in given.items() if on]
+        if refused:
+            why = {'--law-only': 'has no nodes to put under namespaces',
+                   '--start': "sets one start; the fleet layout places every robot's start and goal"}
+            print('dhc demo: --robots > 1 cannot go with ' + '; '.join(f'{f} ({why[f]})' for f in refused),
+                  file=sys.stderr)
+            return 2
+        return _run_fleet(args)
+    if args.law_only:
+        if args.realistic_base:
+            print('dhc demo: --realistic-base needs sim_node; --law-only has no base to slow down',
+                  file=sys.stderr)
+            return 2
+        return _run_law_only(args)
+    return _run_closed_loop(args)
+
+
+def run_dir(base: str | os.PathLike = 'runs') -> Path:
+    """A new run folder runs/YYYYmmdd-HHMMSS[-k]."""
+    stamp = time.strftime('%Y%m%d-%H%M%S')
+    for k in range(100):
+        p = Path(base) / (stamp if k == 0 else f'{stamp}-{k}')
+        try:
+            p.mkdir(parents=True)
+            return p
+        except FileExistsError:
+            continue
+    raise FileExistsError(f'cannot create a run folder under {base}')
+
+
+def _run_closed_loop(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from dhc_ros.core.scenario import paper_scenario
+    from dhc_ros.experiments.figures import write_run_figure
+    from dhc_ros.system.closed_loop import ClosedLoop, progress_line
+
+    sc = paper_scenario()
+    start = args.start or sc.start
+    opts = _loop_options(args, start)
+    out = run_dir(args.out)
+    print(f'dhc demo: run folder {out}')
+    reached = False
+    interrupted = False
+    loop = ClosedLoop(opts, log_dir=out / 'logs', bag_path=None if args.no_bag else out / 'bag')
+    with loop:
+        recorder = loop.recorder
+        print(f'started sim_node, tracker_node, controller_node (ROS_DOMAIN_ID={loop.domain_id}, '
+              f'localhost only); start {tuple(round(v, 3) for v in start)}, goal {sc.goal}')
+        try:
+            if recorder is not None:
+                # DDS discovery can take seconds: the run starts over from the start pose once
+                # the bag hears every topic, so that it holds the whole run.
+                if not loop.spin_until(recorder.ready, 30.0):
+                    print(f'warning: the bag does not hear {recorder.missing()}', file=sys.stderr)
+                loop.restart()
+                recorder.arm()
+                print('recorder ready: the run starts again at the start pose', flush=True)
+            reached = loop.run_to_goal(on_tick=lambda lp: print(progress_line(lp), flush=True))
+        except KeyboardInterrupt:
+            interrupted = True
+            print('interrupted: stopping the nodes', file=sys.stderr)
+        if recorder is not None:
+            loop.drain()  # the monitor's figures and the bag end with the same messages
+        summary = loop.summary(reached)
+        if recorder is not None:
+            recorder.close()
+            summary['bag'] = {'path': str(recorder.path), 'messages': recorder.counts}
+    summary['exit_codes'] = loop.exit_codes
+    summary['interrupted'] = interrupted
+    summary['options'] = {'start': list(start), **_options_summary(args, opts)}
+    with open(out / 'summary.json', 'w') as f:
+        json.dump(summary, f, indent=2)
+    poses = np.array(loop.monitor.rec.poses)
+    if len(poses):
+        poses[:, 0] -= poses[0, 0]
+        write_run_figure(out / 'fig5.png', {'C_D (direct homography control)': poses},
+                         summary['goal'] or sc.goal, start, sc.wall_endpoints(),
+                         title='dhc demo: ' + ('goal reached' if reached else 'goal NOT reached'))
+    _print_summary(summary, out)
+    if interrupted:
+        return 130
+    return 0 if reached else 1
+
+
+def _loop_options(args: argparse.Namespace, start=None):
+    """LoopOptions of the demo's switches, with sim_node's start_pose if start is given."""
+    from dhc_ros.system.closed_loop import LoopOptions
+
+    opts = LoopOptions(t_max=args.t_max)
+    realistic = getattr(args, 'realistic', False)
+    if realistic:
+        apply_preset(opts, REALISTIC)
+    if start is not None:
+        opts.sim['start_pose'] = list(start)
+    opts.sim['drop_probability'] = args.drop
+    if args.noise is not None or not realistic:
+        opts.sim['noise_std'] = args.noise or 0.0
+    if args.texture:
+        opts.sim['texture'] = args.texture
+    if args.realistic_base and not realistic:  # --realistic holds REALISTIC_BASE already
+        opts.sim.update(REALISTIC_BASE)
+    for name in ('c1', 'c2'):
+        if getattr(args, name) is not None:
+            opts.controller[name] = getattr(args, name)
+    return opts
+
+
+def _options_summary(args: argparse.Namespace, opts) -> dict:
+    """The demo's switches as summary.json's options (the overrides too with --realistic)."""
+    realistic = getattr(args, 'realistic', False)
+    out = {'texture': args.texture, 'noise_std': opts.sim.get('noise_std', 0.0),
+           'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2, 't_max': args.t_max,
+           'realistic': realistic, 'realistic_base': args.realistic_base}
+    if realistic:
+        out['overrides'] = {'sim': opts.sim, 'tracker': opts.tracker, 'controller': opts.controller}
+    return out
+
+
+def _run_fleet(args: argparse.Namespace) -> int:
+    """`dhc demo --robots N`: N robots under /robot1../robotN on one domain, each to its own goal."""
+    import numpy as np
+
+    from dhc_ros.core.scenario import paper_scenario
+    from dhc_ros.experiments.figures import write_run_figure
+    from dhc_ros.system.closed_loop import progress_line
+    from dhc_ros.system.fleet import Fleet, fleet_options
+
+    sc = paper_scenario()
+    base = _loop_options(args)
+    try:
+        robots = fleet_options(base, args.robots)
+    except ValueError as exc:
+        print(f'dhc demo: {exc}', file=sys.stderr)
+        return 2
+    out = run_dir(args.out)
+    print(f'dhc demo: run folder {out}')
+    reached = False
+    interrupted = False
+    fleet = Fleet(robots, log_dir=out / 'logs', bag_path=None if args.no_bag else out / 'bag')
+    with fleet:
+        recorder = fleet.recorder
+        print(f'started {args.robots} x (sim_node, tracker_node, controller_node) under '
+              f'{", ".join(fleet.namespaces)} (ROS_DOMAIN_ID={fleet.domain_id}, localhost only)')
+        for o in robots:
+            print(f'  {o.namespace}: start {tuple(round(v, 3) for v in o.sim["start_pose"])}, '
+                  f'goal {tuple(round(v, 3) for v in o.sim["goal_pose"])}')
+        try:
+            if recorder is not None:
+                if not fleet.spin_until(recorder.ready, 30.0):
+                    print(f'warning: the bag does not hear {recorder.missing()}', file=sys.stderr)
+                fleet.restart()
+                recorder.arm()
+                print('recorder ready: every robot starts again at its start pose', flush=True)
+
+            def progress(f: Fleet) -> None:
+                for loop in f.loops:
+                    mark = '  arrived' if loop.t_arrived is not None else ''
+                    print(f'{loop.namespace:<9} {progress_line(loop)}{mark}', flush=True)
+
+            reached = fleet.run_to_goal(on_tick=progress)
+        except KeyboardInterrupt:
+            interrupted = True
+            print('interrupted: stopping the nodes', file=sys.stderr)
+        if recorder is not None:
+            fleet.drain()
+        summary = fleet.summary()
+        if recorder is not None:
+            recorder.close()
+            summary['bag'] = {'path': str(recorder.path), 'messages': recorder.counts}
+    for entry, loop in zip(summary['robots'], fleet.loops, strict=True):
+        entry['exit_codes'] = loop.exit_codes
+    summary['interrupted'] = interrupted
+    summary['options'] = {'robots': args.robots, **_options_summary(args, base)}
+    with open(out / 'summary.json', 'w') as f:
+        json.dump(summary, f, indent=2)
+    runs, goals, starts = {}, [], []
+    for o, loop in zip(robots, fleet.loops, strict=True):
+        poses = np.array(loop.monitor.rec.poses)
+        if len(poses):
+            poses[:, 0] -= poses[0, 0]
+            runs[o.namespace] = poses
+        goals.append(o.sim['goal_pose'])
+        starts.append(o.sim['start_pose'])
+    if runs:
+        write_run_figure(out / 'fig5.png', runs, goals, starts, sc.wall_endpoints(),
+                         title=f'dhc demo, {args.robots} robots: '
+                               + ('every goal reached' if reached else 'NOT every goal reached'))
+    for entry in summary['robots']:
+        print(f'\n{entry["namespace"]}:', end='')
+        _print_summary(entry, None)
+    print(f'run folder: {os.fspath(out)} (summary.json, fig5.png' + (', bag/)' if 'bag' in summary else ')'))
+    if interrupted:
+        return 130
+    return 0 if reached else 1
+
+
+def _print_summary(s: dict, out) -> None:
+    e = s['final_error'] or {'x': math.nan, 'y': math.nan, 'psi': math.nan}
+    tr, ct = s['tracker_status'], s['controller_status']
+    verdict = 'GOAL REACHED' if s['reached'] else 'goal NOT reached'
+    print(f'\n{verdict} after {s["time_s"]:.1f} s; final error x {e["x"]:+.4f} m, y {e["y"]:+.4f} m, '
+          f'psi {e["psi"]:+.4f} rad (tolerance {s["tolerance"]} on the norm)')
+    print('tracker:    ' + ', '.join(f'{k}={v}' for k, v in tr.items()))
+    print('controller: ' + ', '.join(f'{k}={v}' for k, v in ct.items()))
+    if s['dead_processes']:
+        print(f'processes that died: {s["dead_processes"]}', file=sys.stderr)
+    if out is None:
+        return
+    print(f'run folder: {os.fspath(out)} (summary.json, fig5.png' + (', bag/)' if 'bag' in s else ')'))
+
+
+def _run_law_only(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from dhc_ros.core.control import ControllerConfig
+    from dhc_ros.core.law_sim import run_analytic
+    from dhc_ros.core.paper import L_E
+    from dhc_ros.core.scenario import paper_scenario
+
+    sc = paper_scenario()
+    n, d = sc.goal_normal()
+    cfg = ControllerConfig(c1=args.c1 or -0.5, c2=args.c2 or -0.5, n=tuple(n), d=d)
+    start = args.start or sc.start
+    dt = 1.0 / 30.0
+    res = run_analytic(sc.goal, start, sc.plane, cfg, dt=dt, t_max=args.t_max)
+    print(f'law only (analytic H): goal {sc.goal}, start {tuple(round(v, 3) for v in start)}, '
+          f'n = {np.round(n, 4)}, d = {d:.4f}')
+    print(f'{"t [s]":>6} {"x":>7} {"y":>7} {"psi":>7} {"vx":>7} {"vy":>7} {"wz":>7}')
+    for k in range(0, len(res.commands), 30):
+        (x, y, psi), (vx, vy, wz) = res.poses[k], res.commands[k]
+        print(f'{k * dt:6.2f} {x:7.3f} {y:7.3f} {psi:7.3f} {vx:7.3f} {vy:7.3f} {wz:7.3f}')
+    e = res.final_error
+    print(f'goal {"reached" if res.reached else "NOT reached"} after {res.time:.2f} s: error x {e[0]:+.4f}, '
+          f'y {e[1]:+.4f}, psi {e[2]:+.4f} (tolerance {L_E})')
+    return 0 if res.reached else 1

@@ -1,0 +1,163 @@
+"""tracker_node's parameters: the one definition (docs/tracker.md is generated from it).
+
+The fit's parameters carry a fit_ prefix (FitConfig fields); the others are TrackerConfig
+fields or the node's own (goal source, intrinsics until a camera_info arrives, warnings).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from dhc_ros.core.camera_mount import CameraMount
+from dhc_ros.core.robust_fit import FIT_METHODS, FitConfig
+from dhc_ros.core.scenario import CAMERAS
+from dhc_ros.core.tracker_config import DETECTORS, MATCHERS, TrackerConfig
+from dhc_ros.params.common import CAMERA_MOUNT
+from dhc_ros.params.table import Param, ParamTable
+
+__all__ = ['GOAL_SOURCES', 'IMAGE_TRANSPORTS', 'TABLE', 'TrackerSettings']
+
+GOAL_SOURCES = ('topic', 'file', 'capture')
+IMAGE_TRANSPORTS = ('raw', 'compressed')
+_T, _F = TrackerConfig(), FitConfig()
+_CAM = CAMERAS['tum_freiburg1']
+_MANY = 100_000
+
+
+def _goal_file_rule(p) -> str | None:
+    if p['goal_source'] == 'file' and not p['goal_image_file']:
+        return 'goal_source is file but goal_image_file is empty'
+    return None
+
+
+def _goal_save_rule(p) -> str | None:
+    if p['goal_save_file'] and not p['goal_save_file'].lower().endswith('.png'):
+        return f'goal_save_file must name a .png file (the goal is saved as PNG), got {p["goal_save_file"]!r}'
+    return None
+
+
+def _intrinsics_rule(p) -> str | None:
+    fx, fy = p['intrinsics'][0], p['intrinsics'][1]
+    if fx <= 0 or fy <= 0:
+        return f'intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got {list(p["intrinsics"])}'
+    return None
+
+
+TABLE = ParamTable('tracker_node', (
+    # the goal image
+    Param('goal_source', 'topic', 'where the goal image comes from: topic (camera/goal_image, latched), '
+          'file (goal_image_file, read at start) or capture (the capture_goal service only, which works '
+          'with every source)', choices=GOAL_SOURCES, read_only=True),
+    Param('goal_image_file', '', 'goal image file (any format OpenCV reads), for goal_source file',
+          read_only=True),
+    Param('goal_save_file', '', 'after each successful capture_goal, save the goal image there (PNG, '
+          'native size) with its calibration beside it (same name, .yaml); goal_source file with '
+          "goal_image_file set to it loads both ('': do not save)"),
+    Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)',
+          1e-3, 3600.0),
+    # camera
+    Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), used until a '
+          'camera_info arrives', length=4),
+    Param('rectified', False, "the images are rectified (image_proc's image_rect): intrinsics from "
+          "camera_info's P (left 3x3), its D ignored; false: raw images, K and D (plumb_bob, "
+          'rational_polynomial, equidistant)', read_only=True),
+    CAMERA_MOUNT,
+    Param('image_transport', 'raw', 'raw: sensor_msgs/Image on camera/image_raw; compressed: '
+          'sensor_msgs/CompressedImage (JPEG or PNG) on <camera/image_raw as remapped>/compressed',
+          choices=IMAGE_TRANSPORTS, read_only=True),
+    Param('process_width', 0, 'process images wider than this downscaled to this width (INTER_AREA, '
+          'intrinsics scaled to match; 0: native size)', 0, _MANY, read_only=True),
+    Param('warn_period', 5.0, 'throttle period of the warnings about dropped images (s)', 1e-3, 3600.0),
+    Param('debug_max_lines', 80, 'most correspondence lines drawn in tracker/debug_image', 0, _MANY),
+    Param('opencv_threads', 1, 'OpenCV worker threads (0: OpenCV default, all cores); also applied by '
+          'dhc bag process', 0, 256),
+    # keypoints: find the goal in any view
+    Param('detector', _T.detector, 'keypoint detector (sift and akaze where the OpenCV build has them)',
+          choices=DETECTORS),
+    Param('n_features', _T.n_features, 'most keypoints per camera image', 10, _MANY),
+    Param('goal_features', _T.goal_features, 'most keypoints of the goal image (matching costs '
+          'n_features x goal_features)', 10, _MANY),
+    Param('matcher', _T.matcher, "ratio (Lowe's ratio test) or cross (mutual nearest neighbours)",
+          choices=MATCHERS),
+    Param('ratio', _T.ratio, 'ratio test threshold', 0.01, 1.0),
+    Param('min_goal_features', _T.min_goal_features, 'a goal image with fewer keypoints or corners is '
+          'refused', 4, _MANY),
+    Param('goal_corners', _T.goal_corners, 'most sub-pixel corners of the goal (the goal points of the '
+          'tracks); >= min_goal_features', 4, _MANY),
+    # optical flow
+    Param('lk_window', _T.lk_window, 'Lucas-Kanade window side (px, odd)', 5, 101, step=2),
+    Param('lk_levels', _T.lk_levels, 'Lucas-Kanade pyramid levels above the image', 0, 8),
+    Param('lk_max_iters', _T.lk_max_iters, 'Lucas-Kanade iterations per level', 1, 1000),
+    Param('lk_epsilon', _T.lk_epsilon, 'Lucas-Kanade stop criterion (px)', 1e-6, 10.0),
+    Param('fb_max_error', _T.fb_max_error, 'forward-backward check when anchoring on the goal (px; 0: off)',
+          0.0, 100.0),
+    Param('track_fb_check', _T.track_fb_check, 'the same check on the frame-to-frame flow (costs a second '
+          'flow)'),
+    Param('min_tracks', _T.min_tracks, 'fewest tracks worth a tracking step or an anchoring', 4, _MANY),
+    Param('max_tracks', _T.max_tracks, 'most tracks carried frame to frame (bounds the tracking cost); '
+          '>= min_tracks', 4, _MANY),
+    Param('anchor_corners', _T.anchor_corners, 'most goal corners sought when anchoring; >= min_tracks',
+          4, _MANY),
+    Param('anchor_interval', _T.anchor_interval, 're-anchor the tracks on the goal every this many tracked '
+          'frames (0: only after detection and when tracking fails)', 0, _MANY),
+    Param('anchor_rms_px', _T.anchor_rms_px, 're-anchor as soon as a tracked fit has a larger RMS (px)',
+          1e-6, 100.0),
+    # robust fit of the pixel homography
+    Param('fit_method', _F.method, 'robust fit: magsac (MAGSAC++), ransac or usac_fast',
+          choices=tuple(FIT_METHODS)),
+    Param('fit_reproj_threshold', _F.reproj_threshold, 'inlier threshold of the robust fit (px)',
+          1e-6, 100.0),
+    Param('fit_max_iters', _F.max_iters, 'bound on the robust iterations (bounded time per frame)',
+          1, 1_000_000),
+    Param('fit_confidence', _F.confidence, 'confidence of the robust fit', 0.01, 0.9999),
+    Param('fit_refine', _F.refine, 'least-squares refit on the inliers (helps ransac; magsac and usac_fast '
+          'end with their own)'),
+    Param('fit_seed', _F.seed, 'RNG seed set before every fit: the same images give the same H',
+          0, 2**31 - 1),
+    # quality gates: a frame failing one publishes no homography; the status names it
+    Param('min_contrast', _T.min_contrast, 'gate: smallest grey-level spread (std) of the image', 0.0, 255.0),
+    Param('min_match_inliers', _T.min_match_inliers, 'gate: fewest inliers of the coarse keypoint fit '
+          '(detection path)', 4, _MANY),
+    Param('min_inliers', _T.min_inliers, 'gate: fewest inliers of the published fit', 4, _MANY),
+    Param('min_inlier_ratio', _T.min_inlier_ratio, 'gate: smallest inliers / correspondences', 0.0, 1.0),
+    Param('max_rms_px', _T.max_rms_px, 'gate: largest inlier reprojection RMS (px)', 1e-6, 100.0),
+    Param('max_condition', _T.max_condition, 'gate: largest condition number of H', 1.0, 1e9),
+    Param('max_planar_residual', _T.max_planar_residual, "gate: largest distance of H's middle row from "
+          '[0, 1, 0] (planar motion, Eq. 7)', 1e-9, 100.0),
+), rules=(_goal_file_rule, _goal_save_rule, _intrinsics_rule))
+
+# ROS parameter name -> TrackerConfig field (the fit's fields carry a fit_ prefix).
+TRACKER_FIELDS = tuple(f for f in TrackerConfig.__dataclass_fields__ if f != 'fit')
+FIT_FIELDS = tuple(FitConfig.__dataclass_fields__)
+
+
+@dataclass(frozen=True)
+class TrackerSettings:
+    """Everything tracker_node reads from its parameters (params/tracker_node.py)."""
+
+    tracker: TrackerConfig
+    goal_source: str
+    goal_image_file: str
+    intrinsics: tuple[float, float, float, float]
+    capture_timeout: float
+    warn_period: float
+    debug_max_lines: int
+    opencv_threads: int
+    rectified: bool = False
+    camera_mount: CameraMount = CameraMount()
+    image_transport: str = 'raw'
+    process_width: int = 0
+    goal_save_file: str = ''
+
+    @classmethod
+    def from_parameters(cls, p: Mapping) -> TrackerSettings:
+        """Build from a complete name -> value mapping; ValueError names the offending parameter."""
+        p = TABLE.validate(p)
+        fit = FitConfig(**{f: p['fit_' + f] for f in FIT_FIELDS})
+        tracker = TrackerConfig(fit=fit, **{f: p[f] for f in TRACKER_FIELDS})
+        return cls(tracker, p['goal_source'], p['goal_image_file'], tuple(float(v) for v in p['intrinsics']),
+                   p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'],
+                   p['rectified'], CameraMount.from_sequence(p['camera_mount']),
+                   image_transport=p['image_transport'], process_width=p['process_width'],
+                   goal_save_file=p['goal_save_file'])

@@ -1,0 +1,561 @@
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from dhc_ros.behavior.supervisor import CommandSupervisor
+from dhc_ros.core.control import ZERO, direct_command
+from dhc_ros.core.homography import euclidean_homography
+from dhc_ros.core.ramp import min_transition_time
+from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.params.controller_params import TABLE, ControllerSettings
+
+SC = paper_scenario()
+H = euclidean_homography(SC.goal, (0.0, 1.0, 0.2), SC.plane)
+PARAMS = dict(TABLE.defaults(), c1=-0.5, c2=-0.5, n=[-math.sqrt(0.5), 0.0, math.sqrt(0.5)], d=math.sqrt(18.0),
+              alpha_mode='zero', policy='auto', vx_max=0.5, vy_max=0.5, wz_max=0.5, keep_direction=False,
+              min_denominator=0.05, goal_tolerance=0.005, goal_consecutive=3, stop_at_goal=True,
+              timeout=0.5, rate=20.0, input_max_condition=1e4, input_max_planar_residual=0.2)
+S = 1_000_000_000
+
+
+def tick(sup, t_ns):
+    """A watchdog tick as (command, newly timed out), or None when it publishes nothing."""
+    up = sup.on_tick(t_ns)
+    return None if up.command is None else (up.command, up.timed_out)
+
+
+def test_watchdog_on_an_explicit_clock():
+    sup = CommandSupervisor(ControllerSettings.from_parameters(PARAMS))
+    assert tick(sup, 0) == (ZERO, False)  # nothing valid yet: zero from the start
+    up = sup.on_homography(H, 1 * S)
+    assert up.resumed and not up.goal_reached and up.command != ZERO and up.dropped is None
+    assert tick(sup, int(1.4 * S)) is None  # fresh
+    assert tick(sup, int(1.6 * S)) == (ZERO, True)  # stale: newly timed out
+    assert tick(sup, int(1.7 * S)) == (ZERO, False)
+    assert sup.counts == {'received': 1, 'accepted': 1, 'dropped': 0, 'timeouts': 1}
+
+
+def test_drops_are_counted_by_reason_and_never_give_a_command():
+    sup = CommandSupervisor(ControllerSettings.from_parameters(PARAMS))
+    bad = np.eye(3)
+    bad[1, 1] = math.nan
+    up = sup.on_homography(bad, 0)
+    assert up.command is None and 'NaN' in up.dropped
+    up = sup.on_invalid('homography needs 9 values after data_offset 0, got 8')
+    assert up.command is None and '9 values' in up.dropped
+    assert sup.counts['dropped'] == 2 and sup.counts['accepted'] == 0
+    assert sup.timed_out
+
+
+def test_stop_at_goal_after_consecutive_identity():
+    sup = CommandSupervisor(ControllerSettings.from_parameters(PARAMS))
+    outs = [sup.on_homography(np.eye(3), k * S // 30) for k in range(3)]
+    assert [o.goal_reached for o in outs] == [False, False, True]
+    assert outs[-1].command == ZERO
+
+
+@pytest.mark.parametrize('name, value, word', [('timeout', 0.0, 'timeout'), ('n', [1.0, 0.0], '3 elements'),
+                                               ('goal_consecutive', 0, 'goal_consecutive'),
+                                               ('c1', 1.0, 'c1')])
+def test_settings_name_the_bad_parameter(name, value, word):
+    with pytest.raises(ValueError, match=word):
+        ControllerSettings.from_parameters({**PARAMS, name: value})
+
+
+def make(**overrides):
+    return CommandSupervisor(ControllerSettings.from_parameters({**PARAMS, **overrides}))
+
+
+def test_watchdog_boundary_is_exactly_timeout():
+    # timeout 0.5 s: an H exactly 0.5 s old is still fresh, one nanosecond more is stale.
+    sup = make()
+    sup.on_homography(H, 3 * S)
+    assert tick(sup, 3 * S + S // 2) is None
+    assert tick(sup, 3 * S + S // 2 + 1) == (ZERO, True)
+    assert sup.timed_out and sup.counts['timeouts'] == 1
+
+
+@pytest.mark.parametrize('timeout', [2.0, 0.3, 0.1, 0.7])
+def test_watchdog_boundary_follows_the_timeout_parameter(timeout):
+    # 0.3 and 0.7 s are not exact in binary: the boundary must still be the nanosecond.
+    sup = make(timeout=timeout)
+    t0 = 3 * S
+    sup.on_homography(H, t0)
+    assert tick(sup, t0 + round(timeout * S)) is None
+    assert tick(sup, t0 + round(timeout * S) + 1) == (ZERO, True)
+
+
+# Near the goal: ||H - I|| = 0.058, and the law still asks for vx = 0.049 m/s.
+H_NEAR = euclidean_homography(SC.goal, (1.9, 2.0, 0.03), SC.plane)
+
+
+@pytest.mark.parametrize('stop', [False, True])
+def test_stop_at_goal_decides_the_command_at_the_goal(stop):
+    sup = make(goal_tolerance=0.1, goal_consecutive=1, stop_at_goal=stop)
+    law = direct_command(H_NEAR, sup.settings.law)
+    assert abs(law.vx) > 0.04
+    up = sup.on_homography(H_NEAR, 0)
+    assert up.goal_reached
+    assert up.command == (ZERO if stop else law)
+    assert sup.last_cmd == up.command
+
+
+def test_goal_streak_starts_again_after_a_timeout():
+    sup = make()  # goal_consecutive = 3
+    assert not any(sup.on_homography(np.eye(3), k * S // 10).goal_reached for k in range(2))
+    assert tick(sup, 1 * S) == (ZERO, True)
+    outs = [sup.on_homography(np.eye(3), 2 * S + k * S // 10) for k in range(3)]
+    assert [o.goal_reached for o in outs] == [False, False, True]
+    assert [o.command == ZERO for o in outs] == [False, False, True]
+
+
+def test_resumed_only_on_the_first_valid_h_after_a_timeout():
+    sup = make()
+    bad = np.diag([1.0, 1.0, 0.0])
+    flags = [sup.on_homography(H, 0).resumed, sup.on_homography(H, S // 10).resumed]
+    tick(sup, 1 * S)
+    assert sup.on_homography(bad, 2 * S).resumed is False  # a dropped H does not resume
+    flags += [sup.on_homography(H, 2 * S).resumed, sup.on_homography(H, 2 * S + 1).resumed]
+    assert flags == [True, False, True, False]
+
+
+def test_a_dropped_h_does_not_feed_the_watchdog():
+    sup = make()
+    bad = np.diag([1.0, 1.0, 0.0])
+    sup.on_homography(H, 0)
+    assert sup.on_homography(bad, S // 2).command is None
+    assert tick(sup, S) == (ZERO, True)  # 1 s after the last valid H, though 0.5 s after the bad one
+    assert sup.last_cmd == ZERO
+
+
+def test_counts_and_drop_reasons_group_by_kind():
+    sup = make()
+    sup.on_homography(H, 0)
+    sup.on_homography(np.diag([1.0, 1.0, 1e-6]), 1)  # condition 1e6
+    sup.on_homography(np.diag([1.0, 1.0, 1e-5]), 2)  # condition 1e5: same kind, other figures
+    tick(sup, S)
+    tick(sup, 2 * S)  # still the same timeout
+    sup.on_homography(H, 3 * S)
+    tick(sup, 4 * S)
+    assert sup.counts == {'received': 4, 'accepted': 2, 'dropped': 2, 'timeouts': 2}
+    assert sup.drop_reasons == {'homography is singular or ill-conditioned': 2}
+
+
+def test_configure_restarts_the_goal_streak_and_takes_new_settings():
+    sup = make()  # goal_consecutive = 3
+    sup.on_homography(np.eye(3), 0)
+    sup.on_homography(np.eye(3), 1)
+    sup.configure(ControllerSettings.from_parameters({**PARAMS, 'goal_consecutive': 2}))
+    outs = [sup.on_homography(np.eye(3), 2 + k) for k in range(2)]
+    assert [o.goal_reached for o in outs] == [False, True]
+
+
+def test_alpha_mode_parameter_reaches_the_law():
+    h = euclidean_homography(SC.goal, (1.0, 1.5, 0.3), SC.plane)
+    sup = make(alpha_mode='estimated', vx_max=5.0)
+    assert sup.on_homography(h, 0).command == direct_command(h, sup.settings.law)
+    assert sup.on_homography(h, 0).command != direct_command(h, make(vx_max=5.0).settings.law)
+
+
+def test_camera_mount_maps_the_law_to_the_base_before_saturation():
+    from dhc_ros.core.camera_mount import CameraMount
+    from dhc_ros.core.control import mounted_command
+
+    mount = [0.4, -0.1, 0.3, 0.0, 0.17, 0.25]
+    sup = CommandSupervisor(ControllerSettings.from_parameters(dict(PARAMS, camera_mount=mount)))
+    cmd = sup.on_homography(H, 0).command
+    law = sup.settings.law
+    assert cmd == mounted_command(H, law, CameraMount.from_sequence(mount))
+    assert cmd != direct_command(H, law)
+    # The identity mount (the default) is today's command, bit for bit.
+    plain = CommandSupervisor(ControllerSettings.from_parameters(PARAMS))
+    assert plain.on_homography(H, 0).command == direct_command(H, law)
+# -- acceleration limits, zero hold, enable, e-stop ---------------------------------------------
+
+MS = 1_000_000
+PERIOD = 50 * MS  # rate 20 Hz
+H_FAR = euclidean_homography(SC.goal, (4.0, 0.0, 0.8), SC.plane)  # the law saturates: 0.5 on each axis
+
+
+def limited(**overrides):
+    """A supervisor with finite limits: 1 m/s^2 and 2 rad/s^2 up, 2 m/s^2 and 4 rad/s^2 down."""
+    return make(max_accel=[1.0, 1.0, 2.0], max_decel=[2.0, 2.0, 4.0], **overrides)
+
+
+def twist(cmd):
+    return np.array([cmd.vx, cmd.vy, cmd.wz])
+
+
+def test_the_far_homography_saturates_every_axis():
+    law = direct_command(H_FAR, make().settings.law)
+    assert law.saturated and np.allclose(np.abs(twist(law)), 0.5)
+
+
+def test_the_default_limits_keep_the_law_unlimited():
+    sup = make()
+    tick(sup, 0)
+    # 1e6 m/s^2: a microsecond after a zero, the law's command (a callback takes longer).
+    up = sup.on_homography(H_FAR, 1000)
+    assert up.command == direct_command(H_FAR, sup.settings.law)
+
+
+def test_ramp_up_from_rest_steps_by_accel_times_the_elapsed_time():
+    sup = limited()
+    law = twist(direct_command(H_FAR, sup.settings.law))
+    assert tick(sup, 0) == (ZERO, False)
+    v1 = twist(sup.on_homography(H_FAR, 30 * MS).command)
+    np.testing.assert_allclose(np.abs(v1), [0.03, 0.03, 0.06], atol=1e-12)
+    assert np.all(np.sign(v1) == np.sign(law)) and sup.state == 'ramping'
+    v2 = twist(sup.on_homography(H_FAR, 63 * MS).command)
+    np.testing.assert_allclose(np.abs(v2 - v1), [0.033, 0.033, 0.066], atol=1e-12)
+
+
+def test_ticks_carry_a_ramp_on_when_homographies_are_slow_then_fall_quiet():
+    sup = limited()
+    law = twist(direct_command(H_FAR, sup.settings.law))
+    sup.on_homography(H_FAR, 0)  # one H; the next ones would come 0.4 s later
+    out = [tick(sup, k * PERIOD) for k in range(1, 9)]
+    speeds = [np.abs(twist(c)) for c, _ in out[:4]]
+    # Rate 20 Hz: 0.05 m/s and 0.1 rad/s per tick; yaw reaches 0.5 rad/s at the 5th command.
+    np.testing.assert_allclose([s[0] for s in speeds], [0.1, 0.15, 0.2, 0.25], atol=1e-12)
+    assert np.allclose(twist(out[3][0])[2], law[2])
+    assert sup.state == 'ramping'
+    sup.on_homography(H_FAR, 9 * PERIOD)
+    for k in range(10, 19):
+        tick(sup, k * PERIOD)
+    assert sup.state == 'controlling' and np.allclose(twist(sup.last_cmd), law)
+    assert tick(sup, 19 * PERIOD) is None  # at the law's command, input fresh: the ticks publish nothing
+
+
+def test_a_timeout_ramps_down_within_decel_instead_of_jumping_to_zero():
+    # nav2 issue 3481: the first command after a timeout jumped to zero. The base has held
+    # 0.5 m/s for the whole timeout, so the ramp starts from there, one period's worth a tick.
+    sup = limited()
+    t = 0
+    for _ in range(40):  # 2 s at 20 Hz: at the law's (saturated) command
+        sup.on_homography(H_FAR, t)
+        t += PERIOD
+    assert sup.state == 'controlling'
+    last_h = t - PERIOD
+    ticks = []
+    t = last_h + 10 * MS
+    while t < last_h + 2 * S:
+        up = sup.on_tick(t)
+        if up.command is not None and t > last_h + sup.settings.timeout * S:
+            ticks.append((t, up))
+        t += PERIOD
+    assert ticks[0][1].timed_out and ticks[0][1].state == 'timed_out'
+    vx = [abs(u.command.vx) for _, u in ticks]
+    # 2 m/s^2 x 0.05 s = 0.1 m/s a tick: 0.4, 0.3, 0.2, 0.1, 0.0, then zeros.
+    np.testing.assert_allclose(vx[:6], [0.4, 0.3, 0.2, 0.1, 0.0, 0.0], atol=1e-12)
+    wz = [abs(u.command.wz) for _, u in ticks]
+    np.testing.assert_allclose(wz[:4], [0.3, 0.1, 0.0, 0.0], atol=1e-12)
+
+
+def test_zero_is_held_for_zero_hold_then_nothing():
+    sup = make(zero_hold=0.3)
+    sup.on_homography(H_FAR, 0)
+    outs = {k: sup.on_tick(k * PERIOD) for k in range(11, 30)}  # stale from 0.55 s
+    published = [k for k, u in outs.items() if u.command is not None]
+    # Zero from 0.55 s (the first stale tick) through 0.85 s, then silence.
+    assert published == [11, 12, 13, 14, 15, 16, 17]
+    assert all(outs[k].command == ZERO for k in published)
+    assert [k for k, u in outs.items() if u.silenced] == [18]
+    assert sup.silent and sup.output == 'silent'
+    # Servoing again ends the silence.
+    assert sup.on_homography(H_FAR, 30 * PERIOD).command is not None and not sup.silent
+
+
+@pytest.mark.parametrize('hold, n', [(-1.0, 30), (0.0, 1)])
+def test_negative_zero_hold_publishes_zero_for_ever_and_zero_only_the_last_ramp_step(hold, n):
+    sup = make(zero_hold=hold)
+    sup.on_homography(H_FAR, 0)
+    outs = [tick(sup, k * PERIOD) for k in range(11, 41)]
+    assert sum(o is not None for o in outs) == n
+    assert all(o[0] == ZERO for o in outs if o is not None)
+
+
+def test_at_the_goal_zeros_for_zero_hold_then_goal_reached_alone():
+    # goal_reached keeps coming with every valid H after cmd_vel falls silent: the demo's
+    # monitor, and any user waiting on it, still sees the goal held.
+    sup = make(zero_hold=0.2)
+    outs = [sup.on_homography(np.eye(3), k * 33 * MS) for k in range(20)]
+    assert [o.goal_reached for o in outs[:3]] == [False, False, True]
+    cmds = [o.command for o in outs]
+    assert all(c == ZERO for c in cmds[2:9])  # 2 x 33 ms .. 8 x 33 ms: within 0.2 s of the first
+    assert all(c is None for c in cmds[9:]) and [o.silenced for o in outs].index(True) == 9
+    assert all(o.goal_reached for o in outs[2:]) and sup.state == 'goal_reached'
+    # While the goal holds and homographies come, the ticks publish nothing either.
+    assert tick(sup, 20 * 33 * MS) is None
+
+
+def test_disable_ramps_down_holds_then_silent_and_enable_resumes_with_a_ramp():
+    sup = limited(zero_hold=0.1)
+    t = 0
+    for _ in range(40):
+        sup.on_homography(H_FAR, t)
+        t += PERIOD
+    assert sup.set_enabled(False) == (True, 'disabled: ramping to zero within max_decel, zero for '
+                                            'zero_hold, then silent')
+    assert sup.state == 'disabled'
+    # Homographies keep coming: they publish goal_reached only; the ticks ramp and hold.
+    up = sup.on_homography(H_FAR, t)
+    assert up.command is None and up.goal_reached is False
+    speeds = []
+    for k in range(1, 12):
+        up = sup.on_tick(t + k * PERIOD)
+        speeds.append(None if up.command is None else abs(up.command.vx))
+    assert speeds[:5] == pytest.approx([0.4, 0.3, 0.2, 0.1, 0.0], abs=1e-12)
+    assert speeds[5:7] == [0.0, 0.0] and speeds[7:] == [None] * 4  # 0.1 s of zeros, then nothing
+    level, state, message = sup.status()
+    assert (level, state) == ('ok', 'disabled') and 'enable(true)' in message and 'silent' in message
+    assert sup.set_enabled(True) == (True, 'enabled: servoing on valid homographies')
+    t2 = t + 12 * PERIOD
+    first = sup.on_homography(H_FAR, t2).command
+    np.testing.assert_allclose(np.abs(twist(first)), [0.05, 0.05, 0.1], atol=1e-12)  # one period's worth
+
+
+def test_start_enabled_false_waits_for_enable():
+    sup = make(start_enabled=False)
+    assert sup.state == 'disabled'
+    assert sup.on_homography(H_FAR, 0).command is None
+    assert tick(sup, PERIOD) == (ZERO, False)
+    sup.set_enabled(True)
+    assert sup.on_homography(H_FAR, 2 * PERIOD).command == direct_command(H_FAR, sup.settings.law)
+
+
+def test_estop_zero_at_once_then_enable_refused_until_it_clears_and_asked_again():
+    sup = limited()
+    t = 0
+    for _ in range(40):
+        sup.on_homography(H_FAR, t)
+        t += PERIOD
+    assert abs(sup.last_cmd.vx) == 0.5
+    up = sup.on_estop(True, t)
+    assert up.command == ZERO and sup.state == 'estop'  # no ramp: the one exception to max_decel
+    assert sup.status()[0] == 'warn'
+    assert sup.on_estop(True, t + 1).command is None  # a repeated true: nothing new
+    ok, why = sup.set_enabled(True)
+    assert not ok and 'e-stop is active' in why
+    assert sup.on_homography(H_FAR, t + 2).command is None
+    assert tick(sup, t + PERIOD) == (ZERO, False)  # the zero hold runs from the e-stop
+    sup.on_estop(False, t + 2 * PERIOD)
+    assert sup.state == 'disabled' and 'e-stop' in sup.status()[2]
+    assert sup.on_homography(H_FAR, t + 3 * PERIOD).command is None  # clearing does not restart
+    assert sup.set_enabled(True)[0]
+    assert sup.on_homography(H_FAR, t + 4 * PERIOD).command != ZERO
+
+
+def test_estop_while_silent_still_publishes_its_zero():
+    sup = make(zero_hold=0.0)
+    for k in range(3):
+        tick(sup, k * PERIOD)
+    assert sup.silent
+    assert sup.on_estop(True, 3 * PERIOD).command == ZERO and not sup.silent
+
+
+def test_status_says_why_the_base_is_still():
+    sup = limited(goal_consecutive=1)
+    assert sup.status()[:2] == ('warn', 'timed_out')
+    sup.on_homography(H_FAR, 0)
+    assert sup.status()[:2] == ('ok', 'ramping')
+    sup.on_homography(np.eye(3), 1)
+    assert sup.status()[1:] == ('goal_reached', 'goal reached; ramping down within max_decel')
+    sup.set_enabled(False)
+    assert sup.status()[1] == 'disabled'
+    sup.on_estop(True, 2)
+    assert sup.status()[1:] == ('estop', 'e-stop active: zero at once; call enable(true) after it clears; '
+                                'publishing zero (zero_hold)')
+    assert make().status()[2] == 'waiting for valid homography; publishing zero (zero_hold)'
+
+
+def test_limits_apply_to_a_reversal_through_zero():
+    # vy from +0.5 to -0.5 with decel 2, accel 1 (m/s^2), 50 ms a tick: 0.4 .. 0.0 then -0.05 ..
+    sup = limited(vx_max=0.001, wz_max=0.001)
+    left = euclidean_homography(SC.goal, (2.0, 0.0, 0.0), SC.plane)
+    right = euclidean_homography(SC.goal, (2.0, 4.0, 0.0), SC.plane)
+    law_l, law_r = (direct_command(h, sup.settings.law).vy for h in (left, right))
+    assert law_l == 0.5 and law_r == -0.5
+    t = 0
+    for _ in range(20):
+        sup.on_homography(left, t)
+        t += PERIOD
+    vy = [sup.on_homography(right, t + k * PERIOD).command.vy for k in range(10)]
+    np.testing.assert_allclose(vy, [0.4, 0.3, 0.2, 0.1, 0.0, -0.05, -0.1, -0.15, -0.2, -0.25], atol=1e-12)
+
+
+def test_stopping_distance_after_a_timeout_is_within_the_documented_bound():
+    """docs/controller.md: d <= v (timeout + 1 / rate) + v^2 / (2 max_decel), tight to v / rate."""
+    for v_max, decel, rate, timeout in ((0.5, 1.0, 20.0, 0.5), (0.5, 0.3, 10.0, 0.3), (0.2, 2.5, 50.0, 1.0)):
+        sup = make(vx_max=v_max, max_decel=[decel, decel, decel], rate=rate, timeout=timeout,
+                   zero_hold=-1.0)
+        period = round(S / rate)
+        t, events = 0, []
+        for _ in range(10):
+            events.append((t, sup.on_homography(H_FAR, t).command))
+            t += period
+        t_last = t - period
+        while t < t_last + int((timeout + 2 * v_max / decel + 1.0) * S):
+            up = sup.on_tick(t)
+            if up.command is not None:
+                events.append((t, up.command))
+            t += period
+        # The base holds each command until the next one.
+        d = sum(abs(c.vx) * (t1 - t0) / S for (t0, c), (t1, _) in zip(events, events[1:], strict=False)
+                if t0 >= t_last)
+        bound = v_max * (timeout + 1 / rate) + v_max ** 2 / (2 * decel)
+        assert bound - v_max / rate <= d <= bound + 1e-9, (v_max, decel, rate, timeout, d, bound)
+        assert events[-1][1].vx == 0.0
+
+
+def _random_h(pose):
+    return euclidean_homography(SC.goal, pose, SC.plane)
+
+
+BAD_H = [np.full((3, 3), math.nan), np.zeros((3, 3)), np.diag([1.0, 1.0, 1e-9])]
+
+
+def run_events(sup, events, rate):
+    """Drive a supervisor as the node does: ticks at `rate` between the events.
+
+    Returns [(t_ns, command, is_estop_zero, state)] of everything published, in order.
+    """
+    period = round(S / rate)
+    out, t, next_tick = [], 0, 0
+    for gap_ms, kind, arg in events:
+        t_event = t + int(gap_ms * MS)
+        while next_tick <= t_event:
+            up = sup.on_tick(next_tick)
+            if up.command is not None:
+                out.append((next_tick, up.command, False, up.state))
+            next_tick += period
+        t = t_event
+        if kind == 'h':
+            up = sup.on_homography(_random_h(arg), t)
+        elif kind == 'bad':
+            up = sup.on_homography(BAD_H[arg], t)
+        elif kind == 'enable':
+            sup.set_enabled(arg)
+            continue
+        else:  # estop
+            up = sup.on_estop(arg, t)
+            if up.command is not None:
+                out.append((t, up.command, True, up.state))
+            continue
+        if up.command is not None:
+            out.append((t, up.command, False, up.state))
+    return out
+
+
+poses = st.tuples(st.floats(-1.0, 4.0), st.floats(-1.0, 4.0), st.floats(-0.9, 0.9))
+event = st.one_of(
+    st.tuples(st.floats(0.0, 60.0), st.just('h'), poses),  # homographies, gaps up to 60 ms
+    st.tuples(st.floats(0.0, 60.0), st.just('h'), st.just((2.0, 2.0, 0.0))),  # the goal itself
+    st.tuples(st.floats(0.0, 40.0), st.just('bad'), st.integers(0, 2)),  # dropouts
+    st.tuples(st.floats(300.0, 2000.0), st.just('h'), poses),  # a gap beyond the timeout first
+    st.tuples(st.floats(0.0, 100.0), st.just('enable'), st.booleans()),
+    st.tuples(st.floats(0.0, 100.0), st.just('estop'), st.booleans()),
+)
+limit = st.floats(0.05, 20.0)
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(events=st.lists(event, min_size=1, max_size=80), accel=st.tuples(limit, limit, limit),
+       decel=st.tuples(limit, limit, limit), rate=st.sampled_from([5.0, 20.0, 33.0, 100.0]),
+       timeout=st.sampled_from([0.1, 0.3, 0.5]), zero_hold=st.sampled_from([-1.0, 0.0, 0.2, 1.0]),
+       stop_at_goal=st.booleans())
+def test_no_two_consecutive_commands_differ_by_more_than_the_limits_allow(
+        events, accel, decel, rate, timeout, zero_hold, stop_at_goal):
+    sup = make(max_accel=list(accel), max_decel=list(decel), rate=rate, timeout=timeout,
+               zero_hold=zero_hold, stop_at_goal=stop_at_goal, goal_consecutive=2)
+    out = run_events(sup, events, rate)
+    prev_t, prev = None, (0.0, 0.0, 0.0)  # the base is at rest before the first command
+    for t, cmd, estop_zero, state in out:
+        v = (cmd.vx, cmd.vy, cmd.wz)
+        assert all(math.isfinite(x) for x in v)
+        if state == 'estop':
+            assert v == (0.0, 0.0, 0.0)
+        elif state in ('disabled', 'timed_out') or (state == 'goal_reached' and stop_at_goal):
+            # Stopped: only ever slowing down, toward zero.
+            assert all(abs(x) <= abs(p) and x * p >= 0.0 for x, p in zip(v, prev, strict=True))
+        if estop_zero:
+            assert v == (0.0, 0.0, 0.0)  # the one exception: zero at once
+        else:
+            dt = math.inf if prev_t is None else (t - prev_t) / S
+            for axis in range(3):
+                need = min_transition_time(prev[axis], v[axis], accel[axis], decel[axis])
+                assert need <= dt * (1 + 1e-9) + 1e-12, (axis, prev, v, dt, need)
+        prev_t, prev = t, v
+def test_n_source_estimate_drives_with_the_guess_until_the_estimate_is_trustworthy():
+    guess = [-1.0, 0.0, 0.3]
+    sup = CommandSupervisor(ControllerSettings.from_parameters(
+        dict(PARAMS, n_source='estimate', n=guess, d=1.0)))
+    n_true, d_true = SC.goal_normal()
+    trusted_at = None
+    for k, s in enumerate(np.linspace(0.0, 0.8, 60)):
+        pose = (-4.0 + 6.0 * s, -4.0 + 6.0 * s - 2.0 * math.sin(math.pi * s), 0.6)
+        h = euclidean_homography(SC.goal, pose, SC.plane)
+        up = sup.on_homography(h, k * S // 20, odom=pose)
+        law = sup.law_config()
+        if up.estimate.trustworthy:
+            trusted_at = k if trusted_at is None else trusted_at
+            np.testing.assert_allclose(law.n, n_true, atol=1e-6)
+        else:
+            assert law.n == tuple(guess) and law.d == 1.0
+        assert up.command == direct_command(h, law)
+    assert trusted_at is not None and trusted_at < 30
+    assert sup.law_config().d == pytest.approx(d_true, rel=1e-6)
+    # Another parameter change keeps the estimate; n_source parameter drops it.
+    sup.configure(ControllerSettings.from_parameters(dict(PARAMS, n_source='estimate', n=guess, c1=-0.3)))
+    assert sup.estimator.estimate.trustworthy
+    sup.configure(ControllerSettings.from_parameters(dict(PARAMS, n=guess)))
+    assert sup.estimator is None and sup.law_config().n == tuple(guess)
+
+
+# -- odometry for the normal estimate (controller_node and dhc bag process call on_odometry) --------
+
+def _approach(steps=90):
+    """Poses along a curved approach to the goal (the estimate needs the view to change)."""
+    start, goal = np.array([-2.0, -3.0, 0.4]), np.array(SC.goal, dtype=float)
+    s = np.linspace(0.0, 0.85, steps)
+    side = np.array([-(goal - start)[1], (goal - start)[0], 0.0]) / np.linalg.norm((goal - start)[:2])
+    return [start + (goal - start) * si + side * 1.5 * math.sin(math.pi * si) for si in s]
+
+
+@pytest.mark.parametrize('fresh', [True, False])
+def test_odometry_reaches_the_estimate_only_while_fresh(fresh):
+    n_true = [-math.sqrt(0.5), 0.0, math.sqrt(0.5)]
+    sup = make(n_source='estimate', use_odom=True, n=[0.6 * n_true[0], 0.0, 1.4 * n_true[2]], d=1.0)
+    dt = S // 30
+    for k, pose in enumerate(_approach()):
+        t = (k + 1) * dt
+        # Stale: one odometry message at the start, older than `timeout` from then on.
+        if fresh or k == 0:
+            sup.on_odometry(tuple(pose), t)
+        sup.on_homography(euclidean_homography(SC.goal, tuple(pose), SC.plane), t)
+    est = sup.estimator.estimate
+    assert est.trustworthy
+    if fresh:
+        assert est.d_trustworthy and est.d == pytest.approx(math.sqrt(18.0), rel=0.02)
+        assert sup.law_config().d == pytest.approx(math.sqrt(18.0), rel=0.02)
+    else:
+        assert not est.d_trustworthy and sup.law_config().d == 1.0
+
+
+def test_odometry_older_than_the_timeout_is_not_given_to_the_estimate(monkeypatch):
+    sup = make(n_source='estimate', use_odom=True)
+    seen = []
+    original = sup.estimator.update
+
+    def update(h, t, odom=None):
+        seen.append(odom)
+        return original(h, t, odom)
+
+    monkeypatch.setattr(sup.estimator, 'update', update)
+    sup.on_odometry((1.0, 2.0, 0.1), 0)
+    sup.on_homography(H, 500_000_000)  # exactly `timeout` old: still fresh
+    sup.on_homography(H, 500_000_001)
+    assert seen == [(1.0, 2.0, 0.1), None]

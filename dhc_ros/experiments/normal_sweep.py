@@ -34,6 +34,7 @@ from dhc_ros.core.paper import L_E
 from dhc_ros.core.robust_fit import fit_homography
 from dhc_ros.core.scenario import CAMERAS, Scenario
 from dhc_ros.core.vehicle import integrate_twist
+from dhc_ros.experiments import report, runner
 from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopOptions
 from dhc_ros.experiments.figures import new_figure
 from dhc_ros.params.controller_params import TABLE, ControllerSettings
@@ -326,8 +327,6 @@ def run(args: argparse.Namespace, loop: FeatureLoopOptions, workers) -> int:
     import platform
 
     from tqdm import tqdm
-
-    from dhc_ros.experiments import report, runner
 
     t0 = time.perf_counter()
     tasks = [(lv, s, min(s + _CHUNK, args.runs), args.seed, loop)

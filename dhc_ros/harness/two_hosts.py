@@ -4,7 +4,7 @@ A common set-up runs the camera and the base on the robot (here sim_node) and th
 companion computer or laptop (tracker_node, controller_node), joined by a cable. This module
 builds that set-up from network namespaces (netns.TestHosts: "robot", "companion", and
 "outside", a third host on another link of the robot, standing for any other network the robot
-is attached to), with the Fast DDS profile of fastdds.link_profile on robot and companion, and
+is attached to), with the Fast DDS profile of system/link_profile.link_profile on robot and companion, and
 runs two scenarios:
 
 - `run_over_link`: the closed loop across the link. It measures the rate at which colour

@@ -7,6 +7,7 @@ from collections.abc import Callable
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
+from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['NodeParameters', 'descriptor', 'run_node']
@@ -98,8 +99,6 @@ def run_node(node_class, args=None) -> int:
     from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
-
-    from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 
     stop = threading.Event()
     previous = catch_stop_signals(stop)

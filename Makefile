@@ -12,7 +12,7 @@ export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
 venv: $(STAMP)
 
-$(STAMP): requirements.txt requirements-dev.txt constraints.txt setup.py setup.cfg package.xml
+$(STAMP): requirements.txt requirements-tools.txt requirements-dev.txt constraints.txt setup.py setup.cfg package.xml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade 'pip>=24' 'setuptools>=69,<80' wheel
 	$(PY) -m pip install --quiet -r requirements-dev.txt -c constraints.txt
@@ -23,7 +23,7 @@ demo: $(STAMP)
 	$(VENV)/bin/dhc demo $(DEMO_ARGS)
 
 test: $(STAMP) sysdeps
-	$(VENV)/bin/ruff check dhc_ros test
+	$(VENV)/bin/ruff check dhc_ros test launch
 	$(PY) -m pytest $(PYTEST_ARGS)
 
 # The two-host tests (test/test_two_hosts.py) make network namespaces (ip, from iproute2) and
@@ -42,7 +42,7 @@ docs: $(STAMP)
 	$(PY) -m dhc_ros.params.docs .
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check dhc_ros test
+	$(VENV)/bin/ruff check dhc_ros test launch
 
 clean:
 	rm -rf $(VENV) build install log *.egg-info

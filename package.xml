@@ -7,8 +7,14 @@
   <maintainer email="maintainers@dhc-ros.dev">dhc_ros maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <!-- Every third-party import of dhc_ros/ (runtime) and test/ (tests) has its rosdep key
-       here; test/test_packaging.py checks it. -->
+  <!-- What the robot's nodes and launch files need, all apt packages on Ubuntu Noble:
+       rosdep install (README, "Install") installs them. test/test_packaging.py
+       checks that every third-party import of the nodes' layers (core, msgs, params, behavior,
+       nodes) and of launch/ has its key here, and test/test_rosdep.py that every key resolves
+       for jazzy on ubuntu:noble without pip (pip keys fail under PEP 668 there).
+       The tools (dhc demo, bag, experiments, bench: rosbags, matplotlib, Dask, ...) are not
+       robot dependencies: requirements-tools.txt, installed with pip in a virtual environment
+       (README, "Install"). -->
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rmw_fastrtps_cpp</exec_depend>
   <exec_depend>builtin_interfaces</exec_depend>
@@ -23,23 +29,22 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-opencv</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- rosbags is on PyPI only: the rosdep key installs it with pip. -->
-  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- sim_node's texture photographs (skimage.data). -->
   <exec_depend>python3-skimage</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
-  <exec_depend>python3-psutil</exec_depend>
-  <exec_depend>python3-tqdm</exec_depend>
-  <!-- The Dask cluster of dhc experiments (scheduler option); python3-dask brings the
-       `dask scheduler` and `dask worker` commands. -->
-  <exec_depend>python3-dask</exec_depend>
-  <exec_depend>python3-distributed</exec_depend>
+  <!-- launch/dhc.launch.py and dhc.launch.xml, and the `ros2 launch` verb. -->
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>launch_xml</exec_depend>
+  <exec_depend>ros2launch</exec_depend>
 
+  <!-- The tests' apt packages; the PyPI-only ones (rosbags, mcap, Dask) are in
+       requirements-dev.txt and requirements-tools.txt. -->
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-pytest-timeout</test_depend>
   <test_depend>python3-hypothesis</test_depend>
-  <!-- PyPI only (pip keys): the tests read MCAP bags back with the reference reader. -->
-  <test_depend>python3-mcap-pip</test_depend>
-  <test_depend>python3-mcap-ros2-support-pip</test_depend>
+  <test_depend>python3-matplotlib</test_depend>
+  <test_depend>python3-psutil</test_depend>
+  <test_depend>python3-tqdm</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -6,16 +6,28 @@ from setuptools import find_packages, setup
 
 package_name = 'dhc_ros'
 
+
+def _requirements(name: str) -> list[str]:
+    with open(name) as f:
+        return [line.split('#')[0].strip() for line in f if line.split('#')[0].strip()]
+
+
 setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test', 'test.*']),
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
-        ('share/' + package_name, ['package.xml']),
+        # requirements-tools.txt: what `dhc` names when a tool's package is missing.
+        ('share/' + package_name, ['package.xml', 'requirements-tools.txt']),
         ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
+        # The real-robot parameter set: dhc.launch.py's default with sim:=false.
+        ('share/' + package_name + '/config/robot', glob('config/robot/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.launch.py') + glob('launch/*.launch.xml')),
     ],
     install_requires=['setuptools'],
+    # pip install .[tools]: the same packages as requirements-tools.txt (colcon ignores extras).
+    extras_require={'tools': _requirements('requirements-tools.txt')},
     zip_safe=True,
     maintainer='dhc_ros maintainers',
     maintainer_email='maintainers@dhc-ros.dev',

@@ -15,19 +15,35 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 VENV_BIN = Path(sys.executable).parent
 EXECUTABLES = ['controller_node', 'sim_node', 'tracker_node']
-# Top-level module -> its rosdep key (ROS packages are their own key).
+# Top-level module -> its rosdep key (ROS packages are their own key); None: PyPI only (no
+# rosdep key that installs without pip on Noble), so a tool or test requirement, never a robot's.
 ROSDEP_KEYS = {
     'ament_index_python': 'ament_index_python', 'builtin_interfaces': 'builtin_interfaces',
     'diagnostic_msgs': 'diagnostic_msgs', 'geometry_msgs': 'geometry_msgs', 'nav_msgs': 'nav_msgs',
     'rcl_interfaces': 'rcl_interfaces', 'rclpy': 'rclpy', 'sensor_msgs': 'sensor_msgs',
-    'std_msgs': 'std_msgs', 'std_srvs': 'std_srvs',
-    'cv2': 'python3-opencv', 'dask': 'python3-dask', 'distributed': 'python3-distributed',
-    'matplotlib': 'python3-matplotlib', 'numpy': 'python3-numpy',
-    'psutil': 'python3-psutil', 'rosbags': 'python3-rosbags-pip', 'skimage': 'python3-skimage',
-    'tqdm': 'python3-tqdm', 'yaml': 'python3-yaml',
-    'hypothesis': 'python3-hypothesis', 'mcap': 'python3-mcap-pip',
-    'mcap_ros2': 'python3-mcap-ros2-support-pip', 'pytest': 'python3-pytest',
+    'std_msgs': 'std_msgs', 'std_srvs': 'std_srvs', 'launch': 'launch', 'launch_ros': 'launch_ros',
+    'cv2': 'python3-opencv', 'numpy': 'python3-numpy', 'skimage': 'python3-skimage', 'yaml': 'python3-yaml',
+    'matplotlib': 'python3-matplotlib', 'psutil': 'python3-psutil', 'tqdm': 'python3-tqdm',
+    'hypothesis': 'python3-hypothesis', 'pytest': 'python3-pytest',
+    'rosbags': None, 'dask': None, 'distributed': None, 'mcap': None, 'mcap_ros2': None,
 }
+# The layers a robot runs (docs/layout.md) and the launch files: package.xml's exec_depend.
+ROBOT = ('dhc_ros/core', 'dhc_ros/msgs', 'dhc_ros/params', 'dhc_ros/behavior', 'dhc_ros/nodes', 'launch')
+# PyPI distribution of a module, where the names differ.
+DISTRIBUTION = {'cv2': 'opencv-python-headless', 'skimage': 'scikit-image', 'yaml': 'PyYAML',
+                'mcap_ros2': 'mcap-ros2-support'}
+
+
+def requirement_names(name: str) -> set[str]:
+    """Distribution names in a requirements file, with the files it includes (-r)."""
+    names = set()
+    for line in (ROOT / name).read_text().splitlines():
+        line = line.split('#')[0].strip()
+        if line.startswith('-r '):
+            names |= requirement_names(line[3:].strip())
+        elif line:
+            names.add(line.split('==')[0].strip().lower())
+    return names
 
 
 def third_party_imports(folder: Path) -> dict[str, str]:
@@ -55,16 +71,37 @@ def package_xml_depends() -> dict[str, set[str]]:
     return {k: {e.text.strip() for e in root.findall(k)} for k in kinds}
 
 
-@pytest.mark.parametrize('folder, kinds', [('dhc_ros', ('depend', 'exec_depend')),
-                                           ('test', ('depend', 'exec_depend', 'test_depend'))])
-def test_every_third_party_import_has_its_rosdep_key_in_package_xml(folder, kinds):
-    deps = package_xml_depends()
-    declared = set().union(*(deps[k] for k in kinds))
+@pytest.mark.parametrize('folder', ROBOT)
+def test_what_a_robot_runs_needs_only_package_xml_exec_depends(folder):
+    declared = package_xml_depends()['exec_depend']
     imports = third_party_imports(ROOT / folder)
     unknown = {m: where for m, where in imports.items() if m not in ROSDEP_KEYS}
     assert not unknown, f'imports without a rosdep key (add to ROSDEP_KEYS and package.xml): {unknown}'
+    pypi_only = {m: where for m, where in imports.items() if ROSDEP_KEYS[m] is None}
+    assert not pypi_only, f'the nodes must not need PyPI-only packages (tools only): {pypi_only}'
     missing = {m: (ROSDEP_KEYS[m], where) for m, where in imports.items() if ROSDEP_KEYS[m] not in declared}
-    assert not missing, f'package.xml lacks <{kinds[-1]}> for {missing}'
+    assert not missing, f'package.xml lacks <exec_depend> for {missing}'
+
+
+@pytest.mark.parametrize('folder, requirements', [('dhc_ros', 'requirements-tools.txt'),
+                                                  ('test', 'requirements-dev.txt')])
+def test_every_other_import_is_in_the_requirements_of_the_tools_or_the_tests(folder, requirements):
+    pinned = requirement_names(requirements) | {'ros-jazzy-rclpy', 'ros-jazzy-common-interfaces'}
+    robot = {m for f in ROBOT for m in third_party_imports(ROOT / f)}
+    others = {m: w for m, w in third_party_imports(ROOT / folder).items() if m not in robot}
+    unknown = {m: w for m, w in others.items() if m not in ROSDEP_KEYS}
+    assert not unknown, f'imports without an entry in ROSDEP_KEYS: {unknown}'
+    ros = {m for m, key in ROSDEP_KEYS.items() if key == m}  # message packages: from the ROS wheels
+    missing = {m: w for m, w in others.items()
+               if m not in ros and DISTRIBUTION.get(m, m).lower() not in pinned}
+    assert not missing, f'{requirements} lacks {missing}'
+
+
+def test_no_rosdep_key_installs_with_pip():
+    # Under PEP 668 (Ubuntu Noble's externally managed Python), rosdep install fails on pip keys.
+    deps = package_xml_depends()
+    pip_keys = sorted(k for kind in deps.values() for k in kind if k.endswith('-pip'))
+    assert not pip_keys, f'pip keys in package.xml: {pip_keys}'
 
 
 def test_pytest_plugins_of_the_test_run_are_test_depends():

@@ -7,6 +7,7 @@ import importlib
 import sys
 
 from dhc_ros.cli.args import first_paragraph
+from dhc_ros.params.package_files import package_file
 
 # name -> (module, one-line help). Each module has add_arguments(parser) and run(args) -> int,
 # and imports its heavy dependencies inside run(), so `dhc --help` stays fast.
@@ -19,6 +20,22 @@ COMMANDS = {
     'link-profile': ('dhc_ros.cli.link_command',
                      'DDS only over the robot-companion link: Fast DDS profile, firewall'),
 }
+
+
+# Imported module -> the PyPI package of requirements-tools.txt that provides it: a robot
+# installed with rosdep has the nodes' dependencies only (package.xml), not the tools'.
+TOOL_PACKAGES = {'rosbags': 'rosbags', 'matplotlib': 'matplotlib', 'psutil': 'psutil', 'tqdm': 'tqdm',
+                 'dask': 'dask', 'distributed': 'distributed'}
+
+
+def missing_tool_message(package: str) -> str:
+    """One line: which package is missing, and the command that adds the tools' packages."""
+    try:
+        requirements = str(package_file('requirements-tools.txt'))
+    except FileNotFoundError:  # the message must not fail: name the file as the sources have it
+        requirements = 'requirements-tools.txt'
+    return (f'this needs the Python package {package}, one of the tools\' packages that a robot '
+            f'install (rosdep) leaves out; add them with: python3 -m pip install -r {requirements}')
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,6 +60,12 @@ def main(argv: list[str] | None = None) -> int:
         return int(args._run(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except ModuleNotFoundError as exc:
+        top = (exc.name or '').split('.')[0]
+        if top not in TOOL_PACKAGES:
+            raise
+        print(f'dhc {args.command}: error: {missing_tool_message(TOOL_PACKAGES[top])}', file=sys.stderr)
+        return 2
     except (ValueError, OSError) as exc:
         print(f'dhc {args.command}: error: {exc}', file=sys.stderr)
         return 2

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-__all__ = ['PACKAGE', 'config_file', 'share_dir']
+__all__ = ['PACKAGE', 'config_file', 'package_file', 'share_dir']
 
 PACKAGE = 'dhc_ros'
 
@@ -28,14 +28,25 @@ def share_dir() -> Path | None:
         return None
 
 
-def config_file(name: str) -> Path:
-    """Path of config/NAME (e.g. 'sim.yaml'): the installed share dir, else the source tree."""
-    candidates = []
+def _candidates(relpath: str) -> list[Path]:
     share = share_dir()
-    if share is not None:
-        candidates.append(share / 'config' / name)
-    candidates.append(Path(__file__).resolve().parents[2] / 'config' / name)
+    source = Path(__file__).resolve().parents[2] / relpath
+    return ([share / relpath] if share is not None else []) + [source]
+
+
+def _find(relpath: str, what: str) -> Path:
+    candidates = _candidates(relpath)
     for c in candidates:
         if c.is_file():
             return c
-    raise FileNotFoundError(f'config file {name!r} not found in: {", ".join(map(str, candidates))}')
+    raise FileNotFoundError(f'{what} not found in: {", ".join(map(str, candidates))}')
+
+
+def package_file(relpath: str) -> Path:
+    """Path of a file the package installs (e.g. 'requirements-tools.txt'): share dir, else sources."""
+    return _find(relpath, repr(relpath))
+
+
+def config_file(name: str) -> Path:
+    """Path of config/NAME (e.g. 'sim.yaml'): the installed share dir, else the source tree."""
+    return _find(f'config/{name}', f'config file {name!r}')

@@ -184,11 +184,6 @@ class ControllerReplay:
         return (t_ns, up.command, up.goal_reached, 'homography'), None
 
 
-def _odometry(ctrl: ControllerReplay, msg, t_ns: int) -> None:
-    with contextlib.suppress(ValueError):  # non-finite: the node ignores it (with a warning)
-        ctrl.on_odometry(odometry_pose(msg), t_ns)
-
-
 def read_camera_info_file(path: str, rectified: bool = False) -> CameraIntrinsics:
     """The lens (intrinsics, distortion) and image size from a camera_calibration YAML file.
 
@@ -358,19 +353,39 @@ def _plots(rows: list[dict], out: Path) -> None:
 
 
 # --- the pipeline ---------------------------------------------------------------------------------
+#
+# process_bag in four steps: _resolve_inputs (parameter, goal and calibration files, before the
+# bag is opened), _choose_topics (what to read from the bag), _replay_bag (the messages through
+# a _Replay, into the results bag and the CSV rows), _write_tables (results.csv, summary.json).
 
-def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
-    """Run the tracker and the controller on the images of a bag; write DIR `out`.
+@dataclass(frozen=True)
+class _Inputs:
+    """What a run takes from its parameter, goal and calibration files.
 
-    Returns:
-        A summary: frames, tracked, dropped, commands, seconds (wall time), fps.
+    Attributes:
+        tparams: tracker_node's parameter values; cparams: controller_node's.
+        tracker, controller: the settings the nodes build from them.
+        pipe: tracker_node's pipeline, the calibration and goal files already given to it.
+        goal_file: the goal image file in use (None: the goal comes from the bag).
+        warnings: names that the files give the nodes but that none of them declares.
+    """
+
+    tparams: dict
+    cparams: dict
+    tracker: TrackerSettings
+    controller: ControllerSettings
+    pipe: TrackerPipeline
+    goal_file: str | None
+    warnings: tuple[str, ...]
+
+
+def _resolve_inputs(opts: ProcessOptions) -> _Inputs:
+    """The nodes' parameters and settings, and the pipeline with the files of `opts`.
 
     Raises:
-        BagError: bad input (missing path, not a bag, corrupt, no image topic, unknown type,
-            bad parameter or calibration files), with nothing left in `out`.
+        BagError: a parameter file or value the nodes would refuse, goal_source capture
+            without a goal file, or a goal or calibration file that does not load.
     """
-    enc = _Encoder()
-    opts = opts or ProcessOptions()
     try:
         sections = load_parameter_files(opts.params_files)
     except ValueError as exc:
@@ -395,145 +410,247 @@ def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
             pipe.load_goal_file(goal_file)
         except ValueError as exc:
             raise BagError(str(exc)) from exc
+    return _Inputs(tparams, cparams, tset, cset, pipe, goal_file, tuple(warnings))
 
+
+@dataclass(frozen=True)
+class _Topics:
+    """The bag's topics that a run reads.
+
+    Attributes:
+        image: the camera images.
+        camera_info, goal, odom: the names asked for (normalized), whether read or not: a
+            message is routed by its topic, in this order, anything else being an image.
+        read: the topics read from the bag.
+        warnings: what the bag lacks that the nodes can do without.
+    """
+
+    image: str
+    camera_info: str
+    goal: str
+    odom: str
+    read: tuple[str, ...]
+    warnings: tuple[str, ...]
+
+
+def _choose_topics(bag: BagReader, opts: ProcessOptions, inputs: _Inputs) -> _Topics:
+    """The topics to read: the images, and what else the run takes from the bag.
+
+    camera_info unless a calibration file is given, the goal image unless a goal file is, and
+    odometry when the controller estimates d from it; their types checked.
+
+    Raises:
+        BagError: an invalid topic name, no image topic, no goal image, or a wrong type.
+    """
+    image = _pick_image_topic(bag, opts, inputs.tracker.image_transport)
+    info = normalize_topic(opts.camera_info_topic)
+    goal = normalize_topic(opts.goal_topic)
+    read, warnings = [image], []
+    if not opts.camera_info_file and info in bag.topics:
+        _require_type(bag, info, CAMERA_INFO_TYPE)
+        read.append(info)
+    elif not opts.camera_info_file:
+        warnings.append(f'no {info} in the bag: K comes from the tracker parameter intrinsics '
+                        f'{list(inputs.tracker.intrinsics)}, as tracker_node does until a camera_info '
+                        'arrives')
+    if not inputs.goal_file:
+        if goal not in bag.topics:
+            raise BagError(f'{bag.path} has no goal image topic {goal}: give the goal with '
+                           '--goal-image FILE or choose the topic with --goal-topic')
+        _require_type(bag, goal, IMAGE_TYPE)
+        read.append(goal)
+    odom = normalize_topic(opts.odom_topic)
+    if inputs.controller.n_source == 'estimate' and inputs.controller.use_odom:
+        if odom in bag.topics and bag.topics[odom].msgtype == ODOMETRY_TYPE:
+            read.append(odom)
+        else:
+            warnings.append(f'use_odom is set but the bag has no {ODOMETRY_TYPE} on {odom}: '
+                            'd is not estimated (choose the topic with --odom-topic)')
+    return _Topics(image, info, goal, odom, tuple(read), tuple(warnings))
+
+
+def _require_type(bag: BagReader, topic: str, msgtype: str) -> None:
+    if bag.topics[topic].msgtype != msgtype:
+        raise BagError(f'{bag.path}: {topic} has type {bag.topics[topic].msgtype}, not {msgtype}')
+
+
+class _Replay:
+    """The nodes' data path over a bag's messages, writing what they would publish.
+
+    Holds one run's state: tracker_node's pipeline, controller_node's ControllerReplay, the
+    results bag's writer and the rows of results.csv, all on the recorded clock; times in the
+    rows are seconds from t0, the bag's start.
+    """
+
+    def __init__(self, bag: BagReader, writer: BagWriter, enc: _Encoder, inputs: _Inputs,
+                 topics: _Topics):
+        self.bag_path = bag.path
+        self.writer, self.enc, self.topics, self.pipe = writer, enc, topics, inputs.pipe
+        self.ts = typestore()
+        self.t0 = bag.start_ns or 0
+        self.ctrl = ControllerReplay(inputs.controller, self.t0)
+        self.stamped = inputs.controller.use_stamped_cmd_vel
+        self.cmd_frame = inputs.controller.cmd_frame_id
+        self.images = 0  # camera images read
+        self.rows: list[dict] = []
+        writer.add_topic('/homography', 'std_msgs/msg/Float64MultiArray', [_qos()])
+        writer.add_topic('/tracker/status', 'diagnostic_msgs/msg/DiagnosticArray', [_qos()])
+        cmd_type = 'geometry_msgs/msg/TwistStamped' if self.stamped else 'geometry_msgs/msg/Twist'
+        writer.add_topic('/cmd_vel', cmd_type, [_qos()])
+        writer.add_topic('/goal_reached', 'std_msgs/msg/Bool', [_qos()])
+
+    def message(self, topic: str, msgtype: str, t_ns: int, data) -> None:
+        """One message of the bag, received at t_ns (the watchdog's ticks before it first)."""
+        self.watchdog_until(t_ns)
+        msg = self._decode(topic, msgtype, t_ns, data)
+        if topic == self.topics.camera_info:
+            with contextlib.suppress(ValueError):  # the node ignores it (with a warning)
+                self.pipe.on_camera_info(msg)
+        elif topic == self.topics.goal:
+            self.pipe.on_goal_image(msg)
+        elif topic == self.topics.odom:
+            with contextlib.suppress(ValueError):  # non-finite: the node ignores it (with a warning)
+                self.ctrl.on_odometry(odometry_pose(msg), t_ns)
+        else:
+            self._image(msg, t_ns)
+
+    def watchdog_until(self, t_ns: int) -> None:
+        """controller_node's watchdog ticks up to and including t_ns that publish a command."""
+        for tw, cmd, reached, state in self.ctrl.advance(t_ns):
+            row = self._row('watchdog', tw, controller='timeout' if state == 'timed_out' else state)
+            self._emit(tw, cmd, reached, row)
+            self.rows.append(row)
+
+    def _decode(self, topic: str, msgtype: str, t_ns: int, data):
+        # `data` views the bag's bytes: a raw image is read once, by msg_to_gray, in place
+        # (a CompressedImage is small: rosbags deserializes it).
+        try:
+            return (image_from_cdr(data) if msgtype == IMAGE_TYPE
+                    else self.ts.deserialize_cdr(bytes(data), msgtype))
+        except Exception as exc:  # a message that does not decode is corrupt data
+            raise BagError(f'{self.bag_path}: a {msgtype} message on {topic} at '
+                           f'{(t_ns - self.t0) * 1e-9:.3f} s does not decode: {exc}') from exc
+
+    def _row(self, event: str, t_ns: int, **fields) -> dict:
+        row = dict.fromkeys(CSV_FIELDS, '')
+        row.update(event=event, time_s=_g((t_ns - self.t0) * 1e-9), **fields)
+        return row
+
+    def _image(self, msg, t_ns: int) -> None:
+        """A camera image, as tracker_node's image callback takes it; one row."""
+        self.images += 1
+        row = self._row('frame', t_ns, frame=str(self.images - 1), stamp=stamp_text(msg.header.stamp))
+        outcome = self.pipe.on_image(msg)
+        if outcome.dropped is not None:
+            kind, reason = outcome.dropped
+            row.update(state='dropped', gate=kind, reason=reason)
+        else:
+            self._tracked(outcome.result, msg.header, t_ns, row)
+        self.rows.append(row)
+
+    def _tracked(self, result, header, t_ns: int, row: dict) -> None:
+        """A frame the tracker processed: its figures into `row`, its outputs published.
+
+        homography and tracker/status in tracker_node's order, then the homography to the
+        controller and what it answers.
+        """
+        row.update(state=result.state, gate=result.gate or '',
+                   reason=result.reason or (self.pipe.goal_error if result.state == 'no_goal' else ''),
+                   path=result.path, inliers=str(result.n_inliers),
+                   correspondences=str(result.n_points), inlier_ratio=_g(result.inlier_ratio),
+                   rms_px=_g(result.rms), condition=_g(result.condition),
+                   planar_residual=_g(result.planar_residual))
+        h = result.H
+        if h is not None:
+            self.writer.write('/homography', t_ns, self.enc.homography(h))
+            row['h_error'] = _g(homography_error(h))
+            row.update({f'h{i}{j}': _g(h[i, j]) for i in range(3) for j in range(3)})
+        self.writer.write('/tracker/status', t_ns, self.enc.status(header, self.pipe.status(result)))
+        if h is None:
+            return
+        out, reason = self.ctrl.on_homography(h, t_ns)
+        if out is None:
+            row['controller'] = f'dropped: {reason}'
+            return
+        row['controller'] = 'accepted'
+        t_out, cmd, reached, _source = out
+        self._emit(t_out, cmd, reached, row)
+
+    def _emit(self, t_ns: int, cmd, reached, row: dict) -> None:
+        """What controller_node publishes: cmd_vel unless silent, goal_reached when given."""
+        if cmd is not None:
+            self.writer.write('/cmd_vel', t_ns, self.enc.twist(cmd, self.stamped, t_ns, self.cmd_frame))
+            row.update(vx=_g(cmd.vx), vy=_g(cmd.vy), wz=_g(cmd.wz), solution=cmd.solution,
+                       saturated=str(bool(cmd.saturated)).lower())
+        if reached is not None:
+            self.writer.write('/goal_reached', t_ns, self.enc.boolean(reached))
+            row['goal_reached'] = str(bool(reached)).lower()
+
+
+def _replay_bag(bag: BagReader, results: Path, storage: str, enc: _Encoder, inputs: _Inputs,
+                topics: _Topics) -> _Replay:
+    """The bag's messages through a _Replay, in receive order, into the results bag `results`.
+
+    Then the watchdog until the bag's end: the node ticked until the recording stopped.
+    """
+    with BagWriter(results, storage) as writer:
+        replay = _Replay(bag, writer, enc, inputs, topics)
+        for topic, msgtype, t_ns, data in bag.messages(topics.read, views=True):
+            replay.message(topic, msgtype, t_ns, data)
+        if bag.end_ns is not None:
+            replay.watchdog_until(bag.end_ns)
+    return replay
+
+
+def _write_tables(out: Path, bag_path, inputs: _Inputs, topics: _Topics, replay: _Replay) -> dict:
+    """results.csv and summary.json in `out`; returns the summary."""
+    with open(out / 'results.csv', 'w', newline='') as f:
+        w = csv.DictWriter(f, fieldnames=CSV_FIELDS, lineterminator='\n')
+        w.writeheader()
+        w.writerows(replay.rows)
+    pipe, ctrl = inputs.pipe, replay.ctrl
+    summary = {
+        'bag': str(Path(bag_path)),
+        'image_topic': topics.image,
+        'images': replay.images,
+        'frames': pipe.frames,
+        'tracked': pipe.frames_tracking,
+        'dropped': dict(pipe.dropped),
+        'controller': {**ctrl.counts, 'drop_reasons': ctrl.drop_reasons, 'odometry': ctrl.odometry},
+        'commands': sum(1 for r in replay.rows if r['vx'] != ''),
+        'warnings': [*inputs.warnings, *topics.warnings],
+        'tracker_parameters': {k: _jsonable(v) for k, v in sorted(inputs.tparams.items())},
+        'controller_parameters': {k: _jsonable(v) for k, v in sorted(inputs.cparams.items())},
+    }
+    (out / 'summary.json').write_text(json.dumps(summary, indent=2, sort_keys=True) + '\n')
+    return summary
+
+
+def process_bag(bag_path, out, opts: ProcessOptions | None = None) -> dict:
+    """Run the tracker and the controller on the images of a bag; write DIR `out`.
+
+    Returns:
+        A summary: frames, tracked, dropped, commands, seconds (wall time), fps.
+
+    Raises:
+        BagError: bad input (missing path, not a bag, corrupt, no image topic, unknown type,
+            bad parameter or calibration files), with nothing left in `out`.
+    """
+    # Before the clock starts: the first _Encoder loads the type store, a one-off cost.
+    enc = _Encoder()
+    opts = opts or ProcessOptions()
+    inputs = _resolve_inputs(opts)
     t_start = time.perf_counter()
     # The node's OpenCV thread count too (one by default, the fastest here), for this call only.
-    with _opencv_threads(tset.opencv_threads), BagReader(bag_path) as bag:
-        image_topic = _pick_image_topic(bag, opts, tset.image_transport)
-        info_topic = normalize_topic(opts.camera_info_topic)
-        goal_topic = normalize_topic(opts.goal_topic)
-        topics = [image_topic]
-        if not opts.camera_info_file and info_topic in bag.topics:
-            if bag.topics[info_topic].msgtype != CAMERA_INFO_TYPE:
-                raise BagError(f'{bag.path}: {info_topic} has type {bag.topics[info_topic].msgtype}, '
-                               f'not {CAMERA_INFO_TYPE}')
-            topics.append(info_topic)
-        elif not opts.camera_info_file:
-            warnings.append(f'no {info_topic} in the bag: K comes from the tracker parameter intrinsics '
-                            f'{list(tset.intrinsics)}, as tracker_node does until a camera_info arrives')
-        if not goal_file:
-            if goal_topic not in bag.topics:
-                raise BagError(f'{bag.path} has no goal image topic {goal_topic}: give the goal with '
-                               '--goal-image FILE or choose the topic with --goal-topic')
-            if bag.topics[goal_topic].msgtype != IMAGE_TYPE:
-                raise BagError(f'{bag.path}: {goal_topic} has type {bag.topics[goal_topic].msgtype}, '
-                               f'not {IMAGE_TYPE}')
-            topics.append(goal_topic)
-        odom_topic = normalize_topic(opts.odom_topic)
-        if cset.n_source == 'estimate' and cset.use_odom:
-            if odom_topic in bag.topics and bag.topics[odom_topic].msgtype == ODOMETRY_TYPE:
-                topics.append(odom_topic)
-            else:
-                warnings.append(f'use_odom is set but the bag has no {ODOMETRY_TYPE} on {odom_topic}: '
-                                'd is not estimated (choose the topic with --odom-topic)')
-        ts = typestore()
-        t0 = bag.start_ns or 0
-        ctrl = ControllerReplay(cset, t0)
-        n_images = 0
-        rows: list[dict] = []
-        stamped, cmd_frame = cset.use_stamped_cmd_vel, cset.cmd_frame_id
-
+    with _opencv_threads(inputs.tracker.opencv_threads), BagReader(bag_path) as bag:
+        topics = _choose_topics(bag, opts, inputs)
         with atomic_output_dir(out) as tmp:
-            with BagWriter(tmp / 'results', opts.storage) as writer:
-                writer.add_topic('/homography', 'std_msgs/msg/Float64MultiArray', [_qos()])
-                writer.add_topic('/tracker/status', 'diagnostic_msgs/msg/DiagnosticArray', [_qos()])
-                cmd_type = 'geometry_msgs/msg/TwistStamped' if stamped else 'geometry_msgs/msg/Twist'
-                writer.add_topic('/cmd_vel', cmd_type, [_qos()])
-                writer.add_topic('/goal_reached', 'std_msgs/msg/Bool', [_qos()])
-
-                def emit_cmd(t_ns, cmd, reached, base: dict):
-                    # What the node publishes: cmd_vel unless silent, goal_reached when given.
-                    if cmd is not None:
-                        writer.write('/cmd_vel', t_ns, enc.twist(cmd, stamped, t_ns, cmd_frame))
-                        base.update(vx=_g(cmd.vx), vy=_g(cmd.vy), wz=_g(cmd.wz), solution=cmd.solution,
-                                    saturated=str(bool(cmd.saturated)).lower())
-                    if reached is not None:
-                        writer.write('/goal_reached', t_ns, enc.boolean(reached))
-                        base['goal_reached'] = str(bool(reached)).lower()
-
-                def watchdog_until(t_ns):
-                    for tw, cmd, reached, state in ctrl.advance(t_ns):
-                        row = dict.fromkeys(CSV_FIELDS, '')
-                        row.update(event='watchdog', time_s=_g((tw - t0) * 1e-9),
-                                   controller='timeout' if state == 'timed_out' else state)
-                        emit_cmd(tw, cmd, reached, row)
-                        rows.append(row)
-
-                # Views of the bag's bytes: a raw image is read once, by msg_to_gray, in place
-                # (a CompressedImage is small: rosbags deserializes it).
-                for topic, msgtype, t_ns, data in bag.messages(topics, views=True):
-                    watchdog_until(t_ns)
-                    try:
-                        msg = (image_from_cdr(data) if msgtype == IMAGE_TYPE
-                               else ts.deserialize_cdr(bytes(data), msgtype))
-                    except Exception as exc:  # a message that does not decode is corrupt data
-                        raise BagError(f'{bag.path}: a {msgtype} message on {topic} at '
-                                       f'{(t_ns - t0) * 1e-9:.3f} s does not decode: {exc}') from exc
-                    if topic == info_topic:
-                        with contextlib.suppress(ValueError):  # the node ignores it (with a warning)
-                            pipe.on_camera_info(msg)
-                        continue
-                    if topic == goal_topic:
-                        pipe.on_goal_image(msg)
-                        continue
-                    if topic == odom_topic:
-                        _odometry(ctrl, msg, t_ns)
-                        continue
-                    n_images += 1
-                    row = dict.fromkeys(CSV_FIELDS, '')
-                    row.update(event='frame', time_s=_g((t_ns - t0) * 1e-9), frame=str(n_images - 1),
-                               stamp=stamp_text(msg.header.stamp))
-                    outcome = pipe.on_image(msg)
-                    if outcome.dropped is not None:
-                        kind, reason = outcome.dropped
-                        row.update(state='dropped', gate=kind, reason=reason)
-                        rows.append(row)
-                        continue
-                    result = outcome.result
-                    row.update(state=result.state, gate=result.gate or '',
-                               reason=result.reason or (pipe.goal_error if result.state == 'no_goal' else ''),
-                               path=result.path, inliers=str(result.n_inliers),
-                               correspondences=str(result.n_points), inlier_ratio=_g(result.inlier_ratio),
-                               rms_px=_g(result.rms), condition=_g(result.condition),
-                               planar_residual=_g(result.planar_residual))
-                    if result.H is not None:
-                        writer.write('/homography', t_ns, enc.homography(result.H))
-                        row['h_error'] = _g(homography_error(result.H))
-                        row.update({f'h{i}{j}': _g(result.H[i, j]) for i in range(3) for j in range(3)})
-                    writer.write('/tracker/status', t_ns, enc.status(msg.header, pipe.status(result)))
-                    if result.H is not None:
-                        out_cmd, reason = ctrl.on_homography(result.H, t_ns)
-                        if out_cmd is None:
-                            row['controller'] = f'dropped: {reason}'
-                        else:
-                            row['controller'] = 'accepted'
-                            emit_cmd(out_cmd[0], out_cmd[1], out_cmd[2], row)
-                    rows.append(row)
-                if bag.end_ns is not None:
-                    watchdog_until(bag.end_ns)
-            with open(tmp / 'results.csv', 'w', newline='') as f:
-                w = csv.DictWriter(f, fieldnames=CSV_FIELDS, lineterminator='\n')
-                w.writeheader()
-                w.writerows(rows)
-            summary = {
-                'bag': str(Path(bag_path)),
-                'image_topic': image_topic,
-                'images': n_images,
-                'frames': pipe.frames,
-                'tracked': pipe.frames_tracking,
-                'dropped': dict(pipe.dropped),
-                'controller': {**ctrl.counts, 'drop_reasons': ctrl.drop_reasons,
-                               'odometry': ctrl.odometry},
-                'commands': sum(1 for r in rows if r['vx'] != ''),
-                'warnings': warnings,
-                'tracker_parameters': {k: _jsonable(v) for k, v in sorted(tparams.items())},
-                'controller_parameters': {k: _jsonable(v) for k, v in sorted(cparams.items())},
-            }
-            (tmp / 'summary.json').write_text(json.dumps(summary, indent=2, sort_keys=True) + '\n')
+            replay = _replay_bag(bag, tmp / 'results', opts.storage, enc, inputs, topics)
+            summary = _write_tables(tmp, bag_path, inputs, topics, replay)
             if opts.plots:
-                _plots(rows, tmp)
+                _plots(replay.rows, tmp)
     seconds = time.perf_counter() - t_start
-    frames = pipe.frames
+    frames = inputs.pipe.frames
     return {**summary, 'seconds': seconds, 'fps': frames / seconds if seconds > 0 else math.inf}
 
 

@@ -210,93 +210,134 @@ def _node_memory(sc, goal_bgr, frames, rate: float) -> dict:
     return out
 
 
-def _hd_jpeg(photo: str | None, n: int, quality: int, detections: int, repeats: int) -> dict:
-    """720p JPEG frames through our pipeline (tracking and detection paths) and through the peer."""
-    import dataclasses
+def _jpeg_message(img, quality: int):
+    """The image as the CompressedImage the pipeline takes (the fields it reads), JPEG at quality."""
     from types import SimpleNamespace
 
     import cv2
+
+    ok, buf = cv2.imencode('.jpg', img, [cv2.IMWRITE_JPEG_QUALITY, quality])
+    if not ok:
+        raise RuntimeError('JPEG encoding failed')
+    return SimpleNamespace(header=None, format='bgr8; jpeg compressed bgr8', data=buf.tobytes())
+
+
+def _hd_sequence(photo: str | None, n: int, quality: int):
+    """The 720p camera, the JPEG goal image (decoded), n JPEG frames start to goal and their true H."""
+    import dataclasses
+
     import numpy as np
 
-    from dhc_ros.behavior.tracker_pipeline import CameraIntrinsics, TrackerPipeline
-    from dhc_ros.bench.detect_match import DetectMatchPeer
     from dhc_ros.core.homography import euclidean_homography
     from dhc_ros.core.render import DEFAULT_TEXTURE, PlaneRenderer, load_texture
     from dhc_ros.core.scenario import Scenario
     from dhc_ros.msgs.images import compressed_to_gray
-    from dhc_ros.params.tracker_params import TABLE, TrackerSettings
 
-    cv2.setNumThreads(1)
     cam = camera_720p()
     sc = dataclasses.replace(Scenario(), camera=cam)
     renderer = PlaneRenderer(sc, load_texture(photo or DEFAULT_TEXTURE))
     s = np.linspace(0.0, 1.0, n)[:, None]
     poses = (1 - s) * np.array(sc.start) + s * np.array(sc.goal)
     truth = [euclidean_homography(sc.goal, p, sc.plane) for p in poses]
+    msgs = [_jpeg_message(renderer.render(p), quality) for p in poses]
+    goal = compressed_to_gray(_jpeg_message(renderer.render(np.array(sc.goal)), quality))
+    return cam, goal, msgs, truth
 
-    def jpeg(img):
-        ok, buf = cv2.imencode('.jpg', img, [cv2.IMWRITE_JPEG_QUALITY, quality])
-        if not ok:
-            raise RuntimeError('JPEG encoding failed')
-        return SimpleNamespace(header=None, format='bgr8; jpeg compressed bgr8', data=buf.tobytes())
 
-    msgs = [jpeg(renderer.render(p)) for p in poses]
-    goal = compressed_to_gray(jpeg(renderer.render(np.array(sc.goal))))
-    out: dict = {'hd_frames': n, 'jpeg_quality': quality,
-                 'jpeg_kb': round(float(np.mean([len(m.data) for m in msgs])) / 1024, 1)}
+def _decode_ms(msgs: list) -> float:
+    """Median time of compressed_to_gray alone, over about 40 of the frames."""
+    from dhc_ros.msgs.images import compressed_to_gray
 
     decode_ms = []
-    for m in msgs[::max(1, n // 40)]:
+    for m in msgs[::max(1, len(msgs) // 40)]:
         t0 = time.perf_counter_ns()
         compressed_to_gray(m)
         decode_ms.append((time.perf_counter_ns() - t0) / 1e6)
-    out['decode_720p_jpeg_ms'] = round(statistics.median(decode_ms), 3)
+    return round(statistics.median(decode_ms), 3)
 
-    def ours(process_width: int, tag: str) -> list:
-        params = TABLE.resolve({'process_width': process_width})
-        pipe = TrackerPipeline(TrackerSettings.from_parameters(params))
-        pipe.set_camera(CameraIntrinsics.from_matrix(cam.K, cam.width, cam.height))
-        if pipe.set_goal(goal, 'bench'):
-            raise RuntimeError('the 720p goal image was refused')
-        for m in msgs[:10]:
-            pipe.on_image(m)  # warm-up
-        track, track_cpu, detect, seq, errors, lost = [], [], [], [], {}, 0
-        for r in range(repeats):
+
+def _pipeline_720p(cam, goal, process_width: int, msgs: list):
+    """A TrackerPipeline at process_width (0: native) with the goal image, warmed up."""
+    from dhc_ros.behavior.tracker_pipeline import CameraIntrinsics, TrackerPipeline
+    from dhc_ros.params.tracker_params import TABLE, TrackerSettings
+
+    params = TABLE.resolve({'process_width': process_width})
+    pipe = TrackerPipeline(TrackerSettings.from_parameters(params))
+    pipe.set_camera(CameraIntrinsics.from_matrix(cam.K, cam.width, cam.height))
+    if pipe.set_goal(goal, 'bench'):
+        raise RuntimeError('the 720p goal image was refused')
+    for m in msgs[:10]:
+        pipe.on_image(m)  # warm-up
+    return pipe
+
+
+def _pipeline_sequence(pipe, msgs: list, truth: list, repeats: int):
+    """Repeated passes over the sequence after a reset: per-frame times, and ||H - H_true||_F of the first.
+
+    Returns (every frame's ms, tracking-path ms, their CPU ms, {frame: H error}, frames not tracking).
+    """
+    import numpy as np
+
+    track, track_cpu, seq, errors, lost = [], [], [], {}, 0
+    for r in range(repeats):
+        pipe.tracker.reset()
+        for i, m in enumerate(msgs):
+            c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
+            res = pipe.on_image(m).result
+            t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
+            dt = (t1 - t0) / 1e6
+            seq.append(dt)
+            lost += res is None or res.state != 'tracking'
+            if res is not None and res.path == 'track':
+                track.append(dt)
+                track_cpu.append((c1 - c0) / 1e6)
+            if r == 0 and res is not None and res.H is not None:
+                errors[i] = float(np.linalg.norm(res.H - truth[i]))
+    return seq, track, track_cpu, errors, lost
+
+
+def _pipeline_detections(pipe, msgs: list, detections: int, repeats: int) -> list:
+    """Times (ms) of the frames that took the detection path, each processed right after reset()."""
+    detect = []
+    step = max(1, len(msgs) // detections)
+    for _ in range(repeats):
+        for m in msgs[::step][:detections]:
             pipe.tracker.reset()
-            for i, m in enumerate(msgs):
-                c0, t0 = time.thread_time_ns(), time.perf_counter_ns()
-                res = pipe.on_image(m).result
-                t1, c1 = time.perf_counter_ns(), time.thread_time_ns()
-                dt = (t1 - t0) / 1e6
-                seq.append(dt)
-                lost += res is None or res.state != 'tracking'
-                if res is not None and res.path == 'track':
-                    track.append(dt)
-                    track_cpu.append((c1 - c0) / 1e6)
-                if r == 0 and res is not None and res.H is not None:
-                    errors[i] = float(np.linalg.norm(res.H - truth[i]))
-        step = max(1, n // detections)
-        for _ in range(repeats):
-            for m in msgs[::step][:detections]:
-                pipe.tracker.reset()
-                t0 = time.perf_counter_ns()
-                res = pipe.on_image(m).result
-                dt = (time.perf_counter_ns() - t0) / 1e6
-                if res is not None and res.path == 'detect':
-                    detect.append(dt)
-        if not track or not detect:
-            raise RuntimeError(f'720p ({tag}): no tracking or no detection path to time')
-        out.update(_stats(track, f'tracking_720p_jpeg{tag}'))
-        out[f'tracking_720p_jpeg{tag}_cpu_ms'] = round(statistics.median(track_cpu), 3)
-        out.update(_stats(detect, f'detection_720p_jpeg{tag}'))
-        out[f'lost_720p{tag}'] = lost
-        # Every frame of the sequence, whichever path it took: what the peer is compared with.
-        out.update(_stats(seq, f'per_frame_720p_jpeg{tag}'))
-        out[f'per_frame_720p_jpeg{tag}_ms_mean'] = round(statistics.mean(seq), 3)
-        return errors
+            t0 = time.perf_counter_ns()
+            res = pipe.on_image(m).result
+            dt = (time.perf_counter_ns() - t0) / 1e6
+            if res is not None and res.path == 'detect':
+                detect.append(dt)
+    return detect
 
-    ours_errors = ours(640, '')
-    ours(0, '_native')
+
+def _ours_720p(cam, goal, msgs: list, truth: list, process_width: int, tag: str, detections: int,
+               repeats: int, out: dict) -> dict:
+    """Our pipeline's 720p figures into out (keys tagged with tag); returns {frame: H error}."""
+    pipe = _pipeline_720p(cam, goal, process_width, msgs)
+    seq, track, track_cpu, errors, lost = _pipeline_sequence(pipe, msgs, truth, repeats)
+    detect = _pipeline_detections(pipe, msgs, detections, repeats)
+    if not track or not detect:
+        raise RuntimeError(f'720p ({tag}): no tracking or no detection path to time')
+    out.update(_stats(track, f'tracking_720p_jpeg{tag}'))
+    out[f'tracking_720p_jpeg{tag}_cpu_ms'] = round(statistics.median(track_cpu), 3)
+    out.update(_stats(detect, f'detection_720p_jpeg{tag}'))
+    out[f'lost_720p{tag}'] = lost
+    # Every frame of the sequence, whichever path it took: what the peer is compared with.
+    out.update(_stats(seq, f'per_frame_720p_jpeg{tag}'))
+    out[f'per_frame_720p_jpeg{tag}_ms_mean'] = round(statistics.mean(seq), 3)
+    return errors
+
+
+def _peer_720p(cam, goal, msgs: list, truth: list, repeats: int):
+    """The detect-and-match peer over the sequence, decoding included.
+
+    Returns (ms per frame, CPU ms per frame, {frame: ||H - H_true||_F} of the first pass).
+    """
+    import numpy as np
+
+    from dhc_ros.bench.detect_match import DetectMatchPeer
+    from dhc_ros.msgs.images import compressed_to_gray
 
     peer = DetectMatchPeer(goal, cam.K)
     peer_ms, peer_cpu, peer_by_frame = [], [], {}
@@ -309,7 +350,12 @@ def _hd_jpeg(photo: str | None, n: int, quality: int, detections: int, repeats: 
             peer_cpu.append((c1 - c0) / 1e6)
             if r == 0 and h is not None:
                 peer_by_frame[i] = float(np.linalg.norm(h - truth[i]))
-    ours_by_frame = ours_errors
+    return peer_ms, peer_cpu, peer_by_frame
+
+
+def _compare_with_peer(out: dict, peer_ms: list, peer_cpu: list, peer_by_frame: dict,
+                       ours_by_frame: dict) -> None:
+    """The peer's figures and the ratios ours / peer, into out."""
     both = sorted(set(peer_by_frame) & set(ours_by_frame))
     out.update(_stats(peer_ms, 'peer_720p_jpeg'))
     out['peer_720p_jpeg_ms_mean'] = round(statistics.mean(peer_ms), 3)
@@ -327,6 +373,22 @@ def _hd_jpeg(photo: str | None, n: int, quality: int, detections: int, repeats: 
     out['peer_speed_ratio'] = round(out['peer_720p_jpeg_ms'] / out['per_frame_720p_jpeg_ms'], 2)
     out['peer_speed_ratio_of_means'] = round(out['peer_720p_jpeg_ms_mean']
                                              / out['per_frame_720p_jpeg_ms_mean'], 2)
+
+
+def _hd_jpeg(photo: str | None, n: int, quality: int, detections: int, repeats: int) -> dict:
+    """720p JPEG frames through our pipeline (tracking and detection paths) and through the peer."""
+    import cv2
+    import numpy as np
+
+    cv2.setNumThreads(1)
+    cam, goal, msgs, truth = _hd_sequence(photo, n, quality)
+    out: dict = {'hd_frames': n, 'jpeg_quality': quality,
+                 'jpeg_kb': round(float(np.mean([len(m.data) for m in msgs])) / 1024, 1)}
+    out['decode_720p_jpeg_ms'] = _decode_ms(msgs)
+    ours_errors = _ours_720p(cam, goal, msgs, truth, 640, '', detections, repeats, out)
+    _ours_720p(cam, goal, msgs, truth, 0, '_native', detections, repeats, out)
+    peer_ms, peer_cpu, peer_by_frame = _peer_720p(cam, goal, msgs, truth, repeats)
+    _compare_with_peer(out, peer_ms, peer_cpu, peer_by_frame, ours_errors)
     return out
 
 

@@ -368,61 +368,57 @@ def _crossing(prev_pose, u, dt: float, f_prev: float, f_now: float, goal, tolera
     return tau, integrate_twist(prev_pose, u, tau)
 
 
-def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_range,
-             rng: np.random.Generator, settings: FeatureLoopOptions, *,
-             yaw_noise: bool = False, d_hat: float | None = None,
-             factor_rng: np.random.Generator | None = None) -> list[Outcome]:
-    """Run the vehicles from the scenario's start until each has reached the goal or failed.
+class _Run:
+    """One simulate() call: its fixed set-up and the state of its vehicles between steps.
 
-    Args:
-        camera: feature points and camera model (its scenario gives start, goal and wall).
-        vehicles: one LawSpec per vehicle, all starting at the scenario's start; they share the noise.
-        n_hat: the erroneous normal the laws use, shape (3,).
-        noise_range: (low, high) of the uniform pixel noise nu_f added to each coordinate.
-        rng: the run's random generator (the pixel offsets are its only draw).
-        settings: simulation settings.
-        yaw_noise: also evaluate each law on the exact H to measure the yaw-rate error
-            (Outcome.wz_noise_sq); costs one more law evaluation per step.
-        d_hat: the distance the laws use; None: the exact d of the goal camera.
-        factor_rng: the generator of the multiplicative feature noise (settings.feature_factors);
-            a stream of its own, so that switching it on leaves the pixel offsets unchanged.
-
-    Returns:
-        One Outcome per vehicle, in order.
+    A control step has two phases, check_ends() and steer(), each looping over the active vehicles
+    itself with the set-up in local names: two calls per step, none per vehicle.
     """
-    sc = camera.scenario
-    goal = np.asarray(sc.goal, dtype=float)
-    gx, gy, gpsi = (float(v) for v in sc.goal)
-    n_goal, d_goal = plane_in_camera(sc.plane, sc.goal)
-    cfg = settings.controller(n_hat, d_goal if d_hat is None else d_hat)
-    lo, hi = float(noise_range[0]), float(noise_range[1])
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-        raise ValueError(f'noise range must be finite with low <= high, got {noise_range}')
-    factors = settings.feature_factors
-    if factors is not None and factor_rng is None:
-        raise ValueError('settings.feature_factors needs a factor_rng')
-    if yaw_noise:
-        n_over_d = np.asarray(n_goal) / d_goal
-    k_mat, fit_params, dt = camera.K, settings.fit, settings.dt
-    principal = np.array([camera.K[0, 2], camera.K[1, 2]])
-    crossing = settings.arrival == 'crossing'
-    tol, res = settings.tolerance, settings.arrival_resolution
-    m = camera.n_points
-    far = settings.diverge_factor * math.hypot(sc.start[0] - gx, sc.start[1] - gy)
-    poses = [np.asarray(sc.start, dtype=float) for _ in vehicles]
-    outs = [Outcome(trace=Trace() if v.record else None) for v in vehicles]
-    last_wz = [0.0] * len(vehicles)
-    failing = [0] * len(vehicles)  # consecutive steps without a homography
-    # Per vehicle: (pose at the start of the current step, twist held over it), and |e| - l_e
-    # at that pose; None before the first step.
-    held: list[tuple | None] = [None] * len(vehicles)
-    f_start = [0.0] * len(vehicles)
-    active = list(range(len(vehicles)))
-    n_steps = settings.steps
-    for k in range(n_steps + 1):
-        t = round(k * dt, 9)  # no 17.400000000000002 in the tables
+
+    def __init__(self, camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_range,
+                 settings: FeatureLoopOptions, yaw_noise: bool, d_hat: float | None,
+                 factor_rng: np.random.Generator | None):
+        sc = camera.scenario
+        self.camera, self.vehicles, self.settings, self.yaw_noise = camera, vehicles, settings, yaw_noise
+        self.goal = np.asarray(sc.goal, dtype=float)
+        gx, gy, gpsi = (float(v) for v in sc.goal)
+        self.gx, self.gy, self.gpsi = gx, gy, gpsi
+        n_goal, d_goal = plane_in_camera(sc.plane, sc.goal)
+        self.cfg = settings.controller(n_hat, d_goal if d_hat is None else d_hat)
+        lo, hi = float(noise_range[0]), float(noise_range[1])
+        if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
+            raise ValueError(f'noise range must be finite with low <= high, got {noise_range}')
+        self.lo, self.hi = lo, hi
+        self.factors = settings.feature_factors
+        if self.factors is not None and factor_rng is None:
+            raise ValueError('settings.feature_factors needs a factor_rng')
+        self.n_over_d = np.asarray(n_goal) / d_goal if yaw_noise else None
+        self.principal = np.array([camera.K[0, 2], camera.K[1, 2]])
+        self.m = camera.n_points
+        self.crossing = settings.arrival == 'crossing'
+        self.n_steps = settings.steps
+        self.far = settings.diverge_factor * math.hypot(sc.start[0] - gx, sc.start[1] - gy)
+        self.poses = [np.asarray(sc.start, dtype=float) for _ in vehicles]
+        self.outs = [Outcome(trace=Trace() if v.record else None) for v in vehicles]
+        self.last_wz = [0.0] * len(vehicles)
+        self.failing = [0] * len(vehicles)  # consecutive steps without a homography
+        # Per vehicle: (pose at the start of the current step, twist held over it), and |e| - l_e
+        # at that pose; None before the first step.
+        self.held: list[tuple | None] = [None] * len(vehicles)
+        self.f_start = [0.0] * len(vehicles)
+        self.active = list(range(len(vehicles)))
+
+    def check_ends(self, k: int, t: float) -> bool:
+        """End the vehicles that are in the goal ball, diverged or out of time at step k (time t).
+
+        Returns whether any vehicle is still active.
+        """
+        poses, outs, held, f_start = self.poses, self.outs, self.held, self.f_start
+        gx, gy, gpsi, far = self.gx, self.gy, self.gpsi, self.far
+        crossing, n_steps, s = self.crossing, self.n_steps, self.settings
+        dt, tol, res = s.dt, s.tolerance, s.arrival_resolution
         still = []
-        for i in active:
+        for i in self.active:
             pose, out = poses[i], outs[i]
             err = _goal_error(pose, gx, gy, gpsi)
             f_now = float(np.linalg.norm(err)) - tol
@@ -449,27 +445,37 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_ra
                 f_start[i] = f_now
             else:
                 out.end, out.time, out.error = end, t_end, err
-        active = still
-        if not active:
-            break
-        noise = rng.uniform(lo, hi, size=(m, 2))
-        if factors is not None:
-            scale = factor_rng.uniform(factors[0], factors[1], size=(m, 2))
+        self.active = still
+        return bool(still)
+
+    def steer(self, t: float, noise: np.ndarray, scale: np.ndarray | None) -> bool:
+        """Measure, fit, command and move every active vehicle over one step from time t.
+
+        noise and scale are the step's pixel offsets and feature factors, shared by the vehicles.
+        Returns whether any vehicle is still active.
+        """
+        camera, vehicles, poses, outs = self.camera, self.vehicles, self.poses, self.outs
+        last_wz, failing, held, cfg = self.last_wz, self.failing, self.held, self.cfg
+        gx, gy, gpsi, goal = self.gx, self.gy, self.gpsi, self.goal
+        principal, n_over_d, yaw_noise = self.principal, self.n_over_d, self.yaw_noise
+        s = self.settings
+        k_mat, fit_params, dt = camera.K, s.fit, s.dt
+        min_points, max_failures = s.min_points, s.max_fit_failures
         still = []
-        for i in active:
+        for i in self.active:
             out, pose = outs[i], poses[i]
             uv, vis = camera.project(pose)
-            if np.count_nonzero(vis) < settings.min_points:
+            if np.count_nonzero(vis) < min_points:
                 out.end, out.time, out.error = 'lost', t, _goal_error(pose, gx, gy, gpsi)
                 continue
             law = vehicles[i].law
             alpha0 = wrap_angle(float(pose[2]) - gpsi)
-            measured = uv if factors is None else principal + (uv - principal) * scale
+            measured = uv if scale is None else principal + (uv - principal) * scale
             fit = fit_homography(camera.goal_uv[vis], measured[vis] + noise[vis], k_mat, fit_params)
             if fit is None:
                 out.fit_failures += 1
                 failing[i] += 1
-                if failing[i] >= settings.max_fit_failures:
+                if failing[i] >= max_failures:
                     out.end, out.time, out.error = 'lost', t, _goal_error(pose, gx, gy, gpsi)
                     continue
                 u = (0.0, 0.0, 0.0)
@@ -490,7 +496,42 @@ def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_ra
             held[i] = (pose, u)
             poses[i] = integrate_twist(pose, u, dt)
             still.append(i)
-        active = still
-        if not active:
+        self.active = still
+        return bool(still)
+
+
+def simulate(camera: FeatureCamera, vehicles: Sequence[LawSpec], n_hat, noise_range,
+             rng: np.random.Generator, settings: FeatureLoopOptions, *,
+             yaw_noise: bool = False, d_hat: float | None = None,
+             factor_rng: np.random.Generator | None = None) -> list[Outcome]:
+    """Run the vehicles from the scenario's start until each has reached the goal or failed.
+
+    Args:
+        camera: feature points and camera model (its scenario gives start, goal and wall).
+        vehicles: one LawSpec per vehicle, all starting at the scenario's start; they share the noise.
+        n_hat: the erroneous normal the laws use, shape (3,).
+        noise_range: (low, high) of the uniform pixel noise nu_f added to each coordinate.
+        rng: the run's random generator (the pixel offsets are its only draw).
+        settings: simulation settings.
+        yaw_noise: also evaluate each law on the exact H to measure the yaw-rate error
+            (Outcome.wz_noise_sq); costs one more law evaluation per step.
+        d_hat: the distance the laws use; None: the exact d of the goal camera.
+        factor_rng: the generator of the multiplicative feature noise (settings.feature_factors);
+            a stream of its own, so that switching it on leaves the pixel offsets unchanged.
+
+    Returns:
+        One Outcome per vehicle, in order.
+    """
+    run = _Run(camera, vehicles, n_hat, noise_range, settings, yaw_noise, d_hat, factor_rng)
+    lo, hi, m, factors, dt = run.lo, run.hi, run.m, run.factors, settings.dt
+    scale = None
+    for k in range(run.n_steps + 1):
+        t = round(k * dt, 9)  # no 17.400000000000002 in the tables
+        if not run.check_ends(k, t):
             break
-    return outs
+        noise = rng.uniform(lo, hi, size=(m, 2))
+        if factors is not None:
+            scale = factor_rng.uniform(factors[0], factors[1], size=(m, 2))
+        if not run.steer(t, noise, scale):
+            break
+    return run.outs

@@ -31,9 +31,10 @@
     background: 0           # grey level of everything that is not the wall (0..255)
     # Camera calibration: the colour camera of the TUM RGB-D benchmark, freiburg1 sequences (Sturm et
     # al., IROS 2012): fx 517.3, fy 516.5, cx 318.6, cy 255.3, 640x480. Also tum_freiburg2,
-    # tum_freiburg3, or custom (then intrinsics and image_size below are used). No distortion.
+    # tum_freiburg3, or custom (then custom_intrinsics and image_size below are used). No distortion.
     camera: tum_freiburg1
-    intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px), only for camera: custom
+    # Named apart from tracker_node's `intrinsics`: this file's /** section reaches every node.
+    custom_intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px), only for camera: custom
     image_size: [640, 480]                    # width, height (px), only for camera: custom
     # (run time) mono8 or bgr8, for camera/image_raw and camera/goal_image. mono8 by default: a 640x480
     # bgr8 frame (921 KB) exceeds Fast DDS's default 512 KB shared-memory segment and goes over UDP,

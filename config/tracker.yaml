@@ -20,10 +20,12 @@
                               # goal_image_file: the same path loads it after a restart ('': not saved)
     capture_timeout: 2.0      # s: capture_goal fails if no camera image arrives within this
     # --- camera -------------------------------------------------------------------------
-    # Used until a camera/camera_info arrives (then its K and D win: raw, distorted images are
-    # fine; plumb_bob, rational_polynomial and equidistant; any other model is refused in the
-    # status and nothing is published). Default: the TUM RGB-D freiburg1 colour camera.
-    intrinsics: [517.3, 516.5, 318.6, 255.3]  # fx, fy, cx, cy (px)
+    # The lens comes from camera/camera_info (K and D: raw, distorted images are fine;
+    # plumb_bob, rational_polynomial and equidistant; any other model is refused in the status
+    # and nothing is published). Until a camera_info of the image's size arrives nothing is
+    # tracked, unless intrinsics are set here: all zero (as an uncalibrated CameraInfo's K)
+    # means none. Setting them is an opt-in, warned at start.
+    intrinsics: [0.0, 0.0, 0.0, 0.0]  # fx, fy, cx, cy (px)
     rectified: false          # true for image_proc's image_rect: intrinsics from camera_info's P, D ignored
     # The camera body frame (x forward, y left, z up) in base_link: [x, y, z, roll, pitch, yaw]
     # (m, rad), as static_transform_publisher takes it; positive pitch looks down. The same

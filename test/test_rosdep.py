@@ -32,8 +32,8 @@ def _rosdep_venv() -> Path:
         if not done.exists():
             shutil.rmtree(env_dir, ignore_errors=True)
             venv.create(env_dir, with_pip=True)
-            proc = subprocess.run([str(env_dir / "bin" / "python"), "-m", "pip", "install", "--quiet", ROSDEP],
-                                  capture_output=True, text=True, timeout=300)
+            pip = [str(env_dir / 'bin' / 'python'), '-m', 'pip', 'install', '--quiet', ROSDEP]
+            proc = subprocess.run(pip, capture_output=True, text=True, timeout=300)
             if proc.returncode != 0:
                 shutil.rmtree(env_dir, ignore_errors=True)
                 pytest.skip(f'cannot install {ROSDEP} from PyPI: {proc.stderr.strip()[-300:]}')

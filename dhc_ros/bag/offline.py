@@ -2,9 +2,9 @@
 
 The offline path drives the objects the nodes drive, in the order the nodes would: the bag's
 messages are read in receive order; camera_info, goal images and camera images go to a
-core.tracker_pipeline.TrackerPipeline, as tracker_node's callbacks send them, frame after
+behavior.tracker_pipeline.TrackerPipeline, as tracker_node's callbacks send them, frame after
 frame, so that its state (tracks from the previous frame, re-anchoring, re-detection) evolves
-as it did live. Each homography then goes to controller_node's core.supervisor.
+as it did live. Each homography then goes to controller_node's behavior.supervisor.
 CommandSupervisor; between messages the node's watchdog is replayed on the recorded clock
 (ramps, then zero velocity at `rate` Hz for `zero_hold` while no valid homography is younger
 than `timeout`). A bag has no enable service or e-stop: the replay runs with `start_enabled`
@@ -137,7 +137,7 @@ def unknown_parameters(tables, sections: list[tuple[str, dict]]) -> list[str]:
 # --- the controller node's data path on the recorded clock ----------------------------------
 
 class ControllerReplay:
-    """controller_node's data path (core.supervisor.CommandSupervisor) on the recorded clock.
+    """controller_node's data path (behavior.supervisor.CommandSupervisor) on the recorded clock.
 
     The node calls the same supervisor from its homography callback and its watchdog timer;
     here the watchdog ticks every 1/rate s of recorded time from t0_ns. A bag has no enable
@@ -449,10 +449,14 @@ def _choose_topics(bag: BagReader, opts: ProcessOptions, inputs: _Inputs) -> _To
     if not opts.camera_info_file and info in bag.topics:
         _require_type(bag, info, CAMERA_INFO_TYPE)
         read.append(info)
-    elif not opts.camera_info_file:
+    elif not opts.camera_info_file and inputs.tracker.intrinsics is not None:
         warnings.append(f'no {info} in the bag: K comes from the tracker parameter intrinsics '
                         f'{list(inputs.tracker.intrinsics)}, as tracker_node does until a camera_info '
                         'arrives')
+    elif not opts.camera_info_file:
+        warnings.append(f'no {info} in the bag and no intrinsics parameter: no frame is tracked, as '
+                        'tracker_node tracks none without a camera_info; give the calibration with '
+                        '--camera-info FILE')
     if not inputs.goal_file:
         if goal not in bag.topics:
             raise BagError(f'{bag.path} has no goal image topic {goal}: give the goal with '
@@ -492,6 +496,9 @@ class _Replay:
         self.stamped = inputs.controller.use_stamped_cmd_vel
         self.cmd_frame = inputs.controller.cmd_frame_id
         self.images = 0  # camera images read
+        # A frame read before any calibration, waiting for the camera_info of its stamp (as
+        # tracker_node's frame waits briefly for it): (msg, t_ns) or None.
+        self._held = None
         self.rows: list[dict] = []
         writer.add_topic('/homography', 'std_msgs/msg/Float64MultiArray', [_qos()])
         writer.add_topic('/tracker/status', 'diagnostic_msgs/msg/DiagnosticArray', [_qos()])
@@ -501,18 +508,36 @@ class _Replay:
 
     def message(self, topic: str, msgtype: str, t_ns: int, data) -> None:
         """One message of the bag, received at t_ns (the watchdog's ticks before it first)."""
-        self.watchdog_until(t_ns)
         msg = self._decode(topic, msgtype, t_ns, data)
+        held, self._held = self._held, None
+        if held is not None and not (topic == self.topics.camera_info
+                                     and stamp_text(msg.header.stamp) == stamp_text(held[0].header.stamp)):
+            self._image(*held)  # its camera_info did not come next: dropped, as live
+            held = None
+        self.watchdog_until(t_ns)
         if topic == self.topics.camera_info:
             with contextlib.suppress(ValueError):  # the node ignores it (with a warning)
                 self.pipe.on_camera_info(msg)
+            if held is not None:
+                self._image(*held)
         elif topic == self.topics.goal:
             self.pipe.on_goal_image(msg)
         elif topic == self.topics.odom:
             with contextlib.suppress(ValueError):  # non-finite: the node ignores it (with a warning)
                 self.ctrl.on_odometry(odometry_pose(msg), t_ns)
+        elif not self.pipe.has_intrinsics:
+            # Before any calibration the frame waits for the camera_info of its stamp, as
+            # tracker_node's frame waits briefly for it; decoded again from a copy, since `data`
+            # views bytes that the reader reuses.
+            self._held = (self._decode(topic, msgtype, t_ns, bytes(data)), t_ns)
         else:
             self._image(msg, t_ns)
+
+    def flush(self) -> None:
+        """At the end of the bag: a frame still waiting for its camera_info is processed (dropped)."""
+        held, self._held = self._held, None
+        if held is not None:
+            self._image(*held)
 
     def watchdog_until(self, t_ns: int) -> None:
         """controller_node's watchdog ticks up to and including t_ns that publish a command."""
@@ -597,6 +622,7 @@ def _replay_bag(bag: BagReader, results: Path, storage: str, enc: _Encoder, inpu
         replay = _Replay(bag, writer, enc, inputs, topics)
         for topic, msgtype, t_ns, data in bag.messages(topics.read, views=True):
             replay.message(topic, msgtype, t_ns, data)
+        replay.flush()
         if bag.end_ns is not None:
             replay.watchdog_until(bag.end_ns)
     return replay

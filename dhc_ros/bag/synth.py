@@ -1,6 +1,6 @@
 """Bags made from the simulator core without DDS: the camera along the paper's closed-loop path.
 
-The poses are those of the analytic closed loop (core.loop.run_analytic: the direct law on the
+The poses are those of the analytic closed loop (core/law_sim.run_analytic: the direct law on the
 true homographies, Section IV's scenario), sampled at the camera rate; each frame is the
 simulator's rendering of the wall at that pose. The bag holds what sim_node publishes for the
 camera: camera/image_raw and camera/camera_info (same stamp, sensor-data QoS) and the latched
@@ -122,9 +122,9 @@ def write_sim_bag(path, seconds: float = 10.0, rate: float = 30.0, *, storage: s
                 msg.data = buf.tobytes()
             else:
                 msg = image_to_msg(img, encoding, stamp, frame_id)
-            w.write(image_topic, t, ser(msg, image_type))
             info.header.stamp = stamp
-            # The camera_info leaves right after its image, as from sim_node.
-            w.write('/camera/camera_info', t + 1000, ser(info, 'sensor_msgs/msg/CameraInfo'))
+            # The camera_info leaves right before its image, as from sim_node.
+            w.write('/camera/camera_info', t - 1000, ser(info, 'sensor_msgs/msg/CameraInfo'))
+            w.write(image_topic, t, ser(msg, image_type))
     return {'path': str(path), 'frames': len(poses), 'seconds': seconds, 'rate': rate,
             'final_pose': poses[-1].tolist()}

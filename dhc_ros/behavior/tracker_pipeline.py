@@ -48,6 +48,9 @@ __all__ = ['DROP_KINDS', 'CameraIntrinsics', 'FrameOutcome', 'GoalCalibration', 
            'goal_sidecar_path']
 
 DROP_KINDS = ImageError.KINDS + ('size', 'camera_info', 'processing')
+# Why frames are dropped before the first camera_info when the intrinsics parameter is unset.
+NO_CAMERA_INFO = ('no camera_info yet: nothing is tracked before a camera_info of the image size '
+                  '(or set the intrinsics parameter)')
 
 
 @dataclass(frozen=True)
@@ -185,6 +188,8 @@ class TrackerPipeline:
             parameter is used until one comes.
         camera_error: why the last CameraInfo was refused ('' if it was not); while set, every
             image is dropped (kind 'camera_info').
+        awaiting_calibration: the last image was dropped for want of a camera_info of its size
+            (none yet, without the intrinsics parameter, or one of another size).
         dropped: drop kind -> count.
         skipped: images the driver received but replaced by a newer one before they were
             processed (tracker_node counts them; a bag replay processes every image).
@@ -199,7 +204,8 @@ class TrackerPipeline:
         self.settings = settings
         self.camera: CameraIntrinsics | None = None
         self.camera_error = ''
-        self.tracker = Tracker(None, intrinsics_matrix(*settings.intrinsics), settings.tracker,
+        self.awaiting_calibration = False  # the last image had no camera_info of its size
+        self.tracker = Tracker(None, self._parameter_k(settings), settings.tracker,
                                level=_level(settings))
         self.goal_origin = 'none'
         self.goal_error = ''
@@ -233,9 +239,25 @@ class TrackerPipeline:
             self.tracker.set_level_rotation(_level(settings))
 
     # -- processing size -------------------------------------------------------------------
+    @staticmethod
+    def _parameter_k(settings: TrackerSettings) -> np.ndarray:
+        # Without intrinsics the tracker still needs a K to exist; on_image tracks nothing until
+        # a camera_info comes, so this stand-in never shapes a homography.
+        return intrinsics_matrix(*(settings.intrinsics or (1.0, 1.0, 0.0, 0.0)))
+
+    @property
+    def has_intrinsics(self) -> bool:
+        """Whether a K is known: from a camera_info (or calibration file), or the intrinsics parameter."""
+        return self.camera is not None or self.settings.intrinsics is not None
+
+    def _intrinsics_source(self) -> str:
+        if self.camera is not None:
+            return 'camera_info'
+        return 'parameters' if self.settings.intrinsics is not None else 'none'
+
     def _native_k(self) -> np.ndarray:
         """K at the images' native size: the camera's, or the intrinsics parameter's."""
-        return self.camera.K if self.camera is not None else intrinsics_matrix(*self.settings.intrinsics)
+        return self.camera.K if self.camera is not None else self._parameter_k(self.settings)
 
     def _apply_intrinsics(self) -> None:
         """The tracker's lens: the camera's (or the intrinsics parameter's), scaled to the processing size."""
@@ -357,6 +379,9 @@ class TrackerPipeline:
         ok, png = cv2.imencode('.png', self.goal_native)
         if not ok:
             raise ValueError('the goal image could not be encoded as PNG')
+        if not self.has_intrinsics:
+            raise ValueError('no calibration to save with the goal: no camera_info has arrived '
+                             '(and the intrinsics parameter is not set)')
         data = png.tobytes()
         k = self._native_k()
         h, w = self.goal_native.shape
@@ -365,7 +390,7 @@ class TrackerPipeline:
             'image_sha256': hashlib.sha256(data).hexdigest(),
             'image_width': int(w),
             'image_height': int(h),
-            'intrinsics': 'camera_info' if self.camera is not None else 'parameters',
+            'intrinsics': self._intrinsics_source(),
             'camera_matrix': {'rows': 3, 'cols': 3, 'data': [float(v) for v in k.reshape(-1)]},
         }
         if self.camera is not None and not self.camera.lens.is_pinhole:
@@ -410,9 +435,13 @@ class TrackerPipeline:
         if self.camera_error:
             return self._drop('camera_info', self.camera_error, gray)
         problem = None if self.camera is None else self.camera.size_problem(gray, 'image')
+        # No calibration of this image size: nothing to track with until a camera_info of it.
+        self.awaiting_calibration = bool(problem) or not self.has_intrinsics
         if problem:
             return self._drop('size', problem, gray)
         captured = self._capture(gray) if capture else None
+        if not self.has_intrinsics:
+            return self._drop('camera_info', NO_CAMERA_INFO, gray, captured)
         goal = self.goal_native if self.tracker.has_goal else None
         if goal is not None and gray.shape != goal.shape:
             return self._drop('size', f'image is {gray.shape[1]}x{gray.shape[0]} but the goal image is '
@@ -456,7 +485,10 @@ class TrackerPipeline:
         a function of its input alone).
         """
         if stale:
-            level, message = 'stale', stale
+            # Images come but none can be tracked before a calibration: a set-up to fix (WARN),
+            # not a camera gone quiet (STALE).
+            level = 'warn' if self.awaiting_calibration else 'stale'
+            message = stale
         elif self.camera_error:
             level, message = 'warn', self.camera_error
         elif result is None or result.state == 'no_goal':
@@ -494,7 +526,7 @@ class TrackerPipeline:
             'goal_corners': n_c,
             'goal_error': self.goal_error,
             'goal_saved': self.goal_saved,
-            'intrinsics': 'camera_info' if self.camera is not None else 'parameters',
+            'intrinsics': self._intrinsics_source(),
             'lens': 'pinhole' if self.camera is None else self.camera.lens.describe(),
             'camera_error': self.camera_error,
         })

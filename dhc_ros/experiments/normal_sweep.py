@@ -10,7 +10,7 @@ with the same pixel noise (Section IV-C's "equally disturbed"):
 * estimate: n_source estimate with odometry (the true poses), starting from the same wrong
   n_hat and d = 1 as its initial guess.
 
-Each vehicle runs controller_node's own data path (core.supervisor.CommandSupervisor), fed by
+Each vehicle runs controller_node's own data path (behavior.supervisor.CommandSupervisor), fed by
 the feature-point homographies of feature_loop (projection, pixel noise, the tracker's robust
 fit). Run i uses SeedSequence(seed, spawn_key=(SEED_KEY, i)) for its scenario and noise, so the
 numbers do not depend on the number of workers, and run i is the same scenario at every noise

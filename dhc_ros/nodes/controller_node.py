@@ -9,7 +9,7 @@ With n_source estimate it also publishes `plane_normal` (geometry_msgs/Vector3St
 estimated unit normal in the goal camera's level optical frame, with every valid homography once
 a fit exists) and, with use_odom, subscribes `odom` (nav_msgs/Odometry) to estimate d.
 
-The behaviour is core.supervisor.CommandSupervisor's (input checks, law, acceleration limits,
+The behaviour is behavior.supervisor.CommandSupervisor's (input checks, law, acceleration limits,
 watchdog, enable, e-stop, zero hold then silence); this shell turns messages, the timer and
 the service into its calls and publishes what it returns.
 """
@@ -49,6 +49,8 @@ class ControllerNode(Node):
         self._params = NodeParameters(self, TABLE, ControllerSettings.from_parameters,
                                       on_change=self._on_settings)
         s = self._settings = self._params.settings
+        for warning in s.start_warnings():
+            self.get_logger().warning(warning)
         # Nothing valid yet: the supervisor starts timed out, so the wheels stay at zero.
         self._sup = self.supervisor = CommandSupervisor(s)
         self.counts = self._sup.counts

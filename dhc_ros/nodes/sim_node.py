@@ -147,6 +147,10 @@ class SimNode(Node):
             return
         stamp = _stamp(ns)
         s = self._settings
+        # The calibration first, with the frame's stamp: a tracker that waits for a camera_info
+        # before it tracks (tracker_node does) can use the very first frame.
+        self._camera_info.header.stamp = stamp
+        self._info_pub.publish(self._camera_info)
         self._image_pub.publish(image_to_msg(frame.image, s.encoding, stamp, s.camera_frame))
         # Encoding costs ~2-4 ms a frame: only for a listener, as image_transport does.
         if self._compressed_pub is not None and self._compressed_pub.get_subscription_count() > 0:
@@ -156,8 +160,6 @@ class SimNode(Node):
                                         s.png_level)
             msg.data = data
             self._compressed_pub.publish(msg)
-        self._camera_info.header.stamp = stamp
-        self._info_pub.publish(self._camera_info)
 
     def _on_reset(self, request, response):
         _, now = self._now()

@@ -17,8 +17,9 @@ it), 'file' (`goal_image_file`, read at start: the node exits naming the file if
 missing, unreadable or has too few features) or 'capture' (only the service). The service
 works with every source. The lens comes from camera/camera_info (K and D: plumb_bob,
 rational_polynomial or equidistant, the feature points are undistorted; with `rectified`, P's
-left 3x3 and no distortion) and, until one arrives, from the `intrinsics` parameter. A
-camera_info the tracker cannot use (an unknown distortion model, say) is named in the status
+left 3x3 and no distortion). Until one arrives of the image's size nothing is tracked (the
+status says so, WARN) unless the `intrinsics` parameter is set, an explicit fallback warned of
+at start. A camera_info the tracker cannot use (an unknown distortion model, say) is named in the status
 and every image is dropped until a usable one comes. With `camera_mount`'s roll and pitch the
 published H is the level camera's (docs/camera-mount.md).
 
@@ -31,7 +32,7 @@ that a best-effort transport lost, never reach the node and are not counted.
 
 The estimation is dhc_ros.core.feature_tracker (behind behavior/tracker_pipeline); this node
 only turns messages into arrays and back.
-The node's behaviour is core.tracker_pipeline.TrackerPipeline (which `dhc bag process` drives
+The node's behaviour is behavior.tracker_pipeline.TrackerPipeline (which `dhc bag process` drives
 too); this shell turns messages into calls and results into messages. A malformed image
 (unsupported encoding, step or data length that does not match, zero size, size different from
 the CameraInfo or the goal) is dropped, counted and warned about (throttled); no image can stop
@@ -72,6 +73,10 @@ IMAGE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Rel
 _LEVEL = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'stale': DiagnosticStatus.STALE}
 
 
+# s: how long a frame that comes before any calibration waits for its camera_info.
+CALIBRATION_WAIT = 0.1
+
+
 class TrackerNode(Node):
     """The feature tracker (images -> Euclidean homography) as a ROS 2 node."""
 
@@ -84,6 +89,7 @@ class TrackerNode(Node):
         self._lock = threading.RLock()
         self._frame_ready = threading.Condition()
         self._latest = None  # the newest image message not yet processed
+        self._calibrated = threading.Condition()  # notified when a camera_info is taken
         self._stopping = False
         self._worker = None
         self._camera_warning = ''
@@ -97,6 +103,10 @@ class TrackerNode(Node):
         s = self._params.settings
         set_opencv_threads(s.opencv_threads)
         self.pipeline = TrackerPipeline(s)
+        if s.intrinsics is not None:
+            self.get_logger().warning(
+                f'intrinsics parameter set {list(s.intrinsics)}: used until a camera_info arrives; '
+                'a homography from intrinsics that are not the camera\'s drives the base wrong')
         if s.goal_source == 'file':
             try:
                 self.pipeline.load_goal_file(s.goal_image_file)
@@ -113,6 +123,10 @@ class TrackerNode(Node):
         # Reliable, depth 1: matches both best-effort and reliable subscribers (image viewers
         # ask for reliable by default; a best-effort publisher would not serve them).
         self._debug_pub = self.create_publisher(Image, 'tracker/debug_image', 1)
+        # Before the image subscription: when a frame and its camera_info are both waiting, the
+        # executor takes them in creation order, so the calibration is in place for the frame.
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
+                                 qos_profile_sensor_data)
         if s.image_transport == 'compressed':
             # image_transport's naming: the compressed stream of base topic T is T/compressed,
             # after remapping (-r camera/image_raw:=/front/image_raw -> /front/image_raw/compressed).
@@ -121,8 +135,6 @@ class TrackerNode(Node):
         else:
             self.image_topic = self.resolve_topic_name('camera/image_raw')
             self.create_subscription(Image, 'camera/image_raw', self._on_image, IMAGE_QOS)
-        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
-                                 qos_profile_sensor_data)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)
         # The capture waits (awaits) for the next image: in the default, mutually exclusive
         # group it would keep the image callback from ever running.
@@ -142,7 +154,7 @@ class TrackerNode(Node):
 
     @property
     def dropped(self) -> dict[str, int]:
-        """Dropped images by kind (core.tracker_pipeline.DROP_KINDS)."""
+        """Dropped images by kind (behavior.tracker_pipeline.DROP_KINDS)."""
         return self.pipeline.dropped
 
     def destroy_node(self):
@@ -213,6 +225,8 @@ class TrackerNode(Node):
                                    f'comes): {exc}',
                                    throttle_duration_sec=self.pipeline.settings.warn_period)
             return
+        with self._calibrated:
+            self._calibrated.notify_all()
         if problem and problem != self._camera_warning:
             self.get_logger().warn(f'goal file {self.pipeline.settings.goal_image_file}: {problem}')
         self._camera_warning = problem
@@ -240,6 +254,7 @@ class TrackerNode(Node):
                 if self._stopping:
                     return
                 msg, self._latest = self._latest, None
+            self._wait_for_calibration()
             try:
                 with self._lock:
                     self._process(msg)
@@ -248,6 +263,15 @@ class TrackerNode(Node):
                     return
                 self.get_logger().error(f'frame not processed: {type(exc).__name__}: {exc}',
                                         throttle_duration_sec=self.pipeline.settings.warn_period)
+
+    def _wait_for_calibration(self) -> None:
+        # A camera publishes a frame and its camera_info together, in either order, on two
+        # topics: before the first calibration, a frame waits briefly for it rather than being
+        # dropped (the pipeline drops it if none comes). Once calibrated, no wait at all.
+        if not self.pipeline.has_intrinsics:
+            with self._calibrated:
+                self._calibrated.wait_for(lambda: self.pipeline.has_intrinsics or self._stopping,
+                                          timeout=CALIBRATION_WAIT)
 
     def _process(self, msg) -> None:
         t0 = time.perf_counter()

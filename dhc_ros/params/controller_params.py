@@ -85,6 +85,10 @@ TABLE = ParamTable('controller_node', (
 ))
 
 
+# An acceleration limit at or above this (m/s^2, rad/s^2) bounds nothing a base can do.
+EFFECTIVELY_UNLIMITED = 1e3
+
+
 @dataclass(frozen=True)
 class ControllerSettings:
     """Everything controller_node reads from its parameters (params/controller_node.py)."""
@@ -127,3 +131,15 @@ class ControllerSettings:
                                              min_parallax=p['estimate_min_parallax'],
                                              min_displacement=p['estimate_min_displacement']),
                    plane_normal_frame_id=p['plane_normal_frame_id'])
+
+    def start_warnings(self) -> list[str]:
+        """What a first run on a real base should not keep (controller_node logs each at start)."""
+        out = []
+        pairs = (('max_accel', self.accel.accel), ('max_decel', self.accel.decel))
+        off = [f'{kind}[{axis}]' for kind, limits in pairs
+               for axis, v in zip(('x', 'y', 'yaw'), limits, strict=True) if v >= EFFECTIVELY_UNLIMITED]
+        if off:
+            out.append(f'acceleration limits effectively off ({", ".join(off)} >= '
+                       f"{EFFECTIVELY_UNLIMITED:g}): the base gets the law's steps; set the base's limits "
+                       "(config/robot/controller.yaml has nav2's)")
+        return out

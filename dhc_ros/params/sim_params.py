@@ -36,8 +36,9 @@ def _names_rule(p) -> str | None:
 
 
 def _custom_camera_rule(p) -> str | None:
-    if p['camera'] == 'custom' and (p['intrinsics'][0] <= 0 or p['intrinsics'][1] <= 0):
-        return f'intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got {list(p["intrinsics"])}'
+    if p['camera'] == 'custom' and (p['custom_intrinsics'][0] <= 0 or p['custom_intrinsics'][1] <= 0):
+        return ('custom_intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got '
+                f'{list(p["custom_intrinsics"])}')
     return None
 
 
@@ -76,9 +77,9 @@ TABLE = ParamTable('sim_node', (
     Param('texture', DEFAULT_TEXTURE, 'a photo that scikit-image ships (motorcycle_left, astronaut, '
           'coffee, chelsea, ...) or an image file path', read_only=True),
     Param('background', 0, 'grey level of everything that is not the wall', 0, 255, read_only=True),
-    Param('camera', _CAM.name, 'camera calibration: a published camera, or custom (intrinsics and '
+    Param('camera', _CAM.name, 'camera calibration: a published camera, or custom (custom_intrinsics and '
           'image_size)', choices=CAMERA_CHOICES, read_only=True),
-    Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), for camera custom',
+    Param('custom_intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), for camera custom',
           length=4, read_only=True),
     Param('image_size', (_CAM.width, _CAM.height), 'width, height (px), for camera custom', 2, 100_000,
           length=2, read_only=True),
@@ -161,7 +162,7 @@ class SimSettings:
         """Build from a complete name -> value mapping; ValueError names the offending parameter."""
         p = TABLE.validate(p)
         if p['camera'] == 'custom':
-            fx, fy, cx, cy = (float(v) for v in p['intrinsics'])
+            fx, fy, cx, cy = (float(v) for v in p['custom_intrinsics'])
             width, height = (int(v) for v in p['image_size'])
             camera = CameraModel(fx, fy, cx, cy, width, height, 'custom')
         else:

@@ -38,9 +38,12 @@ def _goal_save_rule(p) -> str | None:
 
 
 def _intrinsics_rule(p) -> str | None:
-    fx, fy = p['intrinsics'][0], p['intrinsics'][1]
-    if fx <= 0 or fy <= 0:
-        return f'intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, got {list(p["intrinsics"])}'
+    values = p['intrinsics']
+    if all(v == 0 for v in values):
+        return None  # none: wait for a camera_info
+    if values[0] <= 0 or values[1] <= 0:
+        return (f'intrinsics must be [fx, fy, cx, cy] with fx, fy > 0, or all zero (none: wait for a '
+                f'camera_info), got {list(values)}')
     return None
 
 
@@ -57,8 +60,10 @@ TABLE = ParamTable('tracker_node', (
     Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)',
           1e-3, 3600.0),
     # camera
-    Param('intrinsics', (_CAM.fx, _CAM.fy, _CAM.cx, _CAM.cy), 'fx, fy, cx, cy (px), used until a '
-          'camera_info arrives', length=4),
+    # All zero by default, as CameraInfo's K for an uncalibrated camera: a real camera's
+    # homography is never computed with made-up intrinsics. Setting them is an explicit opt-in.
+    Param('intrinsics', (0.0, 0.0, 0.0, 0.0), 'fx, fy, cx, cy (px), used until a camera_info arrives; '
+          'all zero: none, no homography before a camera_info of the image size', length=4),
     Param('rectified', False, "the images are rectified (image_proc's image_rect): intrinsics from "
           "camera_info's P (left 3x3), its D ignored; false: raw images, K and D (plumb_bob, "
           'rational_polynomial, equidistant)', read_only=True),
@@ -139,7 +144,7 @@ class TrackerSettings:
     tracker: TrackerConfig
     goal_source: str
     goal_image_file: str
-    intrinsics: tuple[float, float, float, float]
+    intrinsics: tuple[float, float, float, float] | None  # None: wait for a camera_info
     capture_timeout: float
     warn_period: float
     debug_max_lines: int
@@ -156,7 +161,9 @@ class TrackerSettings:
         p = TABLE.validate(p)
         fit = FitConfig(**{f: p['fit_' + f] for f in FIT_FIELDS})
         tracker = TrackerConfig(fit=fit, **{f: p[f] for f in TRACKER_FIELDS})
-        return cls(tracker, p['goal_source'], p['goal_image_file'], tuple(float(v) for v in p['intrinsics']),
+        intrinsics = tuple(float(v) for v in p['intrinsics'])
+        return cls(tracker, p['goal_source'], p['goal_image_file'],
+                   None if not any(intrinsics) else intrinsics,
                    p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'],
                    p['rectified'], CameraMount.from_sequence(p['camera_mount']),
                    image_transport=p['image_transport'], process_width=p['process_width'],

@@ -179,8 +179,10 @@ def test_lost_target_and_bad_images(tmp_path):
     with BagReader(src) as r, BagWriter(tmp_path / 'lost') as w:
         w.add_topic('/camera/goal_image', 'sensor_msgs/msg/Image')
         w.add_topic('/camera/image_raw', 'sensor_msgs/msg/Image')
+        w.add_topic('/camera/camera_info', 'sensor_msgs/msg/CameraInfo')
         last = 0
-        for topic, _ty, t, data in r.messages(['/camera/goal_image', '/camera/image_raw']):
+        for topic, _ty, t, data in r.messages(['/camera/goal_image', '/camera/image_raw',
+                                               '/camera/camera_info']):
             w.write(topic, t, data)
             last = t
         black = serialize_message(image_to_msg(np.zeros((480, 640), np.uint8), 'mono8'))

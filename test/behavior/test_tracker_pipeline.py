@@ -2,6 +2,7 @@
 
 import dataclasses
 import functools
+from pathlib import Path
 from types import SimpleNamespace
 
 import cv2
@@ -15,6 +16,7 @@ from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.image_scale import scale_intrinsics
 from dhc_ros.core.render import PlaneRenderer, load_texture
 from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.params.files import load_parameter_files, overrides_for
 from dhc_ros.params.tracker_params import TABLE, TrackerSettings
 
 SC = paper_scenario()
@@ -175,3 +177,43 @@ def test_the_saved_calibration_carries_the_lens_distortion(tmp_path):
     doc = yaml.safe_load(open(goal_sidecar_path(path)))
     assert doc['distortion_model'] == 'plumb_bob'
     assert doc['distortion_coefficients']['data'] == [-0.28, 0.07, 0.0, 0.0, 0.0]
+
+
+# -- fail-safe defaults: the shipped parameter files never track without a calibration ------------
+CONFIG = Path(__file__).resolve().parents[2] / 'config'
+SHIPPED = ['tracker.yaml', 'controller.yaml', 'sim.yaml', 'robot/tracker.yaml', 'robot/controller.yaml']
+
+
+def _shipped_settings(names) -> TrackerSettings:
+    sections = load_parameter_files([CONFIG / n for n in names])
+    return TrackerSettings.from_parameters(TABLE.resolve(overrides_for('/tracker_node', sections)))
+
+
+COMBINED = [SHIPPED, ['sim.yaml', 'tracker.yaml', 'controller.yaml'],
+            ['robot/tracker.yaml', 'robot/controller.yaml']]
+
+
+@pytest.mark.parametrize('names', [[n] for n in SHIPPED] + COMBINED, ids='+'.join)
+def test_no_shipped_parameter_file_tracks_before_a_camera_info(names):
+    s = _shipped_settings(names)
+    assert s.intrinsics is None
+    pipe = TrackerPipeline(s)
+    assert pipe.set_goal(gray(SC.goal), 'test') is None
+    for _ in range(3):
+        out = pipe.on_image(raw(gray(POSE)))
+        assert out.result is None and out.dropped[0] == 'camera_info'
+        assert 'no camera_info yet' in out.dropped[1]
+    assert pipe.frames_tracking == 0 and pipe.awaiting_calibration
+    assert pipe.status(None, stale='every camera image dropped').level == 'warn'
+    # A camera_info of the image size: from the next frame on, tracked.
+    pipe.set_camera(CameraIntrinsics.from_matrix(SC.camera.K, 640, 480))
+    assert pipe.on_image(raw(gray(POSE))).result.state == 'tracking'
+
+
+def test_the_intrinsics_parameter_is_an_explicit_opt_in():
+    s = settings(intrinsics=[SC.camera.fx, SC.camera.fy, SC.camera.cx, SC.camera.cy])
+    pipe = TrackerPipeline(s)
+    assert pipe.set_goal(gray(SC.goal), 'test') is None
+    assert pipe.on_image(raw(gray(POSE))).result.state == 'tracking'
+    with pytest.raises(ValueError, match='intrinsics must be'):
+        settings(intrinsics=[0.0, 500.0, 320.0, 240.0])

@@ -46,12 +46,21 @@ def camera_info(width=640, height=480) -> CameraInfo:
     return info
 
 
+# The test camera's intrinsics as the (opt-in) parameter, so that a test about something else
+# can send images before any camera_info; WITHOUT_INTRINSICS is the shipped default (none).
+TEST_INTRINSICS = Parameter('intrinsics', value=[SC.camera.fx, SC.camera.fy, SC.camera.cx, SC.camera.cy])
+WITHOUT_INTRINSICS = Parameter('intrinsics', value=[0.0, 0.0, 0.0, 0.0])
+
+
 class Rig:
     """tracker_node plus a peer that feeds it and listens to it."""
 
     def __init__(self, overrides=()):
         self.h = Harness()
-        self.node = self.h.add(TrackerNode(context=self.h.context, parameter_overrides=list(overrides)))
+        overrides = list(overrides)
+        if not any(p.name == 'intrinsics' for p in overrides):
+            overrides.insert(0, TEST_INTRINSICS)
+        self.node = self.h.add(TrackerNode(context=self.h.context, parameter_overrides=overrides))
         self.peer = self.h.node('peer')
         self.homographies, self.status, self.debug = [], [], []
         self.peer.create_subscription(Float64MultiArray, 'homography', self.homographies.append, 10)
@@ -134,6 +143,37 @@ def test_images_in_homographies_and_stamped_status_out(rig):
     assert st['path'] == 'track'  # after the first frame, optical flow
     assert rig.status[-1].header.frame_id == 'camera_optical_frame'
     assert int(st['frames']) == 3 and int(st['frames_tracking']) == 3 and int(st['dropped']) == 0
+
+
+@pytest.mark.parametrize('rig', [[WITHOUT_INTRINSICS]], indirect=True)
+def test_without_intrinsics_nothing_is_tracked_until_a_camera_info_of_the_image_size(rig):
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
+
+    def warned(text):
+        # The images are dropped, so the 1 Hz status says why (WARN).
+        def seen():
+            for arr in rig.status:
+                st = status_values(arr)
+                if st['_level'] == DiagnosticStatus.WARN and text in st['_message']:
+                    return st
+            return None
+        for i in range(30):
+            rig.send(bgr_msg(frame(i % 3)), wait=False)
+            if rig.h.spin_until(seen, 0.1):
+                return seen()
+        raise AssertionError(f'no WARN status saying {text!r}')
+
+    st = warned('no camera_info yet')
+    assert st['intrinsics'] == 'none' and int(st['frames_tracking']) == 0
+    rig.send_info(camera_info(320, 240))  # another size than the images: still nothing
+    rig.status.clear()
+    st = warned('camera_info says 320x240')
+    assert int(st['frames_tracking']) == 0 and not rig.homographies
+    rig.send_info()
+    st = rig.send(bgr_msg(frame(2)))
+    assert st['state'] == 'tracking' and st['intrinsics'] == 'camera_info'
+    assert rig.h.spin_until(lambda: len(rig.homographies) == 1, 2.0)
 
 
 def test_no_goal_then_lost_publish_status_but_no_homography(rig):
@@ -269,7 +309,9 @@ def test_a_distorted_stream_is_tracked_with_d_and_an_unknown_model_publishes_not
     rig.send_info(unknown)
     rig.send(bgr_msg(distorted(0)), wait=False)
     assert rig.h.spin_until(lambda: rig.dropped('camera_info') >= 1, 3.0)
-    rig.h.spin_for(1.2)  # the stale status names why every image is dropped
+    for _ in range(15):  # images keep coming: the 1 Hz status names why every one is dropped
+        rig.send(bgr_msg(distorted(0)), wait=False)
+        rig.h.spin_for(0.1)
     st = status_values(rig.status[-1])
     assert "unknown distortion model 'kannala_brandt'" in st['_message'], st
     assert "unknown distortion model 'kannala_brandt'" in st['camera_error']
@@ -377,7 +419,8 @@ def test_compressed_transport_follows_the_remapped_base_topic():
     try:
         node = h.add(TrackerNode(context=h.context, cli_args=['--ros-args', '-r',
                                                                 'camera/image_raw:=/front/image_raw'],
-                                 parameter_overrides=[Parameter('image_transport', value='compressed')]))
+                                 parameter_overrides=[TEST_INTRINSICS,
+                                                      Parameter('image_transport', value='compressed')]))
         assert node.image_topic == '/front/image_raw/compressed'
         peer = h.node('peer')
         status = []

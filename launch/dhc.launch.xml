@@ -10,7 +10,8 @@
   <arg name="cmd_vel" default="cmd_vel" description="the velocity topic (controller output and sim_node input)"/>
 
   <let name="dhc_params_dir" value="$(if $(var sim) $(find-pkg-share dhc_ros)/config $(find-pkg-share dhc_ros)/config/robot)"/>
-  <let name="dhc_params_dir" value="$(var params_dir)" unless="$(equals '$(var params_dir)' '')"/>
+  <!-- (equals with an empty string is always false in Jazzy's substitution parser: eval.) -->
+  <let name="dhc_params_dir" value="$(var params_dir)" unless="$(eval &quot;'$(var params_dir)' == ''&quot;)"/>
 
   <node pkg="dhc_ros" exec="tracker_node" namespace="$(var namespace)" output="screen">
     <param from="$(var dhc_params_dir)/tracker.yaml"/>

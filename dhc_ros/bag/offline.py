@@ -60,6 +60,7 @@ from dhc_ros.params.files import load_parameter_files, overrides_for
 from dhc_ros.params.table import ParamTable
 from dhc_ros.params.tracker_params import TABLE as TRACKER_TABLE
 from dhc_ros.params.tracker_params import TrackerSettings
+from dhc_ros.params.unknown import unknown_parameter_warnings
 
 __all__ = ['ControllerReplay', 'ProcessOptions', 'node_parameters', 'process_bag',
            'read_camera_info_file']
@@ -124,14 +125,9 @@ def node_parameters(table: ParamTable, sections: list[tuple[str, dict]]) -> dict
 
 
 def unknown_parameters(tables, sections: list[tuple[str, dict]]) -> list[str]:
-    """Warnings for names that the files give the nodes but that none of them declares."""
-    known = {n for t in tables for n in t.names}
-    warnings = []
-    for table in tables:
-        for name in overrides_for('/' + table.node, sections):
-            if name not in known:
-                warnings.append(f'{table.node}: unknown parameter {name} (ignored, as the node would)')
-    return warnings
+    """Warnings for names that the files give the nodes but that no dhc_ros node declares."""
+    return [w for table in tables
+            for w in unknown_parameter_warnings(table.node, overrides_for('/' + table.node, sections))]
 
 
 # --- the controller node's data path on the recorded clock ----------------------------------

@@ -9,6 +9,7 @@ from rclpy.node import Node
 
 from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 from dhc_ros.params.table import Param, ParamTable
+from dhc_ros.params.unknown import unknown_parameter_warnings
 
 __all__ = ['NodeParameters', 'descriptor', 'run_node']
 
@@ -50,6 +51,10 @@ class NodeParameters:
                  on_change: Callable | None = None, check: Callable | None = None):
         self._node, self._table, self._build = node, table, build
         self._on_change, self._check = on_change, check
+        # rcl ignores overrides that no declaration takes: name the ones no dhc_ros node declares.
+        given = getattr(node, '_parameter_overrides', {})  # rclpy's, from the files and -p
+        for warning in unknown_parameter_warnings(node.get_fully_qualified_name(), given):
+            node.get_logger().warning(warning)
         for p in table.params:
             node.declare_parameter(p.name, list(p.default) if p.is_array else p.default, descriptor(p))
         self.settings = build(self.values())

@@ -173,8 +173,9 @@ class TrackerNode(Node):
 
     def _log_goal(self) -> None:
         n_kp, n_c = self.pipeline.tracker.n_goal_features
+        # Throttled like every line a message can trigger: a goal topic may be republished often.
         self.get_logger().info(f'new goal image from {self.pipeline.goal_origin}: {n_kp} keypoints, '
-                               f'{n_c} corners')
+                               f'{n_c} corners', throttle_duration_sec=self.pipeline.settings.warn_period)
 
     # -- the goal -----------------------------------------------------------------------
     def _on_goal_image(self, msg: Image) -> None:
@@ -183,7 +184,8 @@ class TrackerNode(Node):
         with self._lock:
             refused = self.pipeline.on_goal_image(msg)
         if refused:
-            self.get_logger().warn(self.pipeline.goal_error)
+            self.get_logger().warn(self.pipeline.goal_error,
+                                   throttle_duration_sec=self.pipeline.settings.warn_period)
         else:
             self._log_goal()
 
@@ -228,13 +230,16 @@ class TrackerNode(Node):
         with self._calibrated:
             self._calibrated.notify_all()
         if problem and problem != self._camera_warning:
-            self.get_logger().warn(f'goal file {self.pipeline.settings.goal_image_file}: {problem}')
+            self.get_logger().warn(f'goal file {self.pipeline.settings.goal_image_file}: {problem}',
+                                   throttle_duration_sec=self.pipeline.settings.warn_period)
         self._camera_warning = problem
         if changed:
+            # On change, and throttled: a publisher that alternates sizes changes it every message.
             k, cam = self.pipeline.camera.K, self.pipeline.camera
             self.get_logger().info(f'intrinsics from camera_info: fx={k[0, 0]} fy={k[1, 1]} '
                                    f'cx={k[0, 2]} cy={k[1, 2]}, {cam.width}x{cam.height}, '
-                                   f'lens {cam.lens.describe()}')
+                                   f'lens {cam.lens.describe()}',
+                                   throttle_duration_sec=self.pipeline.settings.warn_period)
 
     def _on_image(self, msg) -> None:
         """Keep the newest image for the worker; one still waiting is replaced and counted as skipped."""

@@ -494,3 +494,30 @@ def test_a_captured_goal_survives_a_restart(tmp_path):
         assert np.linalg.norm(h - euclidean_homography(SC.goal, POSES[0], SC.plane)) < 0.01
     finally:
         rig.close()
+
+
+def test_a_camera_info_flood_of_alternating_sizes_logs_a_few_lines_not_one_per_message(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    exe = Path(sys.executable).parent / 'tracker_node'
+    log = tmp_path / 'tracker.log'
+    with open(log, 'w') as out:
+        proc = subprocess.Popen([str(exe), '--ros-args', '-r', '__ns:=/flood'], stdout=out,
+                                stderr=subprocess.STDOUT, start_new_session=True)
+    h = Harness()
+    try:
+        peer = h.node('flooder')
+        pub = peer.create_publisher(CameraInfo, '/flood/camera/camera_info', qos_profile_sensor_data)
+        assert h.spin_until(lambda: pub.get_subscription_count() > 0, 30.0)
+        for i in range(200):  # 200 messages in about 2 s, the size changing every message
+            pub.publish(camera_info(*((640, 480) if i % 2 else (320, 240))))
+            h.spin_for(0.01)
+    finally:
+        h.close()
+        from dhc_ros.system.processes import stop_group
+        stop_group(proc)
+    lines = [ln for ln in log.read_text().splitlines() if 'camera_info' in ln or 'intrinsics' in ln]
+    # warn_period 5 s: the first change is logged, the rest throttled.
+    assert 1 <= len(lines) <= 3, lines

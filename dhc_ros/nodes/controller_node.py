@@ -30,6 +30,7 @@ from dhc_ros.core.control import Command
 from dhc_ros.msgs.homography_msg import msg_to_homography
 from dhc_ros.msgs.odometry import odometry_pose
 from dhc_ros.msgs.stamps import set_stamp
+from dhc_ros.nodes.diagnostics import DiagnosticsPublisher
 from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
 from dhc_ros.params.controller_params import TABLE, ControllerSettings
@@ -59,6 +60,8 @@ class ControllerNode(Node):
         self._cmd_pub = self.create_publisher(TwistStamped if s.use_stamped_cmd_vel else Twist, 'cmd_vel', 10)
         self._goal_pub = self.create_publisher(Bool, 'goal_reached', 10)
         self._status_pub = self.create_publisher(DiagnosticArray, 'controller/status', 10)
+        self._diagnostics = DiagnosticsPublisher(self)
+        self._diagnostics_level = None
         self.create_subscription(Float64MultiArray, 'homography', self._on_homography, 10)
         # Two e-stop subscriptions, both reliable: a transient-local one (LATCHED) receives the
         # last sample of a latched publisher that was there first, but DDS does not match it
@@ -147,6 +150,7 @@ class ControllerNode(Node):
             log.info(f'zero held for {self._settings.zero_hold} s: cmd_vel silent until servoing resumes')
         if update.command is not None:
             self._publish(update.command, t_ns)
+        self._diagnose_level_change()
         if update.goal_reached is not None:
             self._goal_pub.publish(Bool(data=update.goal_reached))
         est = update.estimate
@@ -172,7 +176,7 @@ class ControllerNode(Node):
             self._cmd_pub.publish(twist)
 
     def _on_status_timer(self) -> None:
-        st = DiagnosticStatus(name='controller_node', hardware_id='dhc_ros')
+        st = DiagnosticStatus(name='controller_node', hardware_id=self._settings.cmd_frame_id)
         sup = self._sup
         level, state, st.message = sup.status()
         st.level = _LEVELS[level]
@@ -186,6 +190,14 @@ class ControllerNode(Node):
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self._status_pub.publish(arr)
+        self._diagnostics.update(st.level, st.message, st.hardware_id, fields, arr.header.stamp)
+
+    def _diagnose_level_change(self) -> None:
+        # /diagnostics at once when the level changes (the timer sends it every second anyway).
+        level = _LEVELS[self._sup.status()[0]]
+        if level != self._diagnostics_level:
+            self._diagnostics_level = level
+            self._on_status_timer()
 
 
 def estimate_fields(sup: CommandSupervisor) -> dict:

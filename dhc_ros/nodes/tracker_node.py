@@ -59,6 +59,7 @@ from dhc_ros.core.debug_draw import draw_debug
 from dhc_ros.core.tracker_config import set_opencv_threads
 from dhc_ros.msgs.homography_msg import homography_to_msg
 from dhc_ros.msgs.images import image_to_msg
+from dhc_ros.nodes.diagnostics import DiagnosticsPublisher
 from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
 from dhc_ros.params.tracker_params import TABLE, TrackerSettings
@@ -120,6 +121,7 @@ class TrackerNode(Node):
 
         self._h_pub = self.create_publisher(Float64MultiArray, 'homography', 10)
         self._status_pub = self.create_publisher(DiagnosticArray, 'tracker/status', 10)
+        self._diagnostics = DiagnosticsPublisher(self)
         # Reliable, depth 1: matches both best-effort and reliable subscribers (image viewers
         # ask for reliable by default; a best-effort publisher would not serve them).
         self._debug_pub = self.create_publisher(Image, 'tracker/debug_image', 1)
@@ -314,6 +316,7 @@ class TrackerNode(Node):
         arr.header.stamp = header.stamp
         arr.header.frame_id = header.frame_id
         self._status_pub.publish(arr)
+        self._diagnostics.update(st.level, st.message, st.hardware_id, status.fields, header.stamp)
 
     def _on_timer(self) -> None:
         """Say so in the status when no image was processed for a second (none came, or all dropped)."""

@@ -425,3 +425,25 @@ def test_plane_normal_and_status_with_n_source_estimate():
         assert float(fields['n_std_deg']) < 2.0
     finally:
         h.close()
+
+
+def test_diagnostics_once_a_second_and_at_once_when_the_level_changes(rig):
+    h, ctrl, pub, got = rig
+    diag = []
+    h.nodes[-1].create_subscription(DiagnosticArray, '/diagnostics', diag.append, 50)
+
+    def mine():
+        return [a.status[0] for a in diag if a.status[0].name == '/controller_node']
+
+    assert h.spin_until(lambda: len(mine()) >= 1, 3.0)
+    level0 = mine()[-1].level  # waiting for a homography: WARN
+    t_first_h = time.monotonic()
+    for _ in range(10):  # valid input: the level turns OK, reported before the next second
+        pub.publish(homography_to_msg(H_START))
+        h.spin_for(0.03)
+    assert h.spin_until(lambda: mine()[-1].level != level0, 0.5), [s.level for s in mine()]
+    assert time.monotonic() - t_first_h < 1.0
+    n = len(mine())
+    h.spin_for(2.1)
+    assert 1 <= len(mine()) - n <= 3  # about once a second, not per homography or tick
+    assert mine()[-1].hardware_id == 'base_link'

@@ -521,3 +521,21 @@ def test_a_camera_info_flood_of_alternating_sizes_logs_a_few_lines_not_one_per_m
     lines = [ln for ln in log.read_text().splitlines() if 'camera_info' in ln or 'intrinsics' in ln]
     # warn_period 5 s: the first change is logged, the rest throttled.
     assert 1 <= len(lines) <= 3, lines
+
+
+def test_diagnostics_come_about_once_a_second_named_by_the_node(rig):
+    diag = []
+    rig.peer.create_subscription(DiagnosticArray, '/diagnostics', diag.append, 50)
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
+    rig.send_info()
+    t0 = time.monotonic()
+    sent = 0
+    while time.monotonic() - t0 < 2.5:
+        rig.send(bgr_msg(frame(sent % 3)))
+        sent += 1
+    rig.h.spin_for(0.2)
+    mine = [a.status[0] for a in diag if a.status[0].name == '/tracker_node']
+    assert sent >= 10 and 2 <= len(mine) <= 5, (sent, len(mine))  # not one per frame
+    assert mine[-1].hardware_id == 'camera_optical_frame' and mine[-1].level == DiagnosticStatus.OK
+    assert {kv.key for kv in mine[-1].values} >= {'state', 'frames', 'dropped', 'processing_ms'}

@@ -8,7 +8,7 @@ STAMP := $(VENV)/.dhc-installed
 # DDS never leaves this machine (tests, CI and demo alike).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv demo test lint docs clean sysdeps
+.PHONY: venv demo test lint docs clean sysdeps noble-test
 
 venv: $(STAMP)
 
@@ -25,6 +25,13 @@ demo: $(STAMP)
 test: $(STAMP) sysdeps
 	$(VENV)/bin/ruff check dhc_ros test launch
 	$(PY) -m pytest $(PYTEST_ARGS)
+	PYTHON=$(PYTHON) bash .ci/noble-test $(NOBLE_PYTEST_ARGS)
+
+# The library-dependent tests (core, params, msgs, behavior, bag and one closed loop) on Ubuntu
+# Noble's numpy, OpenCV, scikit-image, matplotlib, scipy and PyYAML (constraints-noble.txt),
+# in their own venv .venv-noble.
+noble-test:
+	PYTHON=$(PYTHON) bash .ci/noble-test $(NOBLE_PYTEST_ARGS)
 
 # The two-host tests (test/test_two_hosts.py) make network namespaces (ip, from iproute2) and
 # load the link firewall (nft, from nftables). As root with apt-get, install what is missing;
@@ -45,4 +52,4 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check dhc_ros test launch
 
 clean:
-	rm -rf $(VENV) build install log *.egg-info
+	rm -rf $(VENV) .venv-noble build install log *.egg-info

@@ -70,8 +70,9 @@
     fit_reproj_threshold: 2.0 # px: inlier threshold
     fit_max_iters: 2000       # bound on the robust iterations (bounded time per frame)
     fit_confidence: 0.999
-    fit_refine: false         # least-squares (Levenberg-Marquardt) refit on the inliers (helps ransac;
-                              # magsac and usac_fast end with their own least squares)
+    fit_refine: false         # least-squares (Levenberg-Marquardt) refit on the inliers (helps ransac
+                              # where OpenCV's RANSAC does not refine itself: a no-op on OpenCV 4.6,
+                              # Ubuntu Noble; magsac and usac_fast end with their own least squares)
     fit_seed: 0               # cv2.setRNGSeed before every fit: same images, same H
     # --- quality gates: a frame failing one publishes no homography; the status names it ---------
     min_contrast: 8.0         # grey levels: smallest spread (std) of the image (dark or washed-out frames)

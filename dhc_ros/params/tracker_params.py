@@ -116,8 +116,9 @@ TABLE = ParamTable('tracker_node', (
     Param('fit_max_iters', _F.max_iters, 'bound on the robust iterations (bounded time per frame)',
           1, 1_000_000),
     Param('fit_confidence', _F.confidence, 'confidence of the robust fit', 0.01, 0.9999),
-    Param('fit_refine', _F.refine, 'least-squares refit on the inliers (helps ransac; magsac and usac_fast '
-          'end with their own)'),
+    Param('fit_refine', _F.refine, 'least-squares refit on the inliers (helps ransac where OpenCV\'s RANSAC '
+          'does not refine itself: a no-op on OpenCV 4.6, Ubuntu Noble; magsac and usac_fast end with '
+          'their own)'),
     Param('fit_seed', _F.seed, 'RNG seed set before every fit: the same images give the same H',
           0, 2**31 - 1),
     # quality gates: a frame failing one publishes no homography; the status names it

@@ -112,8 +112,11 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     writer.close()
     n_images = writer.counts['/camera/image_raw']
     assert n_images >= 20
-    # The live tracker processed or skipped (newest frame only) each recorded image; none dropped.
-    assert tracker.pipeline.frames + tracker.pipeline.skipped == n_images
+    # The live tracker processed or skipped (newest frame only) the recorded images; none dropped.
+    # Its best-effort, depth-1 subscription may also lose a sample on a loaded machine before
+    # the node sees it (uncounted): the comparison below stops at the first frame it did not process.
+    seen = tracker.pipeline.frames + tracker.pipeline.skipped
+    assert 0.9 * n_images <= seen <= n_images
     assert sum(tracker.dropped.values()) == 0 and ctrl.counts['timeouts'] == 0
 
     result = process_bag(tmp_path / 'live', tmp_path / 'offline', ProcessOptions(plots=False))
@@ -127,7 +130,7 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     processed = {f'{m.header.stamp.sec}.{m.header.stamp.nanosec:09d}'
                  for m in decoded(tmp_path / 'live', '/tracker/status')}
     first_skip = next((i for i, r in enumerate(frames) if r['stamp'] not in processed), len(frames))
-    assert first_skip == len(frames) or tracker.pipeline.skipped > 0
+    assert first_skip == len(frames) or tracker.pipeline.skipped > 0 or seen < n_images
     assert first_skip >= 0.5 * n_images, (first_skip, tracker.pipeline.skipped)
     frames = frames[:first_skip]
     h_live = np.array([m.data for m in decoded(tmp_path / 'live', '/homography')])

@@ -74,18 +74,38 @@ def test_fit_is_deterministic_whatever_ran_before():
         assert np.array_equal(first.G, again.G) and np.array_equal(first.inliers, again.inliers)
 
 
+def _opencv_ransac_is_least_squares_on_its_inliers(src, dst) -> bool:
+    """Whether cv2.findHomography(RANSAC)'s G is already the least-squares fit on its inliers."""
+    cv2.setRNGSeed(0)
+    g, mask = cv2.findHomography(src, dst, cv2.RANSAC, 2.0, maxIters=2000, confidence=0.999)
+    inliers = mask.reshape(-1) != 0
+    g_ls, _ = cv2.findHomography(src[inliers], dst[inliers], 0)
+    return np.allclose(g / g[2, 2], g_ls / g_ls[2, 2], rtol=0, atol=1e-9)
+
+
 def test_fit_refinement_on_inliers_helps_ransac_and_does_not_hurt_magsac():
     sc = Scenario()
     rng = np.random.default_rng(4)
     err = {(m, r): [] for m in ('magsac', 'ransac') for r in (False, True)}
+    ransac_refines_itself = []
     for _ in range(30):
         g, h = random_pixel_homography(sc, rng)
         src, dst, _ = correspondences(g, 150, rng, noise=0.7, outliers=40)
+        ransac_refines_itself.append(_opencv_ransac_is_least_squares_on_its_inliers(src, dst))
         for method, refine in err:
             fit = fit_homography(src, dst, sc.camera.K, FitConfig(method=method, refine=refine))
             err[method, refine].append(np.linalg.norm(fit.H - h))
     mean = {key: np.mean(v) for key, v in err.items()}
-    assert mean['ransac', True] < 0.9 * mean['ransac', False]
+    # Depends on OpenCV's RANSAC: in OpenCV 4.6 (Ubuntu Noble's python3-opencv) findHomography
+    # with cv2.RANSAC ends with its own Levenberg-Marquardt refit on the inliers, so our refit
+    # gives the same G and is a no-op; in 4.14 (constraints.txt) its G is not the least-squares
+    # fit on its inliers, and the refit cuts the error. Either way: the refined fit is the
+    # least-squares fit on the inliers, never worse than RANSAC's own.
+    assert len(set(ransac_refines_itself)) == 1  # one behaviour per OpenCV build
+    if ransac_refines_itself[0]:
+        assert mean['ransac', True] == pytest.approx(mean['ransac', False], rel=1e-9)
+    else:
+        assert mean['ransac', True] < 0.9 * mean['ransac', False]
     # MAGSAC++ already polishes its model: the least-squares refit is about neutral there.
     assert mean['magsac', True] < 1.1 * mean['magsac', False]
 

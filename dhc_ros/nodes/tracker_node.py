@@ -19,8 +19,8 @@ works with every source. The lens comes from camera/camera_info (K and D: plumb_
 rational_polynomial or equidistant, the feature points are undistorted; with `rectified`, P's
 left 3x3 and no distortion). Until one arrives of the image's size nothing is tracked (the
 status says so, WARN) unless the `intrinsics` parameter is set, an explicit fallback warned of
-at start. A camera_info the tracker cannot use (an unknown distortion model, say) is named in the status
-and every image is dropped until a usable one comes. With `camera_mount`'s roll and pitch the
+at start. A camera_info the tracker cannot use (an unknown distortion model, say) is named in
+the status and every image is dropped until a usable one comes. With `camera_mount`'s roll and pitch the
 published H is the level camera's (docs/camera-mount.md).
 
 The newest frame only: the image callback stores the message and returns; a worker thread
@@ -30,13 +30,11 @@ image that arrives while another is still waiting replaces it and is counted in 
 so a slow step never processes a backlog; samples that DDS itself overwrote in that queue, or
 that a best-effort transport lost, never reach the node and are not counted.
 
-The estimation is dhc_ros.core.feature_tracker (behind behavior/tracker_pipeline); this node
-only turns messages into arrays and back.
-The node's behaviour is behavior.tracker_pipeline.TrackerPipeline (which `dhc bag process` drives
-too); this shell turns messages into calls and results into messages. A malformed image
-(unsupported encoding, step or data length that does not match, zero size, size different from
-the CameraInfo or the goal) is dropped, counted and warned about (throttled); no image can stop
-the node.
+The node's behaviour is behavior.tracker_pipeline.TrackerPipeline (the estimation itself is
+core.feature_tracker), which `dhc bag process` drives too; this shell turns messages into calls
+and results into messages. A malformed image (unsupported encoding, step or data length that
+does not match, zero size, size different from the CameraInfo or the goal) is dropped, counted
+and warned about (throttled); no image can stop the node.
 """
 
 from __future__ import annotations

@@ -212,6 +212,13 @@ class CommandSupervisor:
         self.counts['received'] += 1
         return Update(None, dropped=self.drop(reason), state=self.state)
 
+    def scale_known(self) -> bool:
+        """Whether d is a distance: estimated, or set to other than the 1.0 of 'up to scale'."""
+        est = self.estimator.estimate if self.estimator is not None else None
+        if est is not None and est.trustworthy and est.d_trustworthy:
+            return True
+        return self.settings.law.d != 1.0
+
     def law_config(self):
         """The law's configuration now: the parameters', with n (and d) from a trustworthy estimate.
 

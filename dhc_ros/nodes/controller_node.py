@@ -19,17 +19,20 @@ from __future__ import annotations
 import sys
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from geometry_msgs.msg import Twist, TwistStamped, Vector3Stamped
+from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool
+from visualization_msgs.msg import Marker
 
 from dhc_ros.behavior.supervisor import CommandSupervisor, Update
 from dhc_ros.core.control import Command
+from dhc_ros.core.goal_estimate import estimate_goal
 from dhc_ros.msgs.homography_msg import msg_to_homography
 from dhc_ros.msgs.odometry import odometry_pose
 from dhc_ros.msgs.stamps import set_stamp
+from dhc_ros.msgs.visual import goal_pose_msg, plane_marker_msg
 from dhc_ros.nodes.diagnostics import DiagnosticsPublisher
 from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
@@ -60,6 +63,8 @@ class ControllerNode(Node):
         self._cmd_pub = self.create_publisher(TwistStamped if s.use_stamped_cmd_vel else Twist, 'cmd_vel', 10)
         self._goal_pub = self.create_publisher(Bool, 'goal_reached', 10)
         self._status_pub = self.create_publisher(DiagnosticArray, 'controller/status', 10)
+        self._goal_pose_pub = self.create_publisher(PoseStamped, 'goal_pose_estimate', 10)
+        self._marker_pub = self.create_publisher(Marker, 'plane_marker', 10)
         self._diagnostics = DiagnosticsPublisher(self)
         self._diagnostics_level = None
         self.create_subscription(Float64MultiArray, 'homography', self._on_homography, 10)
@@ -105,6 +110,8 @@ class ControllerNode(Node):
             update = self._sup.on_invalid(str(exc))
         else:
             update = self._sup.on_homography(h, now)
+            if update.dropped is None:
+                self._show_goal(h, now)
         self._apply(update, now)
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -160,6 +167,20 @@ class ControllerNode(Node):
             msg.header.frame_id = self._settings.plane_normal_frame_id
             msg.vector.x, msg.vector.y, msg.vector.z = est.n
             self._normal_pub.publish(msg)
+
+    def _show_goal(self, h, t_ns: int) -> None:
+        """goal_pose_estimate and plane_marker for RViz: only with a known d and a subscriber."""
+        if not (self._goal_pose_pub.get_subscription_count() or self._marker_pub.get_subscription_count()):
+            return  # the decomposition costs more than the law: not for nobody
+        if not self._sup.scale_known():
+            return
+        law = self._sup.law_config()
+        est = estimate_goal(h, law.n, law.d, self._settings.camera_mount)
+        if est is None:
+            return
+        frame = self._settings.cmd_frame_id
+        self._goal_pose_pub.publish(goal_pose_msg(est, frame, t_ns))
+        self._marker_pub.publish(plane_marker_msg(est, frame, t_ns))
 
     def _publish(self, cmd: Command, t_ns: int) -> None:
         twist = Twist()

@@ -447,3 +447,71 @@ def test_diagnostics_once_a_second_and_at_once_when_the_level_changes(rig):
     h.spin_for(2.1)
     assert 1 <= len(mine()) - n <= 3  # about once a second, not per homography or tick
     assert mine()[-1].hardware_id == 'base_link'
+
+
+@pytest.mark.slow
+def test_goal_pose_estimate_matches_the_truth_at_the_start_and_half_way():
+    """sim, tracker and controller in the paper's scenario (known n, d): the estimate against the truth."""
+    from geometry_msgs.msg import PoseStamped
+    from nav_msgs.msg import Odometry
+    from visualization_msgs.msg import Marker
+
+    from dhc_ros.core.homography import wrap_angle
+    from dhc_ros.msgs.odometry import odometry_pose, quaternion_yaw
+    from dhc_ros.nodes.sim_node import SimNode
+    from dhc_ros.nodes.tracker_node import TrackerNode
+
+    h = Harness()
+    try:
+        h.add(TrackerNode(context=h.context))
+        h.add(ControllerNode(context=h.context))
+        peer = h.node('viewer')
+        estimates, odom, goal, markers = [], [], [], []
+        peer.create_subscription(PoseStamped, 'goal_pose_estimate',
+                                 lambda m: estimates.append((time.monotonic(), m)), 50)
+        peer.create_subscription(Marker, 'plane_marker', markers.append, 50)
+        peer.create_subscription(Odometry, 'odom',
+                                 lambda m: odom.append((time.monotonic(), odometry_pose(m))), 50)
+        peer.create_subscription(PoseStamped, 'goal_pose', goal.append, LATCHED)
+        h.add(SimNode(context=h.context))
+        assert h.spin_until(lambda: goal and estimates, 20.0)
+        g = goal[0].pose
+        gpose = (g.position.x, g.position.y, quaternion_yaw(g.orientation))
+
+        def error_at(t_est, msg):
+            # The truth at the estimate's arrival (the image is a frame older: < 2 cm at 0.5 m/s).
+            _, pose = min(odom, key=lambda o: abs(o[0] - t_est))
+            dx, dy = gpose[0] - pose[0], gpose[1] - pose[1]
+            c, s = np.cos(pose[2]), np.sin(pose[2])
+            want = np.array([c * dx + s * dy, -s * dx + c * dy])
+            got = np.array([msg.pose.position.x, msg.pose.position.y])
+            yaw_err = wrap_angle(quaternion_yaw(msg.pose.orientation) - (gpose[2] - pose[2]))
+            return float(np.linalg.norm(got - want)), abs(float(yaw_err)), float(np.linalg.norm(want))
+
+        start = error_at(*estimates[0])
+        assert start[0] < 0.05 and start[1] < np.radians(1.0), start
+        assert h.spin_until(lambda: error_at(*estimates[-1])[2] < 0.5 * start[2], 40.0)
+        half = error_at(*estimates[-1])
+        assert half[0] < 0.05 and half[1] < np.radians(1.0), half
+        assert markers and markers[-1].header.frame_id == 'base_link'
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize('rig, shown', [([], True), ([Parameter('d', value=1.0)], False)], indirect=['rig'])
+def test_the_goal_estimate_is_shown_only_when_d_is_a_distance(rig, shown):
+    from geometry_msgs.msg import PoseStamped
+
+    h, ctrl, pub, got = rig
+    estimates = []
+    h.nodes[-1].create_subscription(PoseStamped, 'goal_pose_estimate', estimates.append, 10)
+    assert h.spin_until(lambda: ctrl.count_subscribers('goal_pose_estimate') > 0, 5.0)
+    for _ in range(5):
+        pub.publish(homography_to_msg(H_START))
+        h.spin_for(0.05)
+    h.spin_for(0.2)
+    assert bool(estimates) is shown  # d = 1.0: "up to scale", the goal's distance is unknown
+    if shown:
+        p = estimates[-1].pose.position
+        # H_START: the base at (0, 1, 0.2) for the goal (2, 2, 0): the goal ahead and to the left.
+        assert p.x > 1.0 and p.y > 0.0 and estimates[-1].header.frame_id == 'base_link'

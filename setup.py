@@ -20,7 +20,8 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         # requirements-tools.txt: what `dhc` names when a tool's package is missing.
         ('share/' + package_name, ['package.xml', 'requirements-tools.txt']),
-        ('share/' + package_name + '/config', glob('config/*.yaml') + glob('config/*.xml')),
+        ('share/' + package_name + '/config',
+         glob('config/*.yaml') + glob('config/*.xml') + glob('config/*.rviz')),
         # The real-robot parameter set: dhc.launch.py's default with sim:=false.
         ('share/' + package_name + '/config/robot', glob('config/robot/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py') + glob('launch/*.launch.xml')),

@@ -8,13 +8,17 @@ and is stopped by its process group.
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
+import yaml
+from geometry_msgs.msg import PoseStamped
 from rcl_interfaces.msg import ParameterType
 from rcl_interfaces.srv import GetParameters, ListParameters
 from rclpy_harness import Harness
 from ros2_cli import installed_ros2, stop_process
+from sensor_msgs.msg import Image
 from std_msgs.msg import Bool
 
 START_DEADLINE = 90.0  # s: three nodes on a loaded 2-core machine
@@ -100,6 +104,43 @@ def test_launch_py_with_the_simulator_drives_the_vehicle_to_the_goal(launch, gra
         f'nodes under /robot1: {nodes_in(node, "/robot1")} (launch exit code {proc.poll()})'
     assert wait_for(graph, lambda: any(reached), GOAL_DEADLINE, proc), \
         f'no goal_reached true on /robot1/goal_reached (launch exit code {proc.poll()})'
+
+
+def rviz_names(path: Path) -> tuple[set[str], set[str]]:
+    """The topics of the RViz config's displays, and the frames it names."""
+    doc = yaml.safe_load(path.read_text())['Visualization Manager']
+    topics = {d['Topic']['Value'] for d in doc['Displays'] if 'Topic' in d}
+    frames = {doc['Global Options']['Fixed Frame'], doc['Views']['Current']['Target Frame']}
+    return topics, frames
+
+
+@pytest.mark.slow
+def test_every_topic_and_frame_of_the_rviz_config_exists_in_a_running_loop(ros2, launch, graph):
+    _, node = graph
+    topics, frames = rviz_names(Path(__file__).resolve().parents[1] / 'config' / 'dhc.rviz')
+    proc = launch('dhc.launch.py', sim='true')
+    assert wait_for(graph, lambda: {'sim_node', 'tracker_node', 'controller_node'} <= nodes_in(node, '/'),
+                    START_DEADLINE, proc), proc.poll()
+    # A viewer subscribes: the debug image and the goal estimate are made only for a listener.
+    node.create_subscription(Image, '/tracker/debug_image', lambda m: None, 1)
+    node.create_subscription(PoseStamped, '/goal_pose_estimate', lambda m: None, 5)
+
+    def published():
+        return {name for name, _ in node.get_topic_names_and_types()
+                if node.get_publishers_info_by_topic(name)}
+
+    assert wait_for(graph, lambda: topics | {'/tf', '/tf_static'} <= published(), 30.0), \
+        sorted(topics - published())
+    # The frames: from /tf and /tf_static as `ros2 topic echo` prints them (tf2_msgs is in the
+    # ROS tools' environment, not necessarily in this process).
+    seen, said = set(), []
+    for topic in ('/tf', '/tf_static'):
+        durability = 'transient_local' if topic == '/tf_static' else 'volatile'
+        echo = ros2.run('topic', 'echo', '--once', '--no-daemon', '--qos-reliability', 'reliable',
+                        '--qos-durability', durability, topic, 'tf2_msgs/msg/TFMessage', timeout=60.0)
+        seen |= set(re.findall(r"frame_id: (\S+)", echo.stdout))
+        said.append((topic, echo.returncode, echo.stdout[-300:], echo.stderr[-300:]))
+    assert frames <= {f.strip("'") for f in seen}, (frames, said)
 
 
 @pytest.mark.slow

@@ -10,15 +10,12 @@ import math
 
 import numpy as np
 
+from dhc_ros.msgs.odometry import set_yaw_quaternion
 from dhc_ros.msgs.stamps import set_stamp
 
 __all__ = ['PLANE_SIZE', 'goal_pose_msg', 'plane_marker_msg']
 
 PLANE_SIZE = (4.0, 3.0)  # m: the marker's extent along the plane (it shows where, not how big)
-
-
-def _yaw_quaternion(q, yaw: float) -> None:
-    q.x, q.y, q.z, q.w = 0.0, 0.0, math.sin(yaw / 2.0), math.cos(yaw / 2.0)
 
 
 def goal_pose_msg(estimate, frame_id: str, t_ns: int):
@@ -29,7 +26,7 @@ def goal_pose_msg(estimate, frame_id: str, t_ns: int):
     set_stamp(msg.header.stamp, t_ns)
     msg.header.frame_id = frame_id
     msg.pose.position.x, msg.pose.position.y = float(estimate.pose[0]), float(estimate.pose[1])
-    _yaw_quaternion(msg.pose.orientation, float(estimate.pose[2]))
+    set_yaw_quaternion(msg.pose.orientation, float(estimate.pose[2]))
     return msg
 
 
@@ -45,7 +42,7 @@ def plane_marker_msg(estimate, frame_id: str, t_ns: int, namespace: str = 'dhc_p
     n = np.asarray(estimate.plane_normal, dtype=float)
     m.pose.position.x, m.pose.position.y, m.pose.position.z = (float(v) for v in p)
     # A vertical wall: the normal's heading is the box's yaw (its x axis through the wall).
-    _yaw_quaternion(m.pose.orientation, math.atan2(float(n[1]), float(n[0])))
+    set_yaw_quaternion(m.pose.orientation, math.atan2(float(n[1]), float(n[0])))
     m.scale.x, m.scale.y, m.scale.z = 0.02, PLANE_SIZE[0], PLANE_SIZE[1]
     m.color.r, m.color.g, m.color.b, m.color.a = 0.2, 0.6, 1.0, 0.5
     return m

@@ -16,15 +16,14 @@ messages. The odom frame is the world frame of the scenario (x_W, y_W on the gro
 
 from __future__ import annotations
 
-import math
 import sys
 
 import numpy as np
 from builtin_interfaces.msg import Time as TimeMsg
-from geometry_msgs.msg import PoseStamped, Twist, TwistStamped
+from geometry_msgs.msg import PoseStamped, TransformStamped, Twist, TwistStamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.qos import qos_profile_sensor_data
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_srvs.srv import Trigger
 
@@ -33,6 +32,7 @@ from dhc_ros.core.render import load_texture
 from dhc_ros.core.simulator import Simulator
 from dhc_ros.core.vehicle import BaseDynamics
 from dhc_ros.msgs.images import image_to_msg
+from dhc_ros.msgs.odometry import quaternion_from_matrix, set_yaw_quaternion
 from dhc_ros.msgs.stamps import split_ns
 from dhc_ros.nodes.fastdds_large_samples import large_sample_warning
 from dhc_ros.nodes.qos import LATCHED
@@ -45,9 +45,14 @@ def _stamp(ns: int) -> TimeMsg:
     return TimeMsg(sec=sec, nanosec=nanosec)
 
 
-def _yaw_quaternion(msg_orientation, psi: float) -> None:
-    msg_orientation.x = msg_orientation.y = 0.0
-    msg_orientation.z, msg_orientation.w = math.sin(psi / 2), math.cos(psi / 2)
+# REP-2003: a sensor publishes reliable, so that reliable subscribers (RViz's default) see it;
+# a best-effort subscriber (tracker_node) still gets it best effort.
+CAMERA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5, reliability=ReliabilityPolicy.RELIABLE)
+
+try:  # a real Jazzy has tf2_msgs; the PyPI wheels do not: then no /tf
+    from tf2_msgs.msg import TFMessage
+except ImportError:
+    TFMessage = None
 
 
 class SimNode(Node):
@@ -68,11 +73,10 @@ class SimNode(Node):
         self.sim.reset(s.start, now=0.0)
         self._camera_info = self._make_camera_info()
 
-        self._image_pub = self.create_publisher(Image, 'camera/image_raw', qos_profile_sensor_data)
-        self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', qos_profile_sensor_data)
+        self._image_pub = self.create_publisher(Image, 'camera/image_raw', CAMERA_QOS)
+        self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', CAMERA_QOS)
         self._compressed_pub = self.create_publisher(
-            CompressedImage, 'camera/image_raw/compressed',
-            qos_profile_sensor_data) if s.publish_compressed else None
+            CompressedImage, 'camera/image_raw/compressed', CAMERA_QOS) if s.publish_compressed else None
         self._goal_image_pub = self.create_publisher(Image, 'camera/goal_image', LATCHED)
         self._goal_pose_pub = self.create_publisher(PoseStamped, 'goal_pose', LATCHED)
         self._odom_pub = self.create_publisher(Odometry, 'odom', 10)
@@ -80,6 +84,11 @@ class SimNode(Node):
         self.create_service(Trigger, 'reset', self._on_reset)
         self._odom = Odometry()
         self._odom.header.frame_id, self._odom.child_frame_id = s.odom_frame, s.base_frame
+        self._tf_pub = None
+        if TFMessage is not None:  # odom -> base_link on /tf, base_link -> camera on /tf_static
+            self._tf_pub = self.create_publisher(TFMessage, '/tf', 100)
+            self._tf_static_pub = self.create_publisher(TFMessage, '/tf_static', LATCHED)
+            self._tf_static_pub.publish(TFMessage(transforms=[self._camera_transform()]))
         # Every timer wake-up costs ~0.7 ms of rclpy executor time here, so at equal rates
         # (the default) odometry rides on the camera tick instead of a timer of its own.
         self._odom_on_camera = s.odom_rate == s.camera_rate
@@ -200,7 +209,7 @@ class SimNode(Node):
         goal.header.frame_id = s.odom_frame
         gx, gy, gpsi = s.scenario.goal
         goal.pose.position.x, goal.pose.position.y = float(gx), float(gy)
-        _yaw_quaternion(goal.pose.orientation, float(gpsi))
+        set_yaw_quaternion(goal.pose.orientation, float(gpsi))
         self._goal_pose_pub.publish(goal)
 
     def _publish_odom(self) -> None:
@@ -210,10 +219,27 @@ class SimNode(Node):
         # Stamped with the physics time of the pose, not the (later) time of publishing.
         odom.header.stamp = _stamp(self._ns(self.sim.time))
         odom.pose.pose.position.x, odom.pose.pose.position.y = float(x), float(y)
-        _yaw_quaternion(odom.pose.pose.orientation, float(psi))
+        set_yaw_quaternion(odom.pose.pose.orientation, float(psi))
         odom.twist.twist.linear.x, odom.twist.twist.linear.y = float(vx), float(vy)
         odom.twist.twist.angular.z = float(wz)
         self._odom_pub.publish(odom)
+        if self._tf_pub is not None:
+            tf = TransformStamped(header=odom.header, child_frame_id=odom.child_frame_id)
+            tf.transform.translation.x, tf.transform.translation.y = float(x), float(y)
+            tf.transform.rotation = odom.pose.pose.orientation
+            self._tf_pub.publish(TFMessage(transforms=[tf]))
+
+    def _camera_transform(self) -> TransformStamped:
+        """base_link -> the images' optical frame: camera_mount's lever arm and rotation."""
+        s = self._settings
+        tf = TransformStamped(child_frame_id=s.camera_frame)
+        tf.header.frame_id = s.base_frame
+        tf.header.stamp = _stamp(self.get_clock().now().nanoseconds)
+        t = tf.transform.translation
+        t.x, t.y, t.z = (float(v) for v in s.mount.translation)
+        r = tf.transform.rotation
+        r.x, r.y, r.z, r.w = quaternion_from_matrix(s.mount.rotation_optical())
+        return tf
 
 
 def main(args=None) -> int:

@@ -2,6 +2,7 @@
 
 import math
 
+import numpy as np
 import pytest
 from geometry_msgs.msg import Quaternion
 from nav_msgs.msg import Odometry
@@ -27,3 +28,25 @@ def test_a_pose_that_is_not_finite_is_refused():
     msg.pose.pose.position.x = math.nan
     with pytest.raises(ValueError, match='not finite'):
         odometry_pose(msg)
+
+
+def _matrix(x, y, z, w):
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def test_quaternion_from_matrix_round_trips_any_rotation():
+    from dhc_ros.msgs.odometry import quaternion_from_matrix
+
+    rng = np.random.default_rng(2)
+    # The half-turns (trace -1) take every branch of the method; then random rotations.
+    mats = [np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0]), np.diag([-1.0, -1.0, 1.0])]
+    for _ in range(200):
+        q, r = np.linalg.qr(rng.normal(size=(3, 3)))
+        q = q @ np.diag(np.sign(np.diag(r)))
+        mats.append(q if np.linalg.det(q) > 0 else -q)
+    for m in mats:
+        x, y, z, w = quaternion_from_matrix(m)
+        assert w >= 0 and abs(x * x + y * y + z * z + w * w - 1.0) < 1e-12
+        np.testing.assert_allclose(_matrix(x, y, z, w), m, atol=1e-12)

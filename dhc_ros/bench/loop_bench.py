@@ -8,6 +8,11 @@ s + p, so that command is the frame's own or a later one: the figure is an upper
 includes this process's own DDS receive delay. The clock is the system clock that stamps the
 images (all processes are on this machine). CPU is user + system time of each process over
 the measured window, in percent of one core.
+
+`cases` (bench/camera_client.py): tracker_node and controller_node alone, fed by an
+independent camera at 30 Hz in another process (640x480 bgr8 with the large-images profile,
+640x480 mono8, 1280x720 JPEG with process_width 640), with the shipped parameter files; CPU of
+the two node processes from /proc, frames and homographies counted at the camera.
 """
 
 from __future__ import annotations
@@ -22,6 +27,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--frames', type=int, default=450,
                         help='camera frames to measure (default 450 = 15 s at 30 Hz; at least 300)')
     parser.add_argument('--warmup', type=float, default=3.0, help='seconds before measuring (default 3)')
+    parser.add_argument('--cases', nargs='*', default=None, metavar='CASE',
+                        help='camera-client cases to run after the closed loop (default: all of '
+                             'bgr8_640x480 mono8_640x480 jpeg_1280x720; none: --cases with no name)')
+    parser.add_argument('--case-frames', type=int, default=450,
+                        help='frames measured per case (default 450 = 15 s at 30 Hz)')
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -31,11 +41,18 @@ def run(args: argparse.Namespace) -> dict:
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import Twist
 
+    from dhc_ros.bench import camera_client
     from dhc_ros.msgs.diagnostics import status_fields
     from dhc_ros.system.closed_loop import ClosedLoop, LoopOptions
 
     if args.frames < 300:
         raise ValueError(f'--frames must be >= 300, got {args.frames}')
+    cases = list(camera_client.CASES) if args.cases is None else args.cases
+    unknown = sorted(set(cases) - set(camera_client.CASES))
+    if unknown:
+        raise ValueError(f'--cases: unknown {unknown}; known: {sorted(camera_client.CASES)}')
+    if args.case_frames < 30:
+        raise ValueError(f'--case-frames must be >= 30, got {args.case_frames}')
     frames: list[tuple[int, float, str]] = []  # (stamp ns, processing ms, state)
     cmd_ns: list[int] = []
     measuring = False
@@ -82,6 +99,8 @@ def run(args: argparse.Namespace) -> dict:
     if len(lat) < 0.9 * len(frames):
         raise RuntimeError(f'only {len(lat)} of {len(frames)} frames gave a command')
     lat = np.array(lat)
+    # One process each: a Fast DDS profile is read at a process's first participant.
+    measured = {name: camera_client.run_in_child(name, args.case_frames, warmup=60) for name in cases}
     return {
         'latency_ms_p50': round(float(np.percentile(lat, 50)), 2),
         'latency_ms_p99': round(float(np.percentile(lat, 99)), 2),
@@ -92,4 +111,5 @@ def run(args: argparse.Namespace) -> dict:
         'frames_with_command': int(len(lat)),
         'measured_s': round(wall, 2),
         'frame_rate_hz': round(len(frames) / wall, 2),
+        'cases': measured,
     }

@@ -74,11 +74,18 @@ def test_sim(tmp_path):
 
 
 def test_loop(tmp_path):
-    f = bench(tmp_path, 'loop', '--frames', '300', '--warmup', '1', timeout=240)
+    f = bench(tmp_path, 'loop', '--frames', '300', '--warmup', '1',
+              '--cases', 'mono8_640x480', 'jpeg_1280x720', '--case-frames', '90', timeout=400)
     assert f['frames'] == 300 and f['frames_with_command'] > 0.9 * f['frames']
     assert 0 < f['latency_ms_p50'] <= f['latency_ms_p99'] <= f['latency_ms_max']
     assert set(f['cpu_percent']) == {'sim_node', 'tracker_node', 'controller_node'}
     assert f['cpu_percent_total'] == pytest.approx(sum(f['cpu_percent'].values()), abs=0.2)
+    # The camera-client cases: frames counted at the camera, CPU of the two vision nodes alone.
+    assert set(f['cases']) == {'mono8_640x480', 'jpeg_1280x720'}
+    for case in f['cases'].values():
+        assert case['frames_sent'] == 90 and case['homography_fraction'] > 0.9
+        assert set(case['cpu_percent']) == {'tracker_node', 'controller_node'}
+        assert 0 < case['latency_ms_p50'] <= case['latency_ms_p99']
 
 
 @pytest.mark.slow

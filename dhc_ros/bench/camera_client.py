@@ -1,0 +1,234 @@
+"""An independent camera at 30 Hz for tracker_node and controller_node, measured from outside.
+
+`dhc bench loop` runs one case per stream, each in a process of its own (the Fast DDS profile
+of a process is read once, at its first participant): this module's `main` renders the
+paper's start-to-goal path beforehand, starts tracker_node and controller_node from their
+installed executables with the shipped parameter files (config/tracker.yaml,
+config/controller.yaml; for the JPEG stream `image_transport: compressed`, `process_width:
+640`), publishes the frames and their camera_info as a camera driver does, and measures:
+
+- frames sent, homographies received (one per tracked frame; the goal is a rendering at the
+  goal pose, the path's frames all show the wall);
+- latency: for each frame the tracker reported (tracker/status, stamped with the frame's
+  publish time s, with its processing time p), the receive time of the first cmd_vel after
+  s + p, minus s (an upper bound, as in the sim case);
+- CPU: user + system time of the two node processes from /proc over the measured window, in %
+  of one core.
+
+bgr8 frames are published with config/fastdds_large_images.xml (the documented profile for
+raw colour images over 512 KiB); the nodes get no profile (they publish small messages).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+
+CASES = {
+    'bgr8_640x480': {'encoding': 'bgr8', 'resolution': None, 'tracker': {}},
+    'mono8_640x480': {'encoding': 'mono8', 'resolution': None, 'tracker': {}},
+    'jpeg_1280x720': {'encoding': 'jpeg', 'resolution': '1280x720',
+                      'tracker': {'image_transport': 'compressed', 'process_width': 640}},
+}
+RATE = 30.0
+
+
+def _frames(case: dict, n: int):
+    """(goal image, camera model, n frames along the path) for the case."""
+    import dataclasses
+
+    import numpy as np
+
+    from dhc_ros.bag.synth import paper_path_poses
+    from dhc_ros.bench.tracker_bench import camera_720p
+    from dhc_ros.core.render import DEFAULT_TEXTURE, PlaneRenderer, load_texture
+    from dhc_ros.core.scenario import paper_scenario
+
+    sc = paper_scenario()
+    if case['resolution'] == '1280x720':
+        sc = dataclasses.replace(sc, camera=camera_720p())
+    renderer = PlaneRenderer(sc, load_texture(DEFAULT_TEXTURE))
+    poses = paper_path_poses(20.0, RATE, sc)
+    idx = np.linspace(0, len(poses) - 1, n).astype(int)
+    mono = case['encoding'] == 'mono8'
+    return renderer.render(sc.goal, mono=mono), sc.camera, [renderer.render(poses[i], mono=mono) for i in idx]
+
+
+def _messages(case: dict, frames):
+    from sensor_msgs.msg import CompressedImage
+
+    from dhc_ros.core.image_compression import compress
+    from dhc_ros.msgs.images import image_to_msg
+
+    if case['encoding'] != 'jpeg':
+        return [image_to_msg(f, case['encoding'], frame_id='camera_optical_frame') for f in frames]
+    out = []
+    for f in frames:
+        msg = CompressedImage()
+        msg.header.frame_id = 'camera_optical_frame'
+        msg.format, data = compress(f, 'bgr8', 'jpeg', 90, 3)
+        msg.data = data
+        out.append(msg)
+    return out
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU seconds of a process, from /proc/PID/stat."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def run_case(name: str, frames: int, warmup: int) -> dict:
+    """One case, in this process (main() runs it in a child with the case's DDS profile)."""
+    import bisect
+
+    import numpy as np
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Twist
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+    from std_msgs.msg import Float64MultiArray
+
+    from dhc_ros.msgs.diagnostics import status_fields
+    from dhc_ros.msgs.images import image_to_msg
+    from dhc_ros.msgs.stamps import set_stamp, stamp_ns
+    from dhc_ros.nodes.qos import LATCHED
+    from dhc_ros.params.package_files import config_file
+    from dhc_ros.system.processes import NodeProcesses
+    from dhc_ros.system.ros_domain import isolate_dds
+
+    case = CASES[name]
+    goal, cam, rendered = _frames(case, warmup + frames)
+    msgs = _messages(case, rendered)
+    env = dict(os.environ)
+    env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)  # the nodes: no profile
+    isolate_dds(os.environ)
+    env.update(ROS_DOMAIN_ID=os.environ['ROS_DOMAIN_ID'], ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+    info = CameraInfo(width=cam.width, height=cam.height, distortion_model='plumb_bob')
+    info.k = cam.K.reshape(-1).tolist()
+    status, cmd_ns, h_ns = [], [], []
+    measuring = [False]
+    ctx = Context()
+    rclpy.init(context=ctx)
+    with NodeProcesses(env) as procs:
+        tracker = procs.start('tracker_node', [config_file('tracker.yaml')], case['tracker'])
+        controller = procs.start('controller_node', [config_file('controller.yaml')])
+        node = rclpy.create_node('bench_camera', context=ctx)
+        executor = SingleThreadedExecutor(context=ctx)
+        executor.add_node(node)
+        try:
+            def on_status(msg):
+                if measuring[0]:
+                    status.append(msg)
+
+            def on_homography(msg):
+                if measuring[0]:
+                    h_ns.append(time.time_ns())
+
+            node.create_subscription(DiagnosticArray, 'tracker/status', on_status, 100)
+            node.create_subscription(Twist, 'cmd_vel', lambda m: cmd_ns.append(time.time_ns()), 100)
+            node.create_subscription(Float64MultiArray, 'homography', on_homography, 100)
+            camera_qos = 5  # as a driver: reliable, keep last 5 (the tracker subscribes best effort)
+            if case['encoding'] == 'jpeg':
+                img_pub = node.create_publisher(CompressedImage, 'camera/image_raw/compressed', camera_qos)
+            else:
+                img_pub = node.create_publisher(Image, 'camera/image_raw', camera_qos)
+            info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', camera_qos)
+            goal_pub = node.create_publisher(Image, 'camera/goal_image', LATCHED)
+            goal_pub.publish(image_to_msg(goal, 'mono8' if case['encoding'] == 'mono8' else 'bgr8',
+                                          frame_id='camera_optical_frame'))
+            deadline = time.monotonic() + 60.0
+            while img_pub.get_subscription_count() == 0 or node.count_publishers('cmd_vel') == 0:
+                if time.monotonic() > deadline or procs.procs['tracker_node'].poll() is not None:
+                    raise RuntimeError('tracker_node or controller_node did not come up within 60 s')
+                executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=1.0)  # the goal image reaches the tracker
+            period, next_t = 1.0 / RATE, time.monotonic()
+            for k, msg in enumerate(msgs):
+                if k == warmup:  # the first frames detect and anchor: measure the steady state
+                    measuring[0] = True
+                    wall0 = time.monotonic()
+                    cpu_t0, cpu_c0 = _cpu_s(tracker.pid), _cpu_s(controller.pid)
+                set_stamp(msg.header.stamp, time.time_ns())
+                info.header = msg.header
+                info_pub.publish(info)
+                img_pub.publish(msg)
+                next_t += period
+                while time.monotonic() < next_t:
+                    executor.spin_once(timeout_sec=max(0.0, next_t - time.monotonic()))
+            wall = time.monotonic() - wall0
+            cpu_t, cpu_c = _cpu_s(tracker.pid) - cpu_t0, _cpu_s(controller.pid) - cpu_c0
+            end = time.monotonic() + 0.5
+            while time.monotonic() < end:
+                executor.spin_once(timeout_sec=0.05)
+            measuring[0] = False
+        finally:
+            executor.shutdown()
+            node.destroy_node()
+    rclpy.try_shutdown(context=ctx)
+    cmd_ns.sort()
+    lat = []
+    for m in status:
+        f = status_fields(m)
+        if f.get('state') != 'tracking':
+            continue
+        s = stamp_ns(m.header.stamp)
+        i = bisect.bisect_right(cmd_ns, s + int(float(f.get('processing_ms', 'nan')) * 1e6))
+        if i < len(cmd_ns):
+            lat.append((cmd_ns[i] - s) / 1e6)
+    lat = np.array(lat) if lat else np.array([np.nan])
+    return {
+        'frames_sent': frames,
+        'homographies_received': len(h_ns),
+        'homography_fraction': round(len(h_ns) / frames, 4),
+        'latency_ms_p50': round(float(np.percentile(lat, 50)), 2),
+        'latency_ms_p99': round(float(np.percentile(lat, 99)), 2),
+        'cpu_percent': {'tracker_node': round(100.0 * cpu_t / wall, 1),
+                        'controller_node': round(100.0 * cpu_c / wall, 1)},
+        'cpu_percent_total': round(100.0 * (cpu_t + cpu_c) / wall, 1),
+        'measured_s': round(wall, 2),
+    }
+
+
+def run_in_child(name: str, frames: int, warmup: int) -> dict:
+    """run_case in a child process, with config/fastdds_large_images.xml for bgr8."""
+    import subprocess
+    import tempfile
+
+    from dhc_ros.nodes.fastdds_large_samples import LARGE_IMAGES_PROFILE
+    from dhc_ros.params.package_files import config_file
+
+    env = dict(os.environ)
+    if CASES[name]['encoding'] == 'bgr8':
+        env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(config_file(LARGE_IMAGES_PROFILE))
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, 'case.json')
+        proc = subprocess.run([sys.executable, '-m', __name__, name, str(frames), str(warmup), out], env=env,
+                              capture_output=True, text=True, timeout=frames / RATE * 4 + 180)
+        if proc.returncode != 0:
+            raise RuntimeError(f'camera case {name} failed: {proc.stderr.strip()[-800:]}')
+        with open(out) as f:
+            return json.load(f)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description='one camera-client case of dhc bench loop (internal)')
+    p.add_argument('case', choices=sorted(CASES))
+    p.add_argument('frames', type=int)
+    p.add_argument('warmup', type=int)
+    p.add_argument('out')
+    args = p.parse_args(argv)
+    result = run_case(args.case, args.frames, args.warmup)
+    with open(args.out, 'w') as f:
+        json.dump(result, f)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

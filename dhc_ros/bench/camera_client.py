@@ -95,7 +95,7 @@ def run_case(name: str, frames: int, warmup: int) -> dict:
     from sensor_msgs.msg import CameraInfo, CompressedImage, Image
     from std_msgs.msg import Float64MultiArray
 
-    from dhc_ros.msgs.diagnostics import status_fields
+    from dhc_ros.msgs.diagnostic_status import status_fields
     from dhc_ros.msgs.images import image_to_msg
     from dhc_ros.msgs.stamps import set_stamp, stamp_ns
     from dhc_ros.nodes.qos import LATCHED

@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> dict:
     from geometry_msgs.msg import Twist
 
     from dhc_ros.bench import camera_client
-    from dhc_ros.msgs.diagnostics import status_fields
+    from dhc_ros.msgs.diagnostic_status import status_fields
     from dhc_ros.system.closed_loop import ClosedLoop, LoopOptions
 
     if args.frames < 300:

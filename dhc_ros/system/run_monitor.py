@@ -19,7 +19,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool
 
 from dhc_ros.core.homography import wrap_angle
-from dhc_ros.msgs.diagnostics import status_fields
+from dhc_ros.msgs.diagnostic_status import status_fields
 from dhc_ros.msgs.odometry import quaternion_yaw
 from dhc_ros.nodes.qos import LATCHED
 

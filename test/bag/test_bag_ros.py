@@ -16,11 +16,13 @@ import pytest
 from bag_helpers import DHC, Harness, decoded, payloads, string_bag
 from std_msgs.msg import String
 
+from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.info import summary
 from dhc_ros.bag.offline import ProcessOptions, process_bag
 from dhc_ros.bag.play import Player
 from dhc_ros.bag.record import Recorder
 from dhc_ros.bag.storage import BagReader, BagWriter
+from dhc_ros.msgs.stamps import stamp_text
 from dhc_ros.nodes.qos import LATCHED
 
 pytestmark = pytest.mark.slow
@@ -114,30 +116,33 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     assert n_images >= 20
     # The live tracker processed or skipped (newest frame only) the recorded images; none dropped.
     # Its best-effort, depth-1 subscription may also lose a sample on a loaded machine before
-    # the node sees it (uncounted): the comparison below stops at the first frame it did not process.
+    # the node sees it (uncounted).
     seen = tracker.pipeline.frames + tracker.pipeline.skipped
     assert 0.9 * n_images <= seen <= n_images
     assert sum(tracker.dropped.values()) == 0 and ctrl.counts['timeouts'] == 0
 
-    result = process_bag(tmp_path / 'live', tmp_path / 'offline', ProcessOptions(plots=False))
-    assert result['frames'] == n_images
+    # Offline, the frames the live tracker processed (its status names them): what the node saw.
+    # The others it skipped (a newer one replaced them) or never received (best effort, loaded
+    # machine); replaying them would start the offline tracks differently.
+    processed = {stamp_text(m.header.stamp) for m in decoded(tmp_path / 'live', '/tracker/status')}
+    with BagReader(tmp_path / 'live') as r, BagWriter(tmp_path / 'seen') as w:
+        for topic, info in r.topics.items():
+            w.add_topic(topic, info.msgtype)
+        for topic, _ty, t, data in r.messages(list(r.topics)):
+            image = topic == '/camera/image_raw'
+            if not image or stamp_text(image_from_cdr(bytes(data)).header.stamp) in processed:
+                w.write(topic, t, bytes(data))
+    result = process_bag(tmp_path / 'seen', tmp_path / 'offline', ProcessOptions(plots=False))
+    assert result['frames'] == len(processed) >= 0.5 * n_images
 
     import csv
     with open(tmp_path / 'offline' / 'results.csv') as f:
         frames = [r for r in csv.DictReader(f) if r['event'] == 'frame']
-    # Offline every image is processed; live, a loaded machine may have skipped some (the
-    # status says which were processed): the two runs are the same up to the first skipped one.
-    processed = {f'{m.header.stamp.sec}.{m.header.stamp.nanosec:09d}'
-                 for m in decoded(tmp_path / 'live', '/tracker/status')}
-    first_skip = next((i for i, r in enumerate(frames) if r['stamp'] not in processed), len(frames))
-    assert first_skip == len(frames) or tracker.pipeline.skipped > 0 or seen < n_images
-    assert first_skip >= 0.5 * n_images, (first_skip, tracker.pipeline.skipped)
-    frames = frames[:first_skip]
     h_live = np.array([m.data for m in decoded(tmp_path / 'live', '/homography')])
     h_off = np.array([m.data for m in decoded(tmp_path / 'offline' / 'results', '/homography')])
     n_h = sum(1 for r in frames if r['h00'])
-    assert n_h >= 0.9 * len(frames) and len(h_live) >= n_h and len(h_off) >= n_h
-    np.testing.assert_allclose(h_off[:n_h], h_live[:n_h], rtol=0, atol=1e-12)
+    assert n_h >= 0.9 * len(frames) and len(h_live) == len(h_off) == n_h
+    np.testing.assert_allclose(h_off, h_live, rtol=0, atol=1e-12)
     rows = [r for r in frames if r['controller'] == 'accepted']
     off = np.array([[float(r['vx']), float(r['vy']), float(r['wz'])] for r in rows])
     live = np.array([[m.linear.x, m.linear.y, m.angular.z] for m in decoded(tmp_path / 'live', '/cmd_vel')])
@@ -148,8 +153,7 @@ def test_closed_loop_bag_processed_offline_gives_the_live_commands(harness, tmp_
     assert np.all(live[:first] == 0)
     assert len(live) - first >= len(off)
     np.testing.assert_allclose(live[first:first + len(off)], off, rtol=0, atol=1e-12)
-    if first_skip == n_images:
-        assert np.all(live[first + len(off):] == 0)
+    assert np.all(live[first + len(off):] == 0)  # after the last homography: the watchdog's zeros
 
 
 @pytest.mark.parametrize('sig, storage', [(signal.SIGINT, 'mcap'), (signal.SIGTERM, 'sqlite3')])

@@ -20,7 +20,9 @@ from dhc_ros.system.fleet import Fleet, fleet_namespaces, fleet_options
 from dhc_ros.system.processes import NodeProcesses
 
 FAST = {'c1': -1.0, 'c2': -1.0}
-ROS_TOPICS = {'/parameter_events', '/rosout'}  # every node's, in the root namespace
+# Every node's, in the root namespace; /diagnostics is absolute by design (diagnostic_aggregator
+# reads it there for every robot; each status names its node: /robot1/tracker_node, ...).
+ROS_TOPICS = {'/parameter_events', '/rosout', '/diagnostics'}
 
 
 # --- fast: options, names and argument checks ------------------------------------------------

@@ -2,7 +2,7 @@
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from dhc_ros.msgs.diagnostics import status_fields
+from dhc_ros.msgs.diagnostic_status import status_fields
 
 
 def test_keys_level_and_message_of_the_first_status():

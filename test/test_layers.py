@@ -222,3 +222,18 @@ def test_the_check_accepts_imports_downward_and_within_a_folder(tmp_path):
         'msgs/m.py': 'def f():\n    from std_msgs.msg import Bool\n',
         'cli/c.py': 'from dhc_ros.core import b\nfrom dhc_ros.bag import x\n', 'bag/x.py': 'import rclpy\n'})
     assert violations(root) == []
+
+
+MAX_FUNCTION_LINES = 100
+
+
+def test_no_function_is_longer_than_a_screenful():
+    # Long functions were the hot spots of review (process_bag was 176 lines): keep them split.
+    long = []
+    for path in sorted(ROOT.rglob('*.py')):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                n = node.end_lineno - node.lineno + 1
+                if n > MAX_FUNCTION_LINES:
+                    long.append(f'{path.relative_to(ROOT.parent)}:{node.lineno} {node.name}: {n} lines')
+    assert not long, long

@@ -22,6 +22,7 @@ raw colour images over 512 KiB); the nodes get no profile (they publish small me
 from __future__ import annotations
 
 import argparse
+import bisect
 import json
 import os
 import sys
@@ -82,23 +83,105 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def run_case(name: str, frames: int, warmup: int) -> dict:
-    """One case, in this process (main() runs it in a child with the case's DDS profile)."""
-    import bisect
+def latencies_ms(frames, cmd_ns: list[int]) -> list[float]:
+    """For each tracked frame (stamp ns, processing ms, state), the first cmd_vel after stamp + processing.
 
+    The homography cannot leave the tracker before then, so that command is the frame's own or
+    a later one: an upper bound of the latency, in ms. cmd_ns: receive times, sorted.
+    """
+    out = []
+    for stamp, proc_ms, state in frames:
+        if state != 'tracking' or not proc_ms == proc_ms:  # NaN: no processing time reported
+            continue
+        i = bisect.bisect_right(cmd_ns, stamp + int(proc_ms * 1e6))
+        if i < len(cmd_ns):
+            out.append((cmd_ns[i] - stamp) / 1e6)
+    return out
+
+
+class _Camera:
+    """This process's camera node: publishers like a driver's, and what comes back."""
+
+    def __init__(self, node, case: dict):
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import Twist
+        from sensor_msgs.msg import CameraInfo, CompressedImage, Image
+        from std_msgs.msg import Float64MultiArray
+
+        from dhc_ros.msgs.diagnostic_status import status_fields
+        from dhc_ros.msgs.stamps import stamp_ns
+        from dhc_ros.nodes.qos import LATCHED
+
+        self.node, self.measuring = node, False
+        self.frames: list[tuple[int, float, str]] = []  # tracker/status: (stamp, processing ms, state)
+        self.cmd_ns: list[int] = []
+        self.h_count = 0
+
+        def on_status(msg):
+            if self.measuring:
+                f = status_fields(msg)
+                self.frames.append((stamp_ns(msg.header.stamp), float(f.get('processing_ms', 'nan')),
+                                    f.get('state', '')))
+
+        def on_homography(msg):
+            self.h_count += self.measuring
+
+        node.create_subscription(DiagnosticArray, 'tracker/status', on_status, 100)
+        node.create_subscription(Twist, 'cmd_vel', lambda m: self.cmd_ns.append(time.time_ns()), 100)
+        node.create_subscription(Float64MultiArray, 'homography', on_homography, 100)
+        qos = 5  # as a driver: reliable, keep last 5 (the tracker subscribes best effort)
+        if case['encoding'] == 'jpeg':
+            self.image_pub = node.create_publisher(CompressedImage, 'camera/image_raw/compressed', qos)
+        else:
+            self.image_pub = node.create_publisher(Image, 'camera/image_raw', qos)
+        self.info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', qos)
+        self.goal_pub = node.create_publisher(Image, 'camera/goal_image', LATCHED)
+
+
+def _wait_for_nodes(camera: _Camera, executor, procs) -> None:
+    deadline = time.monotonic() + 60.0
+    while camera.image_pub.get_subscription_count() == 0 or camera.node.count_publishers('cmd_vel') == 0:
+        if time.monotonic() > deadline or any(p.poll() is not None for p in procs.procs.values()):
+            raise RuntimeError('tracker_node or controller_node did not come up within 60 s')
+        executor.spin_once(timeout_sec=0.05)
+    executor.spin_once(timeout_sec=1.0)  # the goal image reaches the tracker
+
+
+def _stream(camera: _Camera, executor, msgs, info, warmup: int, pids: dict) -> tuple[float, dict]:
+    """Publish the frames at RATE; (measured seconds, CPU seconds per node) after the warm-up."""
+    from dhc_ros.msgs.stamps import set_stamp
+
+    period, next_t = 1.0 / RATE, time.monotonic()
+    wall0, cpu0 = time.monotonic(), {}
+    for k, msg in enumerate(msgs):
+        if k == warmup:  # the first frames detect and anchor: measure the steady state
+            camera.measuring = True
+            wall0, cpu0 = time.monotonic(), {n: _cpu_s(pid) for n, pid in pids.items()}
+        set_stamp(msg.header.stamp, time.time_ns())
+        info.header = msg.header
+        camera.info_pub.publish(info)
+        camera.image_pub.publish(msg)
+        next_t += period
+        while time.monotonic() < next_t:
+            executor.spin_once(timeout_sec=max(0.0, next_t - time.monotonic()))
+    wall = time.monotonic() - wall0
+    cpu = {n: _cpu_s(pid) - cpu0[n] for n, pid in pids.items()}
+    end = time.monotonic() + 0.5  # the last homographies and commands
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=0.05)
+    camera.measuring = False
+    return wall, cpu
+
+
+def run_case(name: str, frames: int, warmup: int) -> dict:
+    """One case, in this process (run_in_child runs it in a child with the case's DDS profile)."""
     import numpy as np
     import rclpy
-    from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import Twist
     from rclpy.context import Context
     from rclpy.executors import SingleThreadedExecutor
-    from sensor_msgs.msg import CameraInfo, CompressedImage, Image
-    from std_msgs.msg import Float64MultiArray
+    from sensor_msgs.msg import CameraInfo
 
-    from dhc_ros.msgs.diagnostic_status import status_fields
     from dhc_ros.msgs.images import image_to_msg
-    from dhc_ros.msgs.stamps import set_stamp, stamp_ns
-    from dhc_ros.nodes.qos import LATCHED
     from dhc_ros.params.package_files import config_file
     from dhc_ros.system.processes import NodeProcesses
     from dhc_ros.system.ros_domain import isolate_dds
@@ -112,86 +195,36 @@ def run_case(name: str, frames: int, warmup: int) -> dict:
     env.update(ROS_DOMAIN_ID=os.environ['ROS_DOMAIN_ID'], ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
     info = CameraInfo(width=cam.width, height=cam.height, distortion_model='plumb_bob')
     info.k = cam.K.reshape(-1).tolist()
-    status, cmd_ns, h_ns = [], [], []
-    measuring = [False]
     ctx = Context()
     rclpy.init(context=ctx)
-    with NodeProcesses(env) as procs:
-        tracker = procs.start('tracker_node', [config_file('tracker.yaml')], case['tracker'])
-        controller = procs.start('controller_node', [config_file('controller.yaml')])
-        node = rclpy.create_node('bench_camera', context=ctx)
-        executor = SingleThreadedExecutor(context=ctx)
-        executor.add_node(node)
-        try:
-            def on_status(msg):
-                if measuring[0]:
-                    status.append(msg)
-
-            def on_homography(msg):
-                if measuring[0]:
-                    h_ns.append(time.time_ns())
-
-            node.create_subscription(DiagnosticArray, 'tracker/status', on_status, 100)
-            node.create_subscription(Twist, 'cmd_vel', lambda m: cmd_ns.append(time.time_ns()), 100)
-            node.create_subscription(Float64MultiArray, 'homography', on_homography, 100)
-            camera_qos = 5  # as a driver: reliable, keep last 5 (the tracker subscribes best effort)
-            if case['encoding'] == 'jpeg':
-                img_pub = node.create_publisher(CompressedImage, 'camera/image_raw/compressed', camera_qos)
-            else:
-                img_pub = node.create_publisher(Image, 'camera/image_raw', camera_qos)
-            info_pub = node.create_publisher(CameraInfo, 'camera/camera_info', camera_qos)
-            goal_pub = node.create_publisher(Image, 'camera/goal_image', LATCHED)
-            goal_pub.publish(image_to_msg(goal, 'mono8' if case['encoding'] == 'mono8' else 'bgr8',
-                                          frame_id='camera_optical_frame'))
-            deadline = time.monotonic() + 60.0
-            while img_pub.get_subscription_count() == 0 or node.count_publishers('cmd_vel') == 0:
-                if time.monotonic() > deadline or procs.procs['tracker_node'].poll() is not None:
-                    raise RuntimeError('tracker_node or controller_node did not come up within 60 s')
-                executor.spin_once(timeout_sec=0.05)
-            executor.spin_once(timeout_sec=1.0)  # the goal image reaches the tracker
-            period, next_t = 1.0 / RATE, time.monotonic()
-            for k, msg in enumerate(msgs):
-                if k == warmup:  # the first frames detect and anchor: measure the steady state
-                    measuring[0] = True
-                    wall0 = time.monotonic()
-                    cpu_t0, cpu_c0 = _cpu_s(tracker.pid), _cpu_s(controller.pid)
-                set_stamp(msg.header.stamp, time.time_ns())
-                info.header = msg.header
-                info_pub.publish(info)
-                img_pub.publish(msg)
-                next_t += period
-                while time.monotonic() < next_t:
-                    executor.spin_once(timeout_sec=max(0.0, next_t - time.monotonic()))
-            wall = time.monotonic() - wall0
-            cpu_t, cpu_c = _cpu_s(tracker.pid) - cpu_t0, _cpu_s(controller.pid) - cpu_c0
-            end = time.monotonic() + 0.5
-            while time.monotonic() < end:
-                executor.spin_once(timeout_sec=0.05)
-            measuring[0] = False
-        finally:
-            executor.shutdown()
-            node.destroy_node()
-    rclpy.try_shutdown(context=ctx)
-    cmd_ns.sort()
-    lat = []
-    for m in status:
-        f = status_fields(m)
-        if f.get('state') != 'tracking':
-            continue
-        s = stamp_ns(m.header.stamp)
-        i = bisect.bisect_right(cmd_ns, s + int(float(f.get('processing_ms', 'nan')) * 1e6))
-        if i < len(cmd_ns):
-            lat.append((cmd_ns[i] - s) / 1e6)
-    lat = np.array(lat) if lat else np.array([np.nan])
+    try:
+        with NodeProcesses(env) as procs:
+            tracker = procs.start('tracker_node', [config_file('tracker.yaml')], case['tracker'])
+            controller = procs.start('controller_node', [config_file('controller.yaml')])
+            pids = {'tracker_node': tracker.pid, 'controller_node': controller.pid}
+            node = rclpy.create_node('bench_camera', context=ctx)
+            executor = SingleThreadedExecutor(context=ctx)
+            executor.add_node(node)
+            try:
+                camera = _Camera(node, case)
+                camera.goal_pub.publish(image_to_msg(goal, 'mono8' if case['encoding'] == 'mono8' else 'bgr8',
+                                                     frame_id='camera_optical_frame'))
+                _wait_for_nodes(camera, executor, procs)
+                wall, cpu = _stream(camera, executor, msgs, info, warmup, pids)
+            finally:
+                executor.shutdown()
+                node.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+    lat = np.array(latencies_ms(camera.frames, sorted(camera.cmd_ns)) or [np.nan])
     return {
         'frames_sent': frames,
-        'homographies_received': len(h_ns),
-        'homography_fraction': round(len(h_ns) / frames, 4),
+        'homographies_received': camera.h_count,
+        'homography_fraction': round(camera.h_count / frames, 4),
         'latency_ms_p50': round(float(np.percentile(lat, 50)), 2),
         'latency_ms_p99': round(float(np.percentile(lat, 99)), 2),
-        'cpu_percent': {'tracker_node': round(100.0 * cpu_t / wall, 1),
-                        'controller_node': round(100.0 * cpu_c / wall, 1)},
-        'cpu_percent_total': round(100.0 * (cpu_t + cpu_c) / wall, 1),
+        'cpu_percent': {n: round(100.0 * c / wall, 1) for n, c in cpu.items()},
+        'cpu_percent_total': round(100.0 * sum(cpu.values()) / wall, 1),
         'measured_s': round(wall, 2),
     }
 

@@ -18,7 +18,6 @@ the two node processes from /proc, frames and homographies counted at the camera
 from __future__ import annotations
 
 import argparse
-import bisect
 import time
 
 
@@ -88,14 +87,7 @@ def run(args: argparse.Namespace) -> dict:
         dead = loop.dead()
     if dead:
         raise RuntimeError(f'processes died during the benchmark: {dead}')
-    cmd_ns.sort()
-    lat = []
-    for stamp, proc_ms, state in frames:
-        if state != 'tracking' or not np.isfinite(proc_ms):
-            continue
-        i = bisect.bisect_right(cmd_ns, stamp + int(proc_ms * 1e6))
-        if i < len(cmd_ns):
-            lat.append((cmd_ns[i] - stamp) / 1e6)
+    lat = camera_client.latencies_ms(frames, sorted(cmd_ns))
     if len(lat) < 0.9 * len(frames):
         raise RuntimeError(f'only {len(lat)} of {len(frames)} frames gave a command')
     lat = np.array(lat)

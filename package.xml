@@ -25,6 +25,8 @@
   <exec_depend>nav_msgs</exec_depend>
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <!-- rclpy.lifecycle: the managed controller_node and tracker_node. -->
+  <exec_depend>lifecycle_msgs</exec_depend>
   <!-- sim_node publishes /tf and /tf_static where tf2_msgs is importable (not in the PyPI wheels). -->
   <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>

@@ -40,6 +40,10 @@
     max_decel: [1000000.0, 1000000.0, 1000000.0]
     zero_hold: 1.0          # s of zero after a stop, then silence (twist_mux/teleop take over); -1.0: for ever
     start_enabled: true     # false: wait for `ros2 service call /enable std_srvs/srv/SetBool "{data: true}"`
+    # Managed (lifecycle) node: true configures and activates at start (runs as a plain node);
+    # false: unconfigured until nav2's lifecycle_manager or `ros2 lifecycle set` brings it up.
+    # Deactivate ramps to zero within max_decel and holds zero min(zero_hold, 1 s) (1 s with -1.0).
+    autostart: true
     input_max_condition: 10000.0  # drop homographies with a larger condition number
     input_max_planar_residual: 0.2  # drop H whose middle row is farther than this from [0, 1, 0]
     use_stamped_cmd_vel: false  # true: geometry_msgs/TwistStamped (as Nav2 in Jazzy)

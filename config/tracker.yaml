@@ -9,6 +9,10 @@
 # two nodes declare means the same in both, so the files can also be given together.
 /**:
   ros__parameters:
+    # Managed (lifecycle) node: true configures and activates at start (runs as a plain node);
+    # false: unconfigured until nav2's lifecycle_manager or `ros2 lifecycle set` brings it up.
+    # Inactive: no image is processed and no homography published; capture_goal is refused.
+    autostart: true
     # --- the goal image ---------------------------------------------------------------
     goal_source: topic        # topic: camera/goal_image (latched; the simulator publishes it)
                               # file: goal_image_file, read at start (the node exits naming the file

@@ -22,7 +22,7 @@ ROSDEP_KEYS = {
     'diagnostic_msgs': 'diagnostic_msgs', 'geometry_msgs': 'geometry_msgs', 'nav_msgs': 'nav_msgs',
     'rcl_interfaces': 'rcl_interfaces', 'rclpy': 'rclpy', 'sensor_msgs': 'sensor_msgs',
     'std_msgs': 'std_msgs', 'std_srvs': 'std_srvs', 'launch': 'launch', 'launch_ros': 'launch_ros',
-    'visualization_msgs': 'visualization_msgs', 'tf2_msgs': 'tf2_msgs',
+    'visualization_msgs': 'visualization_msgs', 'tf2_msgs': 'tf2_msgs', 'lifecycle_msgs': 'lifecycle_msgs',
     'cv2': 'python3-opencv', 'numpy': 'python3-numpy', 'skimage': 'python3-skimage', 'yaml': 'python3-yaml',
     'matplotlib': 'python3-matplotlib', 'psutil': 'python3-psutil', 'tqdm': 'python3-tqdm',
     'hypothesis': 'python3-hypothesis', 'pytest': 'python3-pytest',

@@ -18,12 +18,20 @@ Rules (docs/controller.md "What it guarantees" says them for users):
   at the goal the homographies do, as before.
 - Servoing, a tick publishes only while the command is still ramping toward the law's (when
   homographies come slower than `rate`).
+- Lifecycle (controller_node is a managed node): `ramp_down` is the deactivation, the ramp to
+  zero within max_decel on a grid of watchdog periods and at most min(zero_hold, 1 s) of zeros
+  (1 s with zero_hold < 0), after which the supervisor is inactive: it ignores homographies,
+  odometry and ticks, and refuses `enable`, until `activate`, which starts as at start-up
+  (timed out, disabled unless start_enabled). The e-stop input is taken in every state, and
+  the e-stop's "servoing off until enable(true)" outlives deactivate / activate (and, through
+  `estop_latch`, a cleanup).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -43,10 +51,14 @@ from dhc_ros.core.ramp import ramp_toward
 if TYPE_CHECKING:
     from dhc_ros.params.controller_params import ControllerSettings
 
-__all__ = ['STATES', 'STOP_STATES', 'CommandSupervisor', 'Update']
+__all__ = ['DEACTIVATE_MAX_HOLD', 'STATES', 'STOP_STATES', 'CommandSupervisor', 'Update']
+
+# s: the longest zero hold of a deactivation (zero_hold < 0 holds for ever, which a lifecycle
+# transition cannot).
+DEACTIVATE_MAX_HOLD = 1.0
 
 # Why the base is still, in priority order, then the two servoing states.
-STOP_STATES = ('estop', 'disabled', 'timed_out', 'goal_reached')
+STOP_STATES = ('estop', 'inactive', 'disabled', 'timed_out', 'goal_reached')
 STATES = STOP_STATES + ('ramping', 'controlling')
 
 
@@ -97,9 +109,11 @@ class CommandSupervisor:
         last_cmd: the last published command; last_error: ||H - I||_F of the last valid H.
         law_cmd: the law's command for the last valid H (what servoing ramps toward).
         estimator: the NormalEstimator with n_source 'estimate', else None.
+        active: the lifecycle state: False between ramp_down and activate (True from the
+            start unless constructed with active=False, as controller_node's configure does).
     """
 
-    def __init__(self, settings: ControllerSettings):
+    def __init__(self, settings: ControllerSettings, active: bool = True):
         self.counts = {'received': 0, 'accepted': 0, 'dropped': 0, 'timeouts': 0}
         self.drop_reasons: dict[str, int] = {}
         self.timed_out = True
@@ -115,7 +129,10 @@ class CommandSupervisor:
         self._after_estop = False  # disabled by an e-stop (for the status message)
         self.estimator: NormalEstimator | None = None
         self._odom: tuple[int, tuple[float, float, float]] | None = None  # (t_ns, (x, y, yaw))
+        self.active = bool(active)
         self.configure(settings)
+        if not self.active:
+            self.silent = True  # nothing was published, nothing is to be held
 
     def configure(self, settings: ControllerSettings) -> None:
         """Take new settings (the goal streak starts again; the limits apply from the next command).
@@ -140,6 +157,8 @@ class CommandSupervisor:
         """Why servoing is stopped (one of STOP_STATES), or None while servoing."""
         if self.estop:
             return 'estop'
+        if not self.active:
+            return 'inactive'
         if not self.enabled:
             return 'disabled'
         if self.timed_out:
@@ -180,6 +199,8 @@ class CommandSupervisor:
         elif state == 'disabled':
             text = ('disabled since the e-stop (now clear): call enable(true) to resume' if self._after_estop
                     else 'disabled: call enable(true) to servo')
+        elif state == 'inactive':
+            text = 'inactive (lifecycle): homographies ignored until the node is activated'
         elif state == 'timed_out':
             text = 'waiting for valid homography'
         elif state == 'goal_reached':
@@ -203,12 +224,17 @@ class CommandSupervisor:
         """The base's odometry pose (x, y, yaw) at t_ns, for the normal estimate's d.
 
         Odometry older than `timeout` when a homography comes does not describe that frame's
-        pose and is not used (controller_node and `dhc bag process` both call this).
+        pose and is not used (controller_node and `dhc bag process` both call this). Ignored
+        while inactive.
         """
+        if not self.active:
+            return
         self._odom = (int(t_ns), tuple(float(v) for v in pose))
 
     def on_invalid(self, reason: str) -> Update:
-        """A message that could not even be read as a homography."""
+        """A message that could not even be read as a homography (ignored while inactive)."""
+        if not self.active:
+            return Update(None, state=self.state)
         self.counts['received'] += 1
         return Update(None, dropped=self.drop(reason), state=self.state)
 
@@ -245,7 +271,11 @@ class CommandSupervisor:
 
         odom: with n_source 'estimate', the base's odometry pose (x, y, yaw) at t_ns; None takes
             the last on_odometry pose if it is younger than `timeout` (else no odometry).
+
+        While inactive the homography is ignored: not counted, no law, no estimate, nothing out.
         """
+        if not self.active:
+            return Update(None, state=self.state)
         t_ns = int(t_ns)
         if odom is None and self._odom is not None \
                 and t_ns - self._odom[0] <= round(self.settings.timeout * 1e9):
@@ -275,7 +305,9 @@ class CommandSupervisor:
         return Update(cmd, reached, resumed, silenced=silenced, state=self.state, estimate=est)
 
     def on_tick(self, t_ns: int) -> Update:
-        """Watchdog tick at t_ns: the timeout, the ramps and the zero hold."""
+        """Watchdog tick at t_ns: the timeout, the ramps and the zero hold (nothing while inactive)."""
+        if not self.active:
+            return Update(None, state=self.state)
         t_ns = int(t_ns)
         # In integer nanoseconds: (t - t0) * 1e-9 rounds, and puts an H exactly `timeout` old
         # on the stale side for some timeouts (0.3 s) and not others (0.5 s).
@@ -301,7 +333,9 @@ class CommandSupervisor:
         """The e-stop input: true gives zero at once (no ramp) and disables servoing.
 
         Servoing stays off after it clears until set_enabled(True). A repeated true publishes
-        nothing new (the watchdog holds the zero); false only clears the input.
+        nothing new (the watchdog holds the zero); false only clears the input. Inactive, the
+        input is taken all the same (it outlives activate), but once the deactivation has
+        fallen silent nothing is published.
         """
         t_ns = int(t_ns)
         if not active:
@@ -309,7 +343,7 @@ class CommandSupervisor:
             return Update(None, state=self.state)
         rising = not self.estop
         self.estop, self.enabled, self._after_estop = True, False, True
-        if not rising:
+        if not rising or (not self.active and self.silent):
             return Update(None, state=self.state)
         # Safety first: the one command that ignores max_decel. The zero hold starts now.
         self._publish(ZERO, t_ns)
@@ -317,7 +351,14 @@ class CommandSupervisor:
         return Update(ZERO, state=self.state)
 
     def set_enabled(self, on: bool) -> tuple[bool, str]:
-        """The enable service: (success, message). Enabling is refused while the e-stop is active."""
+        """The enable service: (success, message).
+
+        Enabling is refused while the e-stop is active; both requests are refused while inactive.
+        """
+        if not self.active:
+            return False, (f'inactive (lifecycle): activate the node before enable({str(bool(on)).lower()}); '
+                           'activation starts ' + ('enabled (start_enabled)' if self.settings.start_enabled
+                                                   else 'disabled (start_enabled is false)'))
         if on:
             if self.estop:
                 return False, 'e-stop is active: clear it (estop false) before enabling'
@@ -328,6 +369,79 @@ class CommandSupervisor:
         self.enabled = False
         return True, ('disabled: ramping to zero within max_decel, zero for zero_hold, then silent'
                       if was else 'already disabled')
+
+    # -- lifecycle ------------------------------------------------------------------------
+    @property
+    def estop_latch(self) -> tuple[bool, bool]:
+        """(e-stop input active, servoing off since an e-stop until enable(true)).
+
+        What a new supervisor takes over with restore_estop_latch when the node is configured
+        again after a cleanup: the e-stop outlives every lifecycle transition.
+        """
+        return self.estop, self.estop or self._after_estop
+
+    def restore_estop_latch(self, latch: tuple[bool, bool]) -> None:
+        """Take over an estop_latch of the supervisor before (see estop_latch)."""
+        estop, after = (bool(v) for v in latch)
+        self.estop = self.estop or estop
+        if after or estop:
+            self.enabled, self._after_estop = False, True
+
+    def activate(self) -> None:
+        """The lifecycle's activate: servoing starts as at start-up.
+
+        Timed out (nothing valid yet: the watchdog publishes zero for zero_hold, then nothing),
+        the command at zero, the goal streak and the watchdog's clock reset; disabled unless
+        start_enabled, and disabled whatever start_enabled says after an e-stop that enable(true)
+        has not followed. The normal estimate and the counters are kept.
+        """
+        self.active = True
+        self.timed_out = True
+        self.goal.reset()
+        self.enabled = bool(self.settings.start_enabled) and not (self.estop or self._after_estop)
+        self.last_cmd = self.law_cmd = ZERO
+        self.silent = False
+        self._last_valid_ns = self._last_pub_ns = self._zero_since_ns = None
+        self._odom = None
+
+    def deactivate_hold(self) -> float:
+        """The longest zero hold of a deactivation (s): min(zero_hold, 1 s), and 1 s if zero_hold < 0."""
+        hold = self.settings.zero_hold
+        return DEACTIVATE_MAX_HOLD if hold < 0 else min(hold, DEACTIVATE_MAX_HOLD)
+
+    def ramp_down_bound(self) -> float:
+        """How long (s) ramp_down's commands span at most from now: the ramp, the hold, two periods."""
+        cmd, decel = self.last_cmd, self.settings.accel.decel
+        ramp = max(abs(v) / a for v, a in zip((cmd.vx, cmd.vy, cmd.wz), decel, strict=True))
+        return ramp + self.deactivate_hold() + 2.0 * self._period_ns * 1e-9
+
+    def ramp_down(self, t_ns: int) -> Iterator[tuple[int, Command]]:
+        """The lifecycle's deactivate: (t_ns, command) to publish, one watchdog period apart.
+
+        The supervisor turns inactive at once (stop reason 'inactive': the target is zero). The
+        commands are those the watchdog would publish, computed with the same step on the grid
+        t, t + T, t + 2T, ... (T = 1 / rate; t is t_ns, or the last command's time if that is
+        later): the ramp to zero within max_decel, then zero until the zero hold, capped at
+        deactivate_hold(), is over. Then the supervisor is silent and the iteration ends. A
+        supervisor already silent gives nothing: cmd_vel already belongs to others.
+
+        The iteration is lazy: an on_estop between two commands is honoured (zero at once; the
+        rest of the sequence holds that zero). The caller publishes each command at its time
+        (controller_node sleeps a period between them) and should exhaust the iterator.
+        """
+        self.active = False
+        t = int(t_ns)
+        if self._last_pub_ns is not None:
+            t = max(t, self._last_pub_ns)
+        return self._ramp_down_steps(t, self.deactivate_hold())
+
+    def _ramp_down_steps(self, t: int, hold: float) -> Iterator[tuple[int, Command]]:
+        while True:
+            cmd, _ = self._stop_output(t, hold)
+            if cmd is None:
+                return
+            yield t, cmd
+            t += self._period_ns
 
     # -- commands -------------------------------------------------------------------------
     def _step(self, t_ns: int) -> Command:
@@ -354,15 +468,19 @@ class CommandSupervisor:
             self._zero_since_ns = t_ns
         return cmd
 
-    def _stop_output(self, t_ns: int) -> tuple[Command | None, bool]:
-        """Stopped: (the ramp step, a held zero, or None once silent; whether it fell silent now)."""
+    def _stop_output(self, t_ns: int, hold: float | None = None) -> tuple[Command | None, bool]:
+        """Stopped: (the ramp step, a held zero, or None once silent; whether it fell silent now).
+
+        hold: the zero hold (s; < 0: for ever), zero_hold unless given.
+        """
         if self.silent:
             return None, False
         if not _is_zero(self.last_cmd):
             return self._publish(self._step(t_ns), t_ns), False
         if self._zero_since_ns is None:  # still from the start (or zero when the stop began)
             self._zero_since_ns = t_ns
-        hold = self.settings.zero_hold
+        if hold is None:
+            hold = self.settings.zero_hold
         if hold < 0 or t_ns - self._zero_since_ns <= round(hold * 1e9):
             return self._publish(ZERO, t_ns), False
         self.silent = True

@@ -9,19 +9,28 @@ With n_source estimate it also publishes `plane_normal` (geometry_msgs/Vector3St
 estimated unit normal in the goal camera's level optical frame, with every valid homography once
 a fit exists) and, with use_odom, subscribes `odom` (nav_msgs/Odometry) to estimate d.
 
+A managed (lifecycle) node: configure validates the parameters and creates every publisher
+(cmd_vel, goal_reached, goal_pose_estimate, plane_marker and plane_normal as lifecycle
+publishers; controller/status and /diagnostics keep reporting while inactive), subscription,
+service and timer; activate starts servoing as at start-up (disabled unless start_enabled);
+deactivate ramps the command to zero within max_decel, holds zero for min(zero_hold, 1 s) and
+falls silent before it returns; cleanup and shutdown destroy what configure created. With
+`autostart` (default) the constructor configures and activates, so the node runs as a plain one.
+
 The behaviour is behavior.supervisor.CommandSupervisor's (input checks, law, acceleration limits,
-watchdog, enable, e-stop, zero hold then silence); this shell turns messages, the timer and
-the service into its calls and publishes what it returns.
+watchdog, enable, e-stop, zero hold then silence, the deactivation's ramp); this shell turns
+messages, the timer, the service and the transitions into its calls and publishes what it returns.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, Twist, TwistStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from std_msgs.msg import Bool, Float64MultiArray
 from std_srvs.srv import SetBool
 from visualization_msgs.msg import Marker
@@ -35,52 +44,64 @@ from dhc_ros.msgs.stamps import set_stamp
 from dhc_ros.msgs.visual import goal_pose_msg, plane_marker_msg
 from dhc_ros.nodes.diagnostics import DiagnosticsPublisher
 from dhc_ros.nodes.qos import LATCHED
-from dhc_ros.nodes.ros_params import NodeParameters, run_node
+from dhc_ros.nodes.ros_params import CreatedInterfaces, NodeParameters, autostart, run_node
 from dhc_ros.params.controller_params import TABLE, ControllerSettings
 
 __all__ = ['ControllerNode', 'main']
 
 _LEVELS = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN}
+_SUCCESS, _FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+
+# s: the longest sleep of the deactivation between two looks at the e-stop subscriptions.
+_ESTOP_POLL = 0.005
 
 
-class ControllerNode(Node):
-    """The direct homography controller (Eq. 10) as a ROS 2 node."""
+class ControllerNode(LifecycleNode):
+    """The direct homography controller (Eq. 10) as a ROS 2 managed node.
+
+    Attributes:
+        supervisor: the CommandSupervisor (from configure; None while unconfigured).
+        counts, drop_reasons: the supervisor's (those of the last configure after a cleanup).
+        configure_error: why the last configure was refused (None if it was not).
+    """
 
     NODE_NAME = TABLE.node
 
     def __init__(self, **kwargs):
         super().__init__(self.NODE_NAME, **kwargs)
+        # Declared now (`ros2 param` works in every state), read and validated by configure.
         self._params = NodeParameters(self, TABLE, ControllerSettings.from_parameters,
-                                      on_change=self._on_settings)
-        s = self._settings = self._params.settings
+                                      on_change=self._on_settings, build_now=False)
+        self._settings: ControllerSettings | None = None
+        self._sup = self.supervisor = None
+        self.counts: dict = {}
+        self.drop_reasons: dict = {}
+        self.configure_error: Exception | None = None
+        self._estop_latch = (False, False)  # the e-stop outlives a cleanup
+        self._interfaces = CreatedInterfaces(self)
+        autostart(self)
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Validate the parameters, build the supervisor, create every interface (inactive)."""
+        try:
+            s = self._params.configure()
+        except ValueError as exc:
+            self.configure_error = exc
+            self.get_logger().error(f'configure refused: {exc}')
+            return _FAILURE
+        self.configure_error = None
+        self._settings = s
         for warning in s.start_warnings():
             self.get_logger().warning(warning)
-        # Nothing valid yet: the supervisor starts timed out, so the wheels stay at zero.
-        self._sup = self.supervisor = CommandSupervisor(s)
+        # Nothing valid yet: the supervisor starts timed out, so the wheels stay at zero; inactive
+        # until activate (the e-stop latch of a configure before a cleanup is kept).
+        self._sup = self.supervisor = CommandSupervisor(s, active=False)
+        self._sup.restore_estop_latch(self._estop_latch)
         self.counts = self._sup.counts
         self.drop_reasons = self._sup.drop_reasons
-
-        self._cmd_pub = self.create_publisher(TwistStamped if s.use_stamped_cmd_vel else Twist, 'cmd_vel', 10)
-        self._goal_pub = self.create_publisher(Bool, 'goal_reached', 10)
-        self._status_pub = self.create_publisher(DiagnosticArray, 'controller/status', 10)
-        self._goal_pose_pub = self.create_publisher(PoseStamped, 'goal_pose_estimate', 10)
-        self._marker_pub = self.create_publisher(Marker, 'plane_marker', 10)
-        self._diagnostics = DiagnosticsPublisher(self)
-        self._diagnostics_level = None
-        self.create_subscription(Float64MultiArray, 'homography', self._on_homography, 10)
-        # Two e-stop subscriptions, both reliable: a transient-local one (LATCHED) receives the
-        # last sample of a latched publisher that was there first, but DDS does not match it
-        # with a volatile publisher (`ros2 topic pub` by default); the volatile one matches
-        # every publisher. A latched publisher's messages then come twice: on_estop is
-        # idempotent, and a late duplicate of a false cannot restart servoing (only enable can).
-        self.create_subscription(Bool, 'estop', self._on_estop, LATCHED)
-        self.create_subscription(Bool, 'estop', self._on_estop, 10)
-        self.create_service(SetBool, 'enable', self._on_enable)
-        self._normal_pub = self.create_publisher(Vector3Stamped, 'plane_normal', 10)
-        if s.use_odom:
-            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
-        self._timer = self.create_timer(1.0 / s.rate, self._on_timer)
-        self._status_timer = self.create_timer(1.0, self._on_status_timer)
+        with self._interfaces:
+            self._create_interfaces(s)
         law = s.law
         self.get_logger().info(
             f'ready: c1={law.c1} c2={law.c2} n={law.n} d={law.d} policy={law.policy} '
@@ -89,6 +110,125 @@ class ControllerNode(Node):
             f'timeout={s.timeout}s zero_hold={s.zero_hold}s n_source={s.n_source} '
             f'{"enabled" if s.start_enabled else "disabled until enable(true)"} '
             f'cmd_vel={"TwistStamped" if s.use_stamped_cmd_vel else "Twist"}')
+        return _SUCCESS
+
+    def _create_interfaces(self, s: ControllerSettings) -> None:
+        self._cmd_pub = self.create_lifecycle_publisher(TwistStamped if s.use_stamped_cmd_vel else Twist,
+                                                        'cmd_vel', 10)
+        self._goal_pub = self.create_lifecycle_publisher(Bool, 'goal_reached', 10)
+        # Plain publishers: the status says 'inactive' while the node is.
+        self._status_pub = self.create_publisher(DiagnosticArray, 'controller/status', 10)
+        self._goal_pose_pub = self.create_lifecycle_publisher(PoseStamped, 'goal_pose_estimate', 10)
+        self._marker_pub = self.create_lifecycle_publisher(Marker, 'plane_marker', 10)
+        self._diagnostics = DiagnosticsPublisher(self)
+        self._diagnostics_level = None
+        self.create_subscription(Float64MultiArray, 'homography', self._on_homography, 10)
+        # Two e-stop subscriptions, both reliable: a transient-local one (LATCHED) receives the
+        # last sample of a latched publisher that was there first, but DDS does not match it
+        # with a volatile publisher (`ros2 topic pub` by default); the volatile one matches
+        # every publisher. A latched publisher's messages then come twice: on_estop is
+        # idempotent, and a late duplicate of a false cannot restart servoing (only enable can).
+        self._estop_subs = (self.create_subscription(Bool, 'estop', self._on_estop, LATCHED),
+                            self.create_subscription(Bool, 'estop', self._on_estop, 10))
+        self.create_service(SetBool, 'enable', self._on_enable)
+        self._normal_pub = self.create_lifecycle_publisher(Vector3Stamped, 'plane_normal', 10)
+        if s.use_odom:
+            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+        self._timer = self.create_timer(1.0 / s.rate, self._on_timer)
+        self._status_timer = self.create_timer(1.0, self._on_status_timer)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Servo as at start-up: timed out until a valid H, disabled unless start_enabled."""
+        self._sup.activate()
+        ret = super().on_activate(state)  # the lifecycle publishers publish from now on
+        self.get_logger().info('active: ' + ('servoing on valid homographies' if self._sup.enabled else
+                                             'disabled until enable(true)' + (
+                                                 ' (after the e-stop)' if self._sup.estop_latch[1] else '')))
+        self._diagnose_level_change()
+        return ret
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Ramp to zero within max_decel, zero for min(zero_hold, 1 s), then silence; then inactive."""
+        self._ramp_down()
+        ret = super().on_deactivate(state)
+        self._diagnose_level_change()
+        return ret
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Destroy what configure created; the parameters are read again at the next configure."""
+        self._release()
+        self.get_logger().info('cleaned up: unconfigured')
+        return _SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """From active the base is stopped first, as by deactivate; then as cleanup."""
+        if state.label == 'active':
+            self._ramp_down()
+            super().on_deactivate(state)
+        self._release()
+        self.get_logger().info('shut down (finalized)')
+        return _SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition raised: release everything and go back to unconfigured."""
+        self.get_logger().error(f'lifecycle error in a transition from {state.label}: releasing everything')
+        self._release()
+        return _SUCCESS
+
+    def _release(self) -> None:
+        if self._sup is not None:
+            self._estop_latch = self._sup.estop_latch
+        self._interfaces.destroy()
+        self._params.cleanup()
+        self._settings = None
+        self._sup = self.supervisor = None
+
+    def _ramp_down(self) -> None:
+        """Publish the supervisor's ramp-down at rate, synchronously, in the transition callback.
+
+        The lifecycle publisher would drop anything published after deactivate, so the ramp
+        happens before the transition returns. The executor is busy meanwhile (this runs in
+        it): the e-stop subscriptions are read directly between the commands, so an e-stop
+        still gives zero at once. Bounded by CommandSupervisor.ramp_down_bound().
+        """
+        sup = self._sup
+        if sup is None or not sup.active:
+            return
+        period = 1.0 / self._settings.rate
+        bound = sup.ramp_down_bound()
+        start = time.monotonic()
+        ramp = sup.ramp_down(self._now())
+        n, t_ns = 0, None
+        while True:
+            if n:  # the wait before the next command is computed: an e-stop in it counts
+                self._wait_polling_estop(start + n * period, t_ns, period)
+            step = next(ramp, None)
+            if step is None:
+                break
+            t_ns, cmd = step
+            self._publish(cmd, t_ns)
+            n += 1
+        took = time.monotonic() - start
+        self.get_logger().info(f'deactivated: {n} commands to zero and zero_hold (at most {bound:.3g} s) '
+                               f'in {took:.3g} s; cmd_vel silent until activated')
+
+    def _wait_polling_estop(self, deadline: float, t_prev_ns: int, period: float) -> None:
+        """Sleep until `deadline` (monotonic), taking e-stop messages as they come."""
+        t_wall0 = deadline - period
+        while True:
+            for sub in self._estop_subs:
+                while True:
+                    with sub.handle:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is None:
+                        break
+                    # The e-stop's time on the command grid: after the last command, before the next.
+                    late = min(max(time.monotonic() - t_wall0, 0.0), 0.999 * period)
+                    self._estop(bool(taken[0].data), t_prev_ns + round(late * 1e9))
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return
+            time.sleep(min(left, _ESTOP_POLL))
 
     def _on_settings(self, _old: ControllerSettings, new: ControllerSettings) -> None:
         self._settings = new
@@ -127,13 +267,14 @@ class ControllerNode(Node):
         self._apply(self._sup.on_tick(now), now)
 
     def _on_estop(self, msg: Bool) -> None:
-        active = bool(msg.data)
+        self._estop(bool(msg.data), self._now())
+
+    def _estop(self, active: bool, now: int) -> None:
         # One severity per call site: rclpy refuses to change it between calls.
         if active and not self._sup.estop:
             self.get_logger().error('e-stop: zero velocity, servoing off')
         elif not active and self._sup.estop:
             self.get_logger().warn('e-stop cleared: servoing stays off until enable(true)')
-        now = self._now()
         self._apply(self._sup.on_estop(active, now), now)
 
     def _on_enable(self, request: SetBool.Request, response: SetBool.Response) -> SetBool.Response:

@@ -1,17 +1,23 @@
-"""A node's ParamTable on rclpy: descriptors, settings read once, checked on every change."""
+"""A node's ParamTable on rclpy: descriptors, settings read once, checked on every change.
+
+Also how a node starts: `run_node` (a node executable's main), and for the managed (lifecycle)
+nodes `autostart` (configure and activate at start unless the `autostart` parameter is false)
+and `CreatedInterfaces` (what a configure created, for cleanup to destroy).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.lifecycle import LifecyclePublisher, TransitionCallbackReturn
 from rclpy.node import Node
 
 from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 from dhc_ros.params.table import Param, ParamTable
 from dhc_ros.params.unknown import unknown_parameter_warnings
 
-__all__ = ['NodeParameters', 'descriptor', 'run_node']
+__all__ = ['CreatedInterfaces', 'NodeParameters', 'autostart', 'descriptor', 'run_node']
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
@@ -43,12 +49,18 @@ class NodeParameters:
     that are valid on their own but not in the node's state (a goal image that the new
     tracker parameters would refuse). `on_change(old, new)` runs after a change is accepted.
 
+    A lifecycle node declares at construction and builds at configure: with build_now False
+    the settings are None until `configure()` builds them (raising ValueError as at start), and
+    `cleanup()` drops them again. A change while there are none is validated all the same, and
+    applied by the next configure (on_change does not run).
+
     Attributes:
-        settings: the current settings.
+        settings: the current settings (None while a lifecycle node is unconfigured).
     """
 
     def __init__(self, node: Node, table: ParamTable, build: Callable, *,
-                 on_change: Callable | None = None, check: Callable | None = None):
+                 on_change: Callable | None = None, check: Callable | None = None,
+                 build_now: bool = True):
         self._node, self._table, self._build = node, table, build
         self._on_change, self._check = on_change, check
         # rcl ignores overrides that no declaration takes: name the ones no dhc_ros node declares.
@@ -57,9 +69,18 @@ class NodeParameters:
             node.get_logger().warning(warning)
         for p in table.params:
             node.declare_parameter(p.name, list(p.default) if p.is_array else p.default, descriptor(p))
-        self.settings = build(self.values())
+        self.settings = build(self.values()) if build_now else None
         node.add_on_set_parameters_callback(self._on_set)
         node.add_post_set_parameters_callback(self._on_set_done)
+
+    def configure(self):
+        """Build the settings from the current values and keep them; ValueError names the parameter."""
+        self.settings = self._build(self.values())
+        return self.settings
+
+    def cleanup(self) -> None:
+        """Drop the settings (a lifecycle cleanup): the next configure reads the parameters again."""
+        self.settings = None
 
     def values(self) -> dict:
         """Current values of the table's parameters."""
@@ -77,11 +98,75 @@ class NodeParameters:
         return SetParametersResult(successful=True)
 
     def _on_set_done(self, params) -> None:
+        changed = ', '.join(f'{p.name}={p.value}' for p in params)
+        if self.settings is None:  # unconfigured: configure reads them
+            self._node.get_logger().info(f'parameters updated (taken at configure): {changed}')
+            return
         old, self.settings = self.settings, self._build(self.values())
         if self._on_change is not None:
             self._on_change(old, self.settings)
-        self._node.get_logger().info(
-            'parameters updated: ' + ', '.join(f'{p.name}={p.value}' for p in params))
+        self._node.get_logger().info(f'parameters updated: {changed}')
+
+
+_KINDS = ('publisher', 'subscription', 'service', 'client', 'timer')
+
+
+class CreatedInterfaces:
+    """The publishers, subscriptions, services, clients and timers a node creates in a `with` block.
+
+    A lifecycle node's configure creates its interfaces inside `with interfaces:`; cleanup,
+    shutdown and error call `destroy()`, which destroys exactly those (lifecycle publishers as
+    such), newest first, and nothing the node had before (its parameter and lifecycle services).
+    """
+
+    def __init__(self, node: Node):
+        self._node = node
+        self._created: list[tuple[str, object]] = []
+        self._before: dict[str, set[int]] = {}
+
+    def __enter__(self) -> CreatedInterfaces:
+        self._before = {kind: {id(e) for e in getattr(self._node, kind + 's')} for kind in _KINDS}
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        for kind in _KINDS:
+            self._created += [(kind, e) for e in getattr(self._node, kind + 's')
+                              if id(e) not in self._before[kind]]
+        return False
+
+    def __len__(self) -> int:
+        return len(self._created)
+
+    def destroy(self) -> None:
+        """Destroy every recorded interface (newest first); a second call does nothing."""
+        node, created, self._created = self._node, self._created, []
+        for kind, entity in reversed(created):
+            if isinstance(entity, LifecyclePublisher):
+                node.destroy_lifecycle_publisher(entity)
+            else:
+                getattr(node, f'destroy_{kind}')(entity)
+
+
+def autostart(node) -> None:
+    """At the end of a managed node's constructor: configure and activate unless `autostart` is false.
+
+    A refused configure raises what refused it (the node's `configure_error`, a ValueError or
+    OSError naming the parameter or file) after destroying the node, so that run_node prints it
+    and exits 1, as before the nodes were managed. autostart false leaves the node unconfigured
+    for a lifecycle manager (nav2's lifecycle_manager, `ros2 lifecycle set`).
+    """
+    if not node.get_parameter('autostart').value:
+        node.get_logger().info('autostart false: unconfigured until a lifecycle manager configures '
+                               'and activates it (ros2 lifecycle set <node> configure, activate)')
+        return
+    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        error = getattr(node, 'configure_error', None) or RuntimeError(
+            f'{node.get_name()}: configure failed (see the log)')
+        node.destroy_node()  # the caller never gets the node to destroy
+        raise error
+    if node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+        node.destroy_node()
+        raise RuntimeError(f'{node.get_name()}: activate failed (see the log)')
 
 
 def run_node(node_class, args=None) -> int:

@@ -30,6 +30,15 @@ image that arrives while another is still waiting replaces it and is counted in 
 so a slow step never processes a backlog; samples that DDS itself overwrote in that queue, or
 that a best-effort transport lost, never reach the node and are not counted.
 
+A managed (lifecycle) node: configure validates the parameters, builds the pipeline (loading the
+goal file), creates the publishers (`homography` and `tracker/debug_image` as lifecycle
+publishers; `tracker/status` and /diagnostics keep reporting while inactive), subscriptions,
+the `capture_goal` service, the heartbeat timer and the frame worker; activate starts
+processing images; deactivate stops (the frame in progress finishes unpublished, a pending
+capture fails) and the node publishes no homography while inactive; camera_info and goal
+images are taken in every configured state. cleanup and shutdown destroy what configure
+created. With `autostart` (default) the constructor configures and activates.
+
 The node's behaviour is behavior.tracker_pipeline.TrackerPipeline (the estimation itself is
 core.feature_tracker), which `dhc bag process` drives too; this shell turns messages into calls
 and results into messages. A malformed image (unsupported encoding, step or data length that
@@ -45,7 +54,7 @@ import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
@@ -59,7 +68,7 @@ from dhc_ros.msgs.homography_msg import homography_to_msg
 from dhc_ros.msgs.images import image_to_msg
 from dhc_ros.nodes.diagnostics import DiagnosticsPublisher
 from dhc_ros.nodes.qos import LATCHED
-from dhc_ros.nodes.ros_params import NodeParameters, run_node
+from dhc_ros.nodes.ros_params import CreatedInterfaces, NodeParameters, autostart, run_node
 from dhc_ros.params.tracker_params import TABLE, TrackerSettings
 
 __all__ = ['TrackerNode', 'main']
@@ -75,9 +84,19 @@ _LEVEL = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'stale': Dia
 # s: how long a frame that comes before any calibration waits for its camera_info.
 CALIBRATION_WAIT = 0.1
 
+_SUCCESS, _FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+INACTIVE_CAPTURE = ('tracker_node is inactive (lifecycle): activate it first; capture_goal takes the next '
+                    'camera image, and an inactive node processes none')
 
-class TrackerNode(Node):
-    """The feature tracker (images -> Euclidean homography) as a ROS 2 node."""
+
+class TrackerNode(LifecycleNode):
+    """The feature tracker (images -> Euclidean homography) as a ROS 2 managed node.
+
+    Attributes:
+        pipeline: the TrackerPipeline (from configure; None while unconfigured).
+        active: the lifecycle state is active (images are processed).
+        configure_error: why the last configure was refused (None if it was not).
+    """
 
     NODE_NAME = TABLE.node
 
@@ -92,37 +111,72 @@ class TrackerNode(Node):
         self._stopping = False
         self._worker = None
         self._camera_warning = ''
+        self.pipeline: TrackerPipeline | None = None
+        self.active = False
+        self.configure_error: Exception | None = None
+        self._pending_captures: list[Future] = []
+        self._interfaces = CreatedInterfaces(self)
 
         def check(new):
             with self._lock:
-                self.pipeline.check(new)
+                if self.pipeline is not None:
+                    self.pipeline.check(new)
 
+        # Declared now (`ros2 param` works in every state), read and validated by configure.
         self._params = NodeParameters(self, TABLE, TrackerSettings.from_parameters,
-                                      on_change=self._on_settings, check=check)
-        s = self._params.settings
+                                      on_change=self._on_settings, check=check, build_now=False)
+        autostart(self)
+
+    # -- lifecycle --------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Validate the parameters, build the pipeline, create the interfaces and the frame worker."""
+        try:
+            s = self._params.configure()
+            pipeline = TrackerPipeline(s)
+            if s.goal_source == 'file':
+                pipeline.load_goal_file(s.goal_image_file)
+        except (ValueError, OSError) as exc:
+            self._params.cleanup()
+            self.configure_error = exc
+            self.get_logger().error(f'configure refused: {exc}')
+            return _FAILURE
+        self.configure_error = None
         set_opencv_threads(s.opencv_threads)
-        self.pipeline = TrackerPipeline(s)
+        with self._lock:
+            self.pipeline = pipeline
         if s.intrinsics is not None:
             self.get_logger().warning(
                 f'intrinsics parameter set {list(s.intrinsics)}: used until a camera_info arrives; '
                 'a homography from intrinsics that are not the camera\'s drives the base wrong')
         if s.goal_source == 'file':
-            try:
-                self.pipeline.load_goal_file(s.goal_image_file)
-            except ValueError:
-                self.destroy_node()  # main() never gets the node to destroy
-                raise
             self._log_goal()
         self._last_image_time = None  # monotonic time of the last image, processed or not
         self._last_status_time = None  # of the last image that was processed
-        self._pending_captures: list[Future] = []
+        self._pending_captures = []
+        self._camera_warning = ''
+        with self._interfaces:
+            self._create_interfaces(s)
+        self._latest, self._stopping = None, False
+        self._worker = threading.Thread(target=self._work, name='tracker_frames', daemon=True)
+        self._worker.start()
+        t = s.tracker
+        self.get_logger().info(
+            f'ready: images on {self.image_topic} ({s.image_transport}'
+            f'{f", processed at width {s.process_width}" if s.process_width else ""}), '
+            f'goal from {s.goal_source} ({self.pipeline.goal_origin}), {t.detector} x{t.n_features}, '
+            f'{t.matcher} matching, fit {t.fit.method}, gates: inliers >= {t.min_inliers}, ratio >= '
+            f'{t.min_inlier_ratio}, rms <= {t.max_rms_px} px, condition <= {t.max_condition}, '
+            f'planar residual <= {t.max_planar_residual}')
+        return _SUCCESS
 
-        self._h_pub = self.create_publisher(Float64MultiArray, 'homography', 10)
+    def _create_interfaces(self, s: TrackerSettings) -> None:
+        self._h_pub = self.create_lifecycle_publisher(Float64MultiArray, 'homography', 10)
+        # Plain publishers: the status says 'inactive' while the node is.
         self._status_pub = self.create_publisher(DiagnosticArray, 'tracker/status', 10)
         self._diagnostics = DiagnosticsPublisher(self)
         # Reliable, depth 1: matches both best-effort and reliable subscribers (image viewers
         # ask for reliable by default; a best-effort publisher would not serve them).
-        self._debug_pub = self.create_publisher(Image, 'tracker/debug_image', 1)
+        self._debug_pub = self.create_lifecycle_publisher(Image, 'tracker/debug_image', 1)
         # Before the image subscription: when a frame and its camera_info are both waiting, the
         # executor takes them in creation order, so the calibration is in place for the frame.
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_camera_info,
@@ -141,29 +195,82 @@ class TrackerNode(Node):
         self.create_service(Trigger, 'capture_goal', self._on_capture_goal,
                             callback_group=ReentrantCallbackGroup())
         self._timer = self.create_timer(1.0, self._on_timer)
-        self._worker = threading.Thread(target=self._work, name='tracker_frames', daemon=True)
-        self._worker.start()
-        t = s.tracker
-        self.get_logger().info(
-            f'ready: images on {self.image_topic} ({s.image_transport}'
-            f'{f", processed at width {s.process_width}" if s.process_width else ""}), '
-            f'goal from {s.goal_source} ({self.pipeline.goal_origin}), {t.detector} x{t.n_features}, '
-            f'{t.matcher} matching, fit {t.fit.method}, gates: inliers >= {t.min_inliers}, ratio >= '
-            f'{t.min_inlier_ratio}, rms <= {t.max_rms_px} px, condition <= {t.max_condition}, '
-            f'planar residual <= {t.max_planar_residual}')
 
-    @property
-    def dropped(self) -> dict[str, int]:
-        """Dropped images by kind (behavior.tracker_pipeline.DROP_KINDS)."""
-        return self.pipeline.dropped
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Process camera images (and publish their homographies) from now on."""
+        ret = super().on_activate(state)  # the lifecycle publishers first: a frame may follow at once
+        with self._frame_ready:
+            self.active = True
+        self.get_logger().info(f'active: tracking images on {self.image_topic}')
+        return ret
 
-    def destroy_node(self):
-        """Stop the frame worker (after the frame it is processing), then destroy the node."""
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop: no image is taken, the frame in progress finishes unpublished, captures fail."""
+        self._stop_tracking()
+        self.get_logger().info('inactive: no image processed, no homography published until activated')
+        return _SUCCESS
+
+    def _stop_tracking(self) -> None:
+        with self._frame_ready:
+            self.active = False
+            self._latest = None
+        with self._lock:  # the worker holds it for a whole frame: none is half done after this
+            super().on_deactivate(None)  # the lifecycle publishers stop
+            for fut in self._pending_captures:
+                if not fut.done():
+                    fut.set_result((False, 'tracker_node was deactivated before a camera image came'))
+            self._pending_captures.clear()
+        if self.executor is not None:
+            self.executor.wake()
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the frame worker and destroy what configure created."""
+        self._release()
+        self.get_logger().info('cleaned up: unconfigured')
+        return _SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """As deactivate (when active) then cleanup."""
+        if state.label == 'active':
+            self._stop_tracking()
+        self._release()
+        self.get_logger().info('shut down (finalized)')
+        return _SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """A transition raised: release everything and go back to unconfigured."""
+        self.get_logger().error(f'lifecycle error in a transition from {state.label}: releasing everything')
+        with self._frame_ready:
+            self.active = False
+        self._release()
+        return _SUCCESS
+
+    def _release(self) -> None:
+        self._stop_worker()
+        self._interfaces.destroy()
+        self._params.cleanup()
+        with self._lock:
+            self.pipeline = None
+
+    def _stop_worker(self) -> None:
+        """Stop the frame worker (after the frame it is processing)."""
         with self._frame_ready:
             self._stopping = True
             self._frame_ready.notify_all()
+        with self._calibrated:
+            self._calibrated.notify_all()
         if self._worker is not None and self._worker is not threading.current_thread():
             self._worker.join(timeout=10.0)
+        self._worker = None
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Dropped images by kind (behavior.tracker_pipeline.DROP_KINDS); empty while unconfigured."""
+        return self.pipeline.dropped if self.pipeline is not None else {}
+
+    def destroy_node(self):
+        """Stop the frame worker (after the frame it is processing), then destroy the node."""
+        self._stop_worker()
         return super().destroy_node()
 
     def _on_settings(self, _old: TrackerSettings, new: TrackerSettings) -> None:
@@ -193,6 +300,10 @@ class TrackerNode(Node):
         """Trigger: the next camera image becomes the goal (fails with the reason if refused)."""
         fut = Future()
         with self._lock:
+            if not self.active:
+                response.success, response.message = False, INACTIVE_CAPTURE
+                self.get_logger().warn(f'capture_goal: {INACTIVE_CAPTURE}')
+                return response
             self._pending_captures.append(fut)
         timeout = self.pipeline.settings.capture_timeout
 
@@ -242,8 +353,13 @@ class TrackerNode(Node):
                                    throttle_duration_sec=self.pipeline.settings.warn_period)
 
     def _on_image(self, msg) -> None:
-        """Keep the newest image for the worker; one still waiting is replaced and counted as skipped."""
+        """Keep the newest image for the worker; one still waiting is replaced and counted as skipped.
+
+        Inactive, images are not taken (not counted either).
+        """
         with self._frame_ready:
+            if not self.active:
+                return
             self._last_image_time = time.monotonic()
             if self._latest is not None:
                 self.pipeline.skipped += 1
@@ -262,6 +378,8 @@ class TrackerNode(Node):
             self._wait_for_calibration()
             try:
                 with self._lock:
+                    if not self.active:  # deactivated since the frame was taken: not processed
+                        continue
                     self._process(msg)
             except Exception as exc:  # noqa: BLE001 (a failure to publish, e.g. at shutdown, is no crash)
                 if self._stopping or not self.context.ok():
@@ -317,12 +435,14 @@ class TrackerNode(Node):
         self._diagnostics.update(st.level, st.message, st.hardware_id, status.fields, header.stamp)
 
     def _on_timer(self) -> None:
-        """Say so in the status when no image was processed for a second (none came, or all dropped)."""
+        """Say so in the status when no image was processed for 1 s (none came, all dropped, inactive)."""
         now = time.monotonic()
         last = self._last_status_time
-        if last is not None and now - last < 1.0:
+        if not self.active:
+            what = 'inactive (lifecycle): no camera image is processed until the node is activated'
+        elif last is not None and now - last < 1.0:
             return
-        if self._last_image_time is not None and now - self._last_image_time < 1.0:
+        elif self._last_image_time is not None and now - self._last_image_time < 1.0:
             what = f'every camera image dropped, last: {self.pipeline.last_drop}'
         elif self._last_image_time is None:
             what = 'no camera image yet'

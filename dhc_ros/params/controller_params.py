@@ -59,7 +59,11 @@ TABLE = ParamTable('controller_node', (
           'positive (nav2 writes them negative); the e-stop alone ignores them', 0.001, 1e6, length=3),
     Param('zero_hold', 1.0, 'after a stop (timeout, disabled, goal, e-stop) zero is published this long (s), '
           'then nothing, so twist_mux or teleop can take over; -1.0: zero at rate for ever', -1.0, 3600.0),
-    Param('start_enabled', True, 'servo from the start; false: wait for the enable service', read_only=True),
+    Param('start_enabled', True, 'servo from the start (and from each lifecycle activate); false: wait for '
+          'the enable service', read_only=True),
+    Param('autostart', True, 'configure and activate at start (a managed node that runs as a plain one); '
+          'false: unconfigured until a lifecycle manager (nav2 lifecycle_manager, ros2 lifecycle set) '
+          'brings it up', read_only=True),
     Param('input_max_condition', 1e4, 'drop homographies with a larger condition number', 1.0, 1e12),
     Param('input_max_planar_residual', 0.2, "drop H whose middle row is farther than this from [0, 1, 0]",
           1e-6, 10.0),
@@ -111,6 +115,7 @@ class ControllerSettings:
     use_odom: bool = False
     estimator: EstimatorConfig = EstimatorConfig()
     plane_normal_frame_id: str = 'goal_camera_optical_frame'
+    autostart: bool = True
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> ControllerSettings:
@@ -130,7 +135,7 @@ class ControllerSettings:
                    estimator=EstimatorConfig(max_std_deg=p['estimate_max_std_deg'],
                                              min_parallax=p['estimate_min_parallax'],
                                              min_displacement=p['estimate_min_displacement']),
-                   plane_normal_frame_id=p['plane_normal_frame_id'])
+                   plane_normal_frame_id=p['plane_normal_frame_id'], autostart=p['autostart'])
 
     def start_warnings(self) -> list[str]:
         """What a first run on a real base should not keep (controller_node logs each at start)."""

@@ -48,6 +48,10 @@ def _intrinsics_rule(p) -> str | None:
 
 
 TABLE = ParamTable('tracker_node', (
+    # the node
+    Param('autostart', True, 'configure and activate at start (a managed node that runs as a plain one); '
+          'false: unconfigured until a lifecycle manager (nav2 lifecycle_manager, ros2 lifecycle set) '
+          'brings it up', read_only=True),
     # the goal image
     Param('goal_source', 'topic', 'where the goal image comes from: topic (camera/goal_image, latched), '
           'file (goal_image_file, read at start) or capture (the capture_goal service only, which works '
@@ -155,6 +159,7 @@ class TrackerSettings:
     image_transport: str = 'raw'
     process_width: int = 0
     goal_save_file: str = ''
+    autostart: bool = True
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> TrackerSettings:
@@ -168,4 +173,4 @@ class TrackerSettings:
                    p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'],
                    p['rectified'], CameraMount.from_sequence(p['camera_mount']),
                    image_transport=p['image_transport'], process_width=p['process_width'],
-                   goal_save_file=p['goal_save_file'])
+                   goal_save_file=p['goal_save_file'], autostart=p['autostart'])

@@ -559,3 +559,124 @@ def test_odometry_older_than_the_timeout_is_not_given_to_the_estimate(monkeypatc
     sup.on_homography(H, 500_000_000)  # exactly `timeout` old: still fresh
     sup.on_homography(H, 500_000_001)
     assert seen == [(1.0, 2.0, 0.1), None]
+
+
+# -- lifecycle: inactive, the deactivation's ramp, activate, the e-stop latch ----------------------
+
+def moving(sup, t=0, n=40):
+    """Servo on H_FAR for n periods from t (saturated: 0.5 on each axis); returns the next time."""
+    for _ in range(n):
+        sup.on_homography(H_FAR, t)
+        t += PERIOD
+    return t
+
+
+@pytest.mark.parametrize('zero_hold, zeros', [(0.3, 7), (-1.0, 21), (5.0, 21), (0.0, 1)])
+def test_ramp_down_is_the_watchdog_ramp_then_at_most_one_second_of_zeros(zero_hold, zeros):
+    sup = limited(zero_hold=zero_hold)
+    t = moving(sup)
+    assert abs(sup.last_cmd.vx) == 0.5
+    bound = sup.ramp_down_bound()
+    assert bound == pytest.approx(0.25 + min(zero_hold if zero_hold >= 0 else 1.0, 1.0) + 0.1)
+    out = list(sup.ramp_down(t))
+    times = [tt for tt, _ in out]
+    v = np.array([twist(c) for _, c in out])
+    assert times == [t + k * PERIOD for k in range(len(out))]  # one period apart, from now
+    speeds = np.abs(v)
+    # x and y: 0.5 m/s at 2 m/s^2 and 20 Hz, 0.1 a period; yaw 0.5 rad/s at 4 rad/s^2, 0.2.
+    np.testing.assert_allclose(speeds[:5, 0], [0.4, 0.3, 0.2, 0.1, 0.0], atol=1e-12)
+    np.testing.assert_allclose(speeds[:3, 2], [0.3, 0.1, 0.0], atol=1e-12)
+    first_zero = 4
+    assert np.all(v[first_zero:] == 0.0) and len(out) - first_zero == zeros
+    assert (times[-1] - t) * 1e-9 <= bound
+    assert sup.silent and sup.state == 'inactive' and sup.output == 'silent'
+    assert list(sup.ramp_down(times[-1] + PERIOD)) == []  # already silent: nothing more
+
+
+def test_inactive_ignores_inputs_refuses_enable_and_activate_starts_as_at_start():
+    sup = limited()
+    t = moving(sup)
+    ramp = sup.ramp_down(t)
+    assert not sup.active and sup.state == 'inactive'  # at once, before the first command
+    list(ramp)
+    before = dict(sup.counts)
+    assert sup.on_homography(H_FAR, t + S).command is None and sup.counts == before
+    assert sup.on_invalid('bad').dropped is None and sup.counts == before
+    assert sup.on_tick(t + S).command is None
+    sup.on_odometry((1.0, 0.0, 0.0), t + S)
+    for on in (True, False):
+        ok, why = sup.set_enabled(on)
+        assert not ok and 'inactive (lifecycle)' in why and 'activate' in why
+    assert sup.status()[:2] == ('ok', 'inactive')
+    sup.activate()
+    assert sup.active and sup.state == 'timed_out' and sup.enabled and sup.last_cmd == ZERO
+    assert tick(sup, t + 2 * S) == (ZERO, False)  # zero for zero_hold, as at start
+    first = sup.on_homography(H_FAR, t + 2 * S + PERIOD).command
+    np.testing.assert_allclose(np.abs(twist(first)), [0.05, 0.05, 0.1], atol=1e-12)  # ramps up from zero
+
+
+def test_activate_is_disabled_unless_start_enabled():
+    sup = make(start_enabled=False)
+    assert sup.set_enabled(True)[0]
+    list(sup.ramp_down(0))
+    sup.activate()
+    assert sup.state == 'disabled'  # enable(true) before deactivate does not carry over
+
+
+def test_an_estop_during_the_ramp_down_is_zero_at_once():
+    sup = make(max_accel=[1.0, 1.0, 2.0], max_decel=[0.5, 0.5, 1.0], zero_hold=0.2)
+    t = moving(sup, n=80)
+    ramp = sup.ramp_down(t)
+    first = [next(ramp) for _ in range(3)]
+    assert abs(first[-1][1].vx) == pytest.approx(0.5 - 3 * 0.025)
+    assert sup.on_estop(True, first[-1][0] + PERIOD // 2).command == ZERO
+    rest = list(ramp)
+    assert all(c == ZERO for _, c in rest) and len(rest) == 4  # the hold runs from the e-stop
+    assert sup.silent and sup.state == 'estop'
+    assert sup.on_estop(True, rest[-1][0] + S).command is None  # inactive and silent: nothing
+
+
+def test_the_estop_latch_outlives_deactivate_activate_and_a_new_supervisor():
+    sup = limited()
+    t = moving(sup)
+    sup.on_estop(True, t)
+    list(sup.ramp_down(t + PERIOD))
+    sup.on_estop(False, t + S)  # cleared while inactive
+    sup.activate()
+    assert sup.state == 'disabled' and 'e-stop' in sup.status()[2]  # start_enabled is not enough
+    assert sup.estop_latch == (False, True)
+    fresh = limited()  # configured again after a cleanup
+    fresh.restore_estop_latch(sup.estop_latch)
+    assert fresh.state == 'disabled' and not fresh.estop
+    still = limited()
+    still.restore_estop_latch((True, True))
+    assert still.state == 'estop' and not still.set_enabled(True)[0]
+    assert sup.set_enabled(True)[0] and sup.estop_latch == (False, False)
+    clear = limited()
+    clear.restore_estop_latch(sup.estop_latch)
+    assert clear.state == 'timed_out' and clear.enabled
+
+
+def test_a_new_supervisor_reports_its_documented_state():
+    sup = make()
+    assert sup.timed_out is True and sup.enabled is True and sup.estop is False and sup.silent is False
+    assert sup.last_cmd == ZERO and sup.law_cmd == ZERO and math.isnan(sup.last_error)
+    assert sup.counts == {'received': 0, 'accepted': 0, 'dropped': 0, 'timeouts': 0}
+    assert sup.drop_reasons == {}
+    assert sup.estimator is None
+    off = make(start_enabled=False)
+    assert off.enabled is False
+    assert off.status() == ('ok', 'disabled',
+                            'disabled: call enable(true) to servo; publishing zero (zero_hold)')
+
+
+def test_one_axis_still_ramping_keeps_the_command_ramping():
+    # x ramps slowly (0.1 m/s^2), y and yaw follow at once: the command is the law's only when all three are.
+    sup = make(max_accel=[0.1, 1e6, 1e6], max_decel=[0.1, 1e6, 1e6])
+    law = direct_command(H_FAR, sup.settings.law)
+    first = sup.on_homography(H_FAR, 0).command
+    assert first.vy == law.vy and first.wz == law.wz and first.vx != law.vx
+    assert sup.state == 'ramping' and sup.output == 'ramping'
+    up = sup.on_tick(PERIOD)  # the tick carries the ramp on for the one axis
+    assert up.command is not None and abs(up.command.vx) > abs(first.vx)
+    assert (up.command.vy, up.command.wz) == (law.vy, law.wz)

@@ -173,7 +173,8 @@ def test_without_intrinsics_nothing_is_tracked_until_a_camera_info_of_the_image_
     rig.send_info()
     st = rig.send(bgr_msg(frame(2)))
     assert st['state'] == 'tracking' and st['intrinsics'] == 'camera_info'
-    assert rig.h.spin_until(lambda: len(rig.homographies) == 1, 2.0)
+    # >= 1: a frame of the loop above still in flight may be tracked too once K fits.
+    assert rig.h.spin_until(lambda: len(rig.homographies) >= 1, 2.0)
 
 
 def test_no_goal_then_lost_publish_status_but_no_homography(rig):

@@ -17,7 +17,12 @@ from dhc_ros.nodes.stop_signals import catch_stop_signals, restore_signals
 from dhc_ros.params.table import Param, ParamTable
 from dhc_ros.params.unknown import unknown_parameter_warnings
 
-__all__ = ['CreatedInterfaces', 'NodeParameters', 'autostart', 'descriptor', 'run_node']
+__all__ = ['EXECUTOR_ENV', 'CreatedInterfaces', 'NodeParameters', 'autostart', 'descriptor',
+           'executor_choice', 'make_executor', 'run_node']
+
+# Which rclpy executor a node executable spins: 'events' (rclpy's EventsExecutor, the default
+# where rclpy has it) or 'single' (SingleThreadedExecutor).
+EXECUTOR_ENV = 'DHC_ROS_EXECUTOR'
 
 
 def descriptor(p: Param) -> ParameterDescriptor:
@@ -169,6 +174,36 @@ def autostart(node) -> None:
         raise RuntimeError(f'{node.get_name()}: activate failed (see the log)')
 
 
+def executor_choice(environ=None) -> str:
+    """'events' or 'single' from DHC_ROS_EXECUTOR (unset or empty: events); ValueError otherwise."""
+    import os
+
+    choice = (os.environ if environ is None else environ).get(EXECUTOR_ENV) or 'events'
+    if choice not in ('events', 'single'):
+        raise ValueError(f'{EXECUTOR_ENV}={choice!r}: expected events or single')
+    return choice
+
+
+def make_executor(environ=None):
+    """The executor a node executable spins: EventsExecutor unless DHC_ROS_EXECUTOR=single.
+
+    rclpy's SingleThreadedExecutor rebuilds a wait set and walks every entity in Python for each
+    event: at 30 images, 30 camera_infos and 20-30 homographies a second that was most of the
+    two nodes' CPU (docs/performance.md). The EventsExecutor (rclpy.experimental, in Jazzy's
+    rclpy since 7.1) queues events in C++ and calls back directly. Where rclpy lacks it, or with
+    DHC_ROS_EXECUTOR=single, the SingleThreadedExecutor; any other value is an error naming it.
+    """
+    from rclpy.executors import SingleThreadedExecutor
+
+    if executor_choice(environ) == 'events':
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+        except ImportError:
+            return SingleThreadedExecutor()
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
+
 def run_node(node_class, args=None) -> int:
     """main() of a node executable: spin until Ctrl-C, SIGTERM or shutdown; 1 if it cannot start.
 
@@ -187,14 +222,19 @@ def run_node(node_class, args=None) -> int:
 
     import rclpy
     from rclpy.exceptions import ParameterException
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
+    try:
+        executor_choice()  # a bad DHC_ROS_EXECUTOR is refused before anything starts
+    except ValueError as exc:
+        print(f'{node_class.NODE_NAME}: cannot start: {exc}', file=sys.stderr)
+        return 1
     stop = threading.Event()
     previous = catch_stop_signals(stop)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node = None
-    executor = SingleThreadedExecutor()
+    executor = make_executor()
     try:
         node = node_class()
         executor.add_node(node)

@@ -39,7 +39,7 @@ from dhc_ros.core.homography import intrinsics_matrix
 from dhc_ros.core.image_scale import downscale, process_size, scale_intrinsics
 from dhc_ros.core.lens import Lens, calibration_fields
 from dhc_ros.core.tracker_gates import TrackResult
-from dhc_ros.msgs.images import ImageError, image_msg_to_gray
+from dhc_ros.msgs.images import ImageError, image_msg_to_gray, image_msg_to_gray_for_width
 
 if TYPE_CHECKING:
     from dhc_ros.params.tracker_params import TrackerSettings
@@ -85,11 +85,10 @@ class CameraIntrinsics:
         """From K (3, 3) and optionally a distortion; ValueError if unusable."""
         return cls(Lens.from_fields(width, height, distortion_model, d, np.asarray(k, dtype=float)))
 
-    def size_problem(self, gray: np.ndarray, what: str) -> str | None:
-        """Why an image (H, W) does not belong to this camera, or None."""
-        if self.width and gray.shape != (self.height, self.width):
-            return (f'{what} is {gray.shape[1]}x{gray.shape[0]} but camera_info says '
-                    f'{self.width}x{self.height}')
+    def size_problem(self, size: tuple[int, int], what: str) -> str | None:
+        """Why an image of size (width, height) does not belong to this camera, or None."""
+        if self.width and tuple(size) != (self.width, self.height):
+            return f'{what} is {size[0]}x{size[1]} but camera_info says {self.width}x{self.height}'
         return None
 
 
@@ -204,6 +203,7 @@ class TrackerPipeline:
         self.settings = settings
         self.camera: CameraIntrinsics | None = None
         self.camera_error = ''
+        self._info_key: tuple | None = None  # the last CameraInfo taken (_calibration_key)
         self.awaiting_calibration = False  # the last image had no camera_info of its size
         self.tracker = Tracker(None, self._parameter_k(settings), settings.tracker,
                                level=_level(settings))
@@ -266,9 +266,13 @@ class TrackerPipeline:
         else:
             self.tracker.set_intrinsics(scale_intrinsics(self._native_k(), *self._scale))
 
-    def _processed(self, gray: np.ndarray) -> np.ndarray:
-        """The image at the processing size; the tracker's lens is scaled for it."""
-        h, w = gray.shape
+    def _processed(self, gray: np.ndarray, native: tuple[int, int] | None = None) -> np.ndarray:
+        """The image at the processing size; the tracker's lens is scaled for it.
+
+        native: the image's (width, height) when gray is a reduced decoding of it (a JPEG decoded
+        at 1/r by libjpeg: its pixel centres follow the same convention as INTER_AREA's).
+        """
+        w, h = native if native is not None else (gray.shape[1], gray.shape[0])
         size = process_size(w, h, self.settings.process_width)
         scale = (size[0] / w, size[1] / h)
         if scale != self._scale:
@@ -280,6 +284,7 @@ class TrackerPipeline:
     def set_camera(self, camera: CameraIntrinsics) -> bool:
         """Use this lens from the next frame on; True if it changed (K or distortion)."""
         self.camera_error = ''
+        self._info_key = None
         changed = self.camera is None or camera.lens != self.camera.lens
         self.camera = camera
         if changed:
@@ -293,17 +298,25 @@ class TrackerPipeline:
         lens stays, but images are dropped (kind 'camera_info') until a usable one comes, so
         nothing is published with a lens the tracker cannot model.
         """
+        # A camera repeats the same calibration with every frame: the fields the lens is made
+        # of, compared as they come, spare building and comparing a Lens 30 times a second.
+        key = _calibration_key(msg, self.settings.rectified)
+        if key is not None and key == self._info_key and not self.camera_error:
+            return False
         try:
             camera = CameraIntrinsics.from_msg(msg, self.settings.rectified)
         except ValueError as exc:
+            self._info_key = None
             self.camera_error = f'camera_info refused: {exc}'
             raise
-        return self.set_camera(camera)
+        changed = self.set_camera(camera)
+        self._info_key = key
+        return changed
 
     # -- the goal ------------------------------------------------------------------------------
     def set_goal(self, gray: np.ndarray, origin: str) -> str | None:
         """Make gray (native size) the goal; the reason if refused (the previous goal stays)."""
-        problem = None if self.camera is None else self.camera.size_problem(gray, 'goal image')
+        problem = None if self.camera is None else self.camera.size_problem(gray.shape[::-1], 'goal image')
         if problem:
             return problem
         previous = self._scale
@@ -429,12 +442,14 @@ class TrackerPipeline:
         with process_width).
         """
         try:
-            gray = image_msg_to_gray(msg)
+            # A capture keeps the native image (the goal is stored at native size); otherwise a
+            # JPEG is decoded no larger than the processing needs (libjpeg's scaled decoding).
+            gray, native = image_msg_to_gray_for_width(msg, 0 if capture else self.settings.process_width)
         except ImageError as exc:
             return self._drop(exc.kind, str(exc))
         if self.camera_error:
             return self._drop('camera_info', self.camera_error, gray)
-        problem = None if self.camera is None else self.camera.size_problem(gray, 'image')
+        problem = None if self.camera is None else self.camera.size_problem(native, 'image')
         # No calibration of this image size: nothing to track with until a camera_info of it.
         self.awaiting_calibration = bool(problem) or not self.has_intrinsics
         if problem:
@@ -443,10 +458,10 @@ class TrackerPipeline:
         if not self.has_intrinsics:
             return self._drop('camera_info', NO_CAMERA_INFO, gray, captured)
         goal = self.goal_native if self.tracker.has_goal else None
-        if goal is not None and gray.shape != goal.shape:
-            return self._drop('size', f'image is {gray.shape[1]}x{gray.shape[0]} but the goal image is '
+        if goal is not None and native != goal.shape[::-1]:
+            return self._drop('size', f'image is {native[0]}x{native[1]} but the goal image is '
                                       f'{goal.shape[1]}x{goal.shape[0]}', gray, captured)
-        gray = self._processed(gray)
+        gray = self._processed(gray, native)
         goal = self.tracker.goal_image
         try:
             result = self.tracker.process(gray)
@@ -531,6 +546,15 @@ class TrackerPipeline:
             'camera_error': self.camera_error,
         })
         return Status(level, message, {k: str(v) for k, v in kv.items()})
+
+
+def _calibration_key(msg, rectified: bool) -> tuple | None:
+    """What Lens.from_camera_info reads of a CameraInfo, as a comparable value (None: unreadable)."""
+    try:
+        return (int(msg.width), int(msg.height), str(msg.distortion_model), rectified,
+                *(tuple(float(v) for v in values) for values in (msg.d, msg.k, msg.p)))
+    except (TypeError, ValueError, AttributeError):
+        return None
 
 
 def _level(settings: TrackerSettings) -> np.ndarray | None:

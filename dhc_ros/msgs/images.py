@@ -10,8 +10,9 @@ import numpy as np
 
 from dhc_ros.core.image_compression import CODECS as COMPRESSED_CODECS
 
-__all__ = ['COMPRESSED_CODECS', 'GRAY_ENCODINGS', 'IMAGE_ENCODINGS', 'ImageError', 'compressed_to_gray',
-           'image_msg_to_gray', 'image_to_msg', 'msg_to_gray']
+__all__ = ['COMPRESSED_CODECS', 'GRAY_ENCODINGS', 'IMAGE_ENCODINGS', 'JPEG_REDUCTIONS', 'ImageError',
+           'compressed_to_gray', 'image_msg_to_gray', 'image_msg_to_gray_for_width', 'image_to_msg',
+           'jpeg_reduction', 'jpeg_size', 'msg_to_gray']
 
 
 # --- sensor_msgs/Image ------------------------------------------------------------------
@@ -206,7 +207,64 @@ def _compressed_layout(fmt: str) -> tuple[str, bool]:
     return codec, packed in _PACKED_RGB
 
 
-def compressed_to_gray(msg) -> np.ndarray:
+# libjpeg's scaled decoding: reduction -> the flags (grey, colour) of cv2.imdecode.
+_REDUCED_FLAGS = {1: ('IMREAD_GRAYSCALE', 'IMREAD_COLOR'),
+                  2: ('IMREAD_REDUCED_GRAYSCALE_2', 'IMREAD_REDUCED_COLOR_2'),
+                  4: ('IMREAD_REDUCED_GRAYSCALE_4', 'IMREAD_REDUCED_COLOR_4'),
+                  8: ('IMREAD_REDUCED_GRAYSCALE_8', 'IMREAD_REDUCED_COLOR_8')}
+JPEG_REDUCTIONS = (8, 4, 2)
+# Start-of-frame markers (SOF0-SOF15 but DHT C4, JPG C8 and DAC CC): the frame header with the size.
+_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def jpeg_size(data) -> tuple[int, int] | None:
+    """(width, height) from a JPEG stream's frame header, or None if none comes before the scan.
+
+    Reads the marker segments only (a few hundred bytes): the size of an image without
+    decoding it.
+    """
+    buf = bytes(_bytes_view(data)[:65536])
+    if not buf.startswith(b'\xff\xd8'):
+        return None
+    i = 2
+    while i + 4 <= len(buf):
+        if buf[i] != 0xFF:
+            return None
+        marker = buf[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker == 0xDA or marker == 0xD9:  # start of scan, end of image: no frame header before
+            return None
+        if 0xD0 <= marker <= 0xD7 or marker == 0x01:  # no length
+            i += 2
+            continue
+        length = int.from_bytes(buf[i + 2:i + 4], 'big')
+        if marker in _SOF:
+            if length < 8 or i + 9 > len(buf):
+                return None
+            h, w = int.from_bytes(buf[i + 5:i + 7], 'big'), int.from_bytes(buf[i + 7:i + 9], 'big')
+            return (w, h) if w > 0 and h > 0 else None
+        i += 2 + length
+    return None
+
+
+def jpeg_reduction(native: tuple[int, int], target_width: int) -> int:
+    """The largest libjpeg reduction (8, 4, 2) that keeps a native (width, height) image target_width wide.
+
+    r must divide both sides (the reduced image is then exactly 1/r of it); 1 if none does.
+    With an exact divisor each reduced pixel is the mean of an r x r block: pixel i covers
+    native pixels [r i - 1/2, r (i + 1) - 1/2], the pixel-centre convention of core/image_scale,
+    so the intrinsics scale as for INTER_AREA.
+    """
+    w, h = native
+    for r in JPEG_REDUCTIONS:
+        if w % r == 0 and h % r == 0 and w // r >= target_width > 0:
+            return r
+    return 1
+
+
+def compressed_to_gray(msg, reduce: int = 1) -> np.ndarray:
     """8-bit grayscale array (H, W) from a sensor_msgs/CompressedImage (JPEG or PNG).
 
     Pixels packed in BGR order (compressed_image_transport's colour, and old 'jpeg'/'png'
@@ -214,6 +272,10 @@ def compressed_to_gray(msg) -> np.ndarray:
     luma the encoder computed, with no colour conversion, the fastest way); RGB-packed pixels
     are decoded in colour and converted with RGB weights. 16-bit PNG becomes 8-bit by its
     upper byte, as mono16 images do.
+
+    reduce (1, 2, 4 or 8; JPEG only, PNG ignores it): libjpeg's scaled decoding
+    (IMREAD_REDUCED_*), which gives the image 1/reduce the size, each pixel the mean of a
+    reduce x reduce block, at less cost than decoding it whole (jpeg_reduction picks it).
 
     Raises:
         ImageError: kind 'format' (compressedDepth, an unknown codec), 'encoding' (an unknown
@@ -240,8 +302,11 @@ def compressed_to_gray(msg) -> np.ndarray:
         if bytes(buf[-64:])[:end][-2:] != b'\xff\xd9':
             raise ImageError('decode', f'JPEG data ({len(buf)} bytes) has no end-of-image marker: '
                                        'truncated')
+    if reduce not in _REDUCED_FLAGS:
+        raise ValueError(f'reduce must be one of {sorted(_REDUCED_FLAGS)}, got {reduce!r}')
+    flag = getattr(cv2, _REDUCED_FLAGS[reduce if codec == 'jpeg' else 1][rgb])
     try:
-        img = cv2.imdecode(buf, cv2.IMREAD_COLOR if rgb else cv2.IMREAD_GRAYSCALE)
+        img = cv2.imdecode(buf, flag)
     except cv2.error as exc:
         raise ImageError('decode', f'{codec.upper()} data ({len(buf)} bytes) does not decode: '
                                    f'{str(exc).strip().splitlines()[-1]}') from None
@@ -255,8 +320,37 @@ def compressed_to_gray(msg) -> np.ndarray:
     return img
 
 
+def _is_compressed(msg) -> bool:
+    return hasattr(msg, 'format') and not hasattr(msg, 'encoding')
+
+
 def image_msg_to_gray(msg) -> np.ndarray:
     """Grey image of a sensor_msgs/Image or CompressedImage (told apart by their fields)."""
-    if hasattr(msg, 'format') and not hasattr(msg, 'encoding'):
+    if _is_compressed(msg):
         return compressed_to_gray(msg)
     return msg_to_gray(msg)
+
+
+def image_msg_to_gray_for_width(msg, process_width: int) -> tuple[np.ndarray, tuple[int, int]]:
+    """(grey image, the image's native (width, height)) of an image to be processed process_width wide.
+
+    A JPEG whose frame header says it is at least twice process_width wide is decoded reduced
+    (jpeg_reduction): the grey image is then smaller than native but still at least
+    process_width wide, and the caller downscales the rest. Anything else (process_width 0,
+    PNG, raw images, a JPEG without a readable header) is decoded whole.
+
+    Raises:
+        ImageError: as image_msg_to_gray; kind 'decode' also when the reduced image is not
+            1/r of the size the header gives.
+    """
+    size = jpeg_size(msg.data) if process_width > 0 and _is_compressed(msg) else None
+    r = jpeg_reduction(size, process_width) if size is not None else 1
+    if r == 1:
+        gray = image_msg_to_gray(msg)
+        return gray, (int(gray.shape[1]), int(gray.shape[0]))
+    gray = compressed_to_gray(msg, r)
+    w, h = size
+    if gray.shape != (h // r, w // r):
+        raise ImageError('decode', f'JPEG header says {w}x{h} but its 1/{r} decoding is '
+                                   f'{gray.shape[1]}x{gray.shape[0]}')
+    return gray, size

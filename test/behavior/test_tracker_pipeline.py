@@ -88,6 +88,18 @@ def test_a_720p_camera_processed_at_640_gives_the_full_resolution_h():
     assert out.dropped[0] == 'size' and '640x480' in out.dropped[1] and '1280x720' in out.dropped[1]
 
 
+@pytest.mark.parametrize('width', [1282, 1281])
+def test_a_jpeg_a_pixel_wider_than_camera_info_is_refused_in_native_pixels(width):
+    # Decoded reduced (1282) or whole (1281, no exact 1/2): the size check sees the native size.
+    cam = camera_720p()
+    pipe = TrackerPipeline(settings(process_width=640))
+    pipe.set_camera(CameraIntrinsics.from_matrix(cam.K, 1280, 720))
+    assert pipe.set_goal(gray(SC.goal, hd=True), 'test') is None
+    wide = cv2.copyMakeBorder(gray(POSE, hd=True), 0, 0, 0, width - 1280, cv2.BORDER_REPLICATE)
+    out = pipe.on_image(jpeg(wide))
+    assert out.dropped[0] == 'size' and f'{width}x720' in out.dropped[1] and '1280x720' in out.dropped[1]
+
+
 def test_intrinsics_parameter_is_scaled_too_until_camera_info_comes():
     cam = camera_720p()
     pipe = TrackerPipeline(settings(process_width=320, intrinsics=[cam.fx, cam.fy, cam.cx, cam.cy]))
@@ -217,3 +229,27 @@ def test_the_intrinsics_parameter_is_an_explicit_opt_in():
     assert pipe.on_image(raw(gray(POSE))).result.state == 'tracking'
     with pytest.raises(ValueError, match='intrinsics must be'):
         settings(intrinsics=[0.0, 500.0, 320.0, 240.0])
+
+
+def test_a_repeated_camera_info_keeps_the_lens_and_a_refusal_is_not_remembered_as_taken():
+    from sensor_msgs.msg import CameraInfo
+
+    def info(model='plumb_bob', fx=None):
+        msg = CameraInfo(width=640, height=480, distortion_model=model)
+        k = SC.camera.K.copy()
+        if fx is not None:
+            k[0, 0] = fx
+        msg.k = k.reshape(-1).tolist()
+        return msg
+
+    pipe = TrackerPipeline(settings())
+    assert pipe.on_camera_info(info()) is True
+    assert pipe.on_camera_info(info()) is False and pipe.camera_error == ''
+    with pytest.raises(ValueError, match='fisheye_x'):
+        pipe.on_camera_info(info('fisheye_x'))
+    assert pipe.camera_error.startswith('camera_info refused')
+    # The same good calibration again lifts the refusal (it is not skipped as already taken).
+    assert pipe.on_camera_info(info()) is False and pipe.camera_error == ''
+    assert pipe.on_camera_info(info(fx=600.0)) is True and pipe.camera.K[0, 0] == 600.0
+    pipe.set_camera(CameraIntrinsics.from_matrix(SC.camera.K, 640, 480))
+    assert pipe.on_camera_info(info(fx=600.0)) is True  # set_camera replaced it: taken again

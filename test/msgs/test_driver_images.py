@@ -12,7 +12,16 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from sensor_msgs.msg import CompressedImage, Image
 
-from dhc_ros.msgs.images import GRAY_ENCODINGS, ImageError, compressed_to_gray, image_msg_to_gray, msg_to_gray
+from dhc_ros.msgs.images import (
+    GRAY_ENCODINGS,
+    ImageError,
+    compressed_to_gray,
+    image_msg_to_gray,
+    image_msg_to_gray_for_width,
+    jpeg_reduction,
+    jpeg_size,
+    msg_to_gray,
+)
 
 RNG = np.random.default_rng(11)
 BGR = RNG.integers(0, 256, (37, 54, 3), dtype=np.uint8)  # odd height; yuv422 needs an even width
@@ -243,12 +252,13 @@ FORMATS = st.one_of(
 
 
 def check_decoder(data: bytes, fmt: str) -> None:
-    try:
-        got = compressed_to_gray(compressed(data, fmt))
-    except ImageError as exc:
-        assert exc.kind in ImageError.KINDS
-        return
-    assert got.dtype == np.uint8 and got.ndim == 2 and got.size > 0
+    for decode in (compressed_to_gray, lambda m: image_msg_to_gray_for_width(m, 8)[0]):
+        try:
+            got = decode(compressed(data, fmt))
+        except ImageError as exc:
+            assert exc.kind in ImageError.KINDS
+            continue
+        assert got.dtype == np.uint8 and got.ndim == 2 and got.size > 0
 
 
 FUZZ = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -275,3 +285,38 @@ def test_fuzz_corrupted_streams(flips, which, fmt):
     for pos, value in flips:
         data[pos % len(data)] = value
     check_decoder(bytes(data), fmt)
+
+
+# --- JPEG decoded no larger than the processing needs --------------------------------------------
+
+@pytest.mark.parametrize('progressive', [0, 1])
+def test_jpeg_size_reads_the_frame_header(progressive):
+    ok, buf = cv2.imencode('.jpg', BGR, [cv2.IMWRITE_JPEG_PROGRESSIVE, progressive])
+    assert ok and jpeg_size(buf.tobytes()) == (54, 37)
+    assert jpeg_size(encode(BGR, 'png')) is None and jpeg_size(b'\xff\xd8junk') is None
+    header_end = buf.tobytes().index(b'\xff\xc2' if progressive else b'\xff\xc0')
+    assert jpeg_size(buf.tobytes()[:header_end]) is None  # cut before the frame header
+
+
+@pytest.mark.parametrize('native, width, r', [
+    ((1280, 720), 640, 2), ((2560, 1440), 640, 4), ((5120, 2880), 640, 8), ((1280, 720), 320, 4),
+    ((1282, 720), 640, 2),   # 641 px: still at least 640 wide
+    ((1281, 720), 640, 1),   # 2 does not divide 1281: decoded whole
+    ((1280, 722), 320, 2),   # 4 does not divide 722
+    ((640, 480), 640, 1), ((1280, 720), 0, 1), ((1279, 720), 640, 1)])
+def test_jpeg_reduction_keeps_the_processing_width_and_exact_blocks(native, width, r):
+    assert jpeg_reduction(native, width) == r
+
+
+def test_a_wide_jpeg_is_decoded_reduced_like_a_full_decoding_downscaled():
+    big = cv2.resize(SMOOTH, (1280, 720), interpolation=cv2.INTER_CUBIC)
+    msg = compressed(encode(big, 'jpeg', 90), 'bgr8; jpeg compressed bgr8')
+    got, native = image_msg_to_gray_for_width(msg, 640)
+    assert native == (1280, 720) and got.shape == (360, 640)
+    area = cv2.resize(compressed_to_gray(msg), (640, 360), interpolation=cv2.INTER_AREA).astype(int)
+    diff = np.abs(got.astype(int) - area)
+    assert diff.mean() < 0.5 and diff.max() <= 3  # libjpeg's scaled IDCT: the same block means
+    whole, native = image_msg_to_gray_for_width(msg, 0)
+    assert whole.shape == (720, 1280) and native == (1280, 720)
+    png = compressed(encode(big, 'png'), 'bgr8; png compressed bgr8')
+    assert image_msg_to_gray_for_width(png, 640)[0].shape == (720, 1280)  # PNG: always whole

@@ -43,6 +43,7 @@
     process_width: 0          # px: downscale wider images to this width (INTER_AREA; K scaled to match),
                               # e.g. 640 for a 1280x720 or 1920x1080 camera; 0: native size
     warn_period: 5.0          # s: throttle of the warnings about dropped images
+    status_every_frame: true  # tracker/status for every image; false: 1 Hz and on a change (as /diagnostics)
     debug_max_lines: 80       # most correspondence lines in tracker/debug_image
     # OpenCV worker threads. 1 (default): the figures of `dhc bench tracker` are for one core, and
     # the node leaves the other cores to the simulator and the controller. 0: OpenCV's default

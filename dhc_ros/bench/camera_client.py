@@ -35,6 +35,10 @@ CASES = {
                       'tracker': {'image_transport': 'compressed', 'process_width': 640}},
 }
 RATE = 30.0
+# Issue 23's targets for the two vision nodes at 30 Hz (percent of one core, ms, fraction).
+CPU_TARGET = {'bgr8_640x480': 10.0, 'mono8_640x480': 10.0, 'jpeg_1280x720': 15.0}
+LATENCY_TARGET_MS = {'latency_ms_p50': 10.0, 'latency_ms_p99': 20.0}
+MIN_HOMOGRAPHY_FRACTION = 0.99
 
 
 def _frames(case: dict, n: int):
@@ -173,8 +177,11 @@ def _stream(camera: _Camera, executor, msgs, info, warmup: int, pids: dict) -> t
     return wall, cpu
 
 
-def run_case(name: str, frames: int, warmup: int) -> dict:
-    """One case, in this process (run_in_child runs it in a child with the case's DDS profile)."""
+def run_case(name: str, frames: int, warmup: int, tracker_params: dict | None = None) -> dict:
+    """One case, in this process (run_in_child runs it in a child with the case's DDS profile).
+
+    tracker_params: overrides of the shipped tracker parameters (to measure one setting's effect).
+    """
     import numpy as np
     import rclpy
     from rclpy.context import Context
@@ -199,7 +206,8 @@ def run_case(name: str, frames: int, warmup: int) -> dict:
     rclpy.init(context=ctx)
     try:
         with NodeProcesses(env) as procs:
-            tracker = procs.start('tracker_node', [config_file('tracker.yaml')], case['tracker'])
+            tracker = procs.start('tracker_node', [config_file('tracker.yaml')],
+                                  {**case['tracker'], **(tracker_params or {})})
             controller = procs.start('controller_node', [config_file('controller.yaml')])
             pids = {'tracker_node': tracker.pid, 'controller_node': controller.pid}
             node = rclpy.create_node('bench_camera', context=ctx)
@@ -229,20 +237,36 @@ def run_case(name: str, frames: int, warmup: int) -> dict:
     }
 
 
-def run_in_child(name: str, frames: int, warmup: int) -> dict:
-    """run_case in a child process, with config/fastdds_large_images.xml for bgr8."""
+def met(name: str, result: dict) -> bool:
+    """Whether one run of a case meets the CPU, latency and homography targets."""
+    return (result['cpu_percent_total'] <= CPU_TARGET[name]
+            and all(result[k] <= v for k, v in LATENCY_TARGET_MS.items())
+            and result['homography_fraction'] >= MIN_HOMOGRAPHY_FRACTION)
+
+
+def run_in_child(name: str, frames: int, warmup: int, tracker_params: dict | None = None,
+                 executor: str | None = None) -> dict:
+    """run_case in a child process, with config/fastdds_large_images.xml for bgr8.
+
+    executor: the nodes' DHC_ROS_EXECUTOR ('events' or 'single'; None: as the environment says).
+    """
     import subprocess
     import tempfile
 
     from dhc_ros.nodes.fastdds_large_samples import LARGE_IMAGES_PROFILE
+    from dhc_ros.nodes.ros_params import EXECUTOR_ENV
     from dhc_ros.params.package_files import config_file
 
     env = dict(os.environ)
     if CASES[name]['encoding'] == 'bgr8':
         env['FASTRTPS_DEFAULT_PROFILES_FILE'] = str(config_file(LARGE_IMAGES_PROFILE))
+    if executor is not None:
+        env[EXECUTOR_ENV] = executor
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, 'case.json')
-        proc = subprocess.run([sys.executable, '-m', __name__, name, str(frames), str(warmup), out], env=env,
+        extra = ['--tracker-params', json.dumps(tracker_params)] if tracker_params else []
+        proc = subprocess.run([sys.executable, '-m', __name__, name, str(frames), str(warmup), out, *extra],
+                              env=env,
                               capture_output=True, text=True, timeout=frames / RATE * 4 + 180)
         if proc.returncode != 0:
             raise RuntimeError(f'camera case {name} failed: {proc.stderr.strip()[-800:]}')
@@ -256,8 +280,9 @@ def main(argv=None) -> int:
     p.add_argument('frames', type=int)
     p.add_argument('warmup', type=int)
     p.add_argument('out')
+    p.add_argument('--tracker-params', type=json.loads, default=None, help='JSON object of overrides')
     args = p.parse_args(argv)
-    result = run_case(args.case, args.frames, args.warmup)
+    result = run_case(args.case, args.frames, args.warmup, args.tracker_params)
     with open(args.out, 'w') as f:
         json.dump(result, f)
     return 0

@@ -18,6 +18,7 @@ the two node processes from /proc, frames and homographies counted at the camera
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 
@@ -31,6 +32,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'bgr8_640x480 mono8_640x480 jpeg_1280x720; none: --cases with no name)')
     parser.add_argument('--case-frames', type=int, default=450,
                         help='frames measured per case (default 450 = 15 s at 30 Hz)')
+    parser.add_argument('--case-runs', type=int, default=3,
+                        help='runs of each case, each in fresh node processes (default 3); the JSON '
+                             'gives every run and the range')
+    parser.add_argument('--executor', choices=('events', 'single'), default=None,
+                        help="the nodes' rclpy executor in the cases (DHC_ROS_EXECUTOR; default: events)")
+    parser.add_argument('--tracker-param', action='append', default=[], metavar='NAME:=VALUE',
+                        help='a tracker parameter for the cases instead of the shipped one (YAML value), '
+                             'e.g. status_every_frame:=false; repeatable')
+
+
+def _tracker_params(items: list[str]) -> dict:
+    """--tracker-param NAME:=VALUE items as overrides, checked against tracker_node's table."""
+    import yaml
+
+    from dhc_ros.params.tracker_params import TABLE
+
+    out = {}
+    for item in items:
+        name, sep, text = item.partition(':=')
+        if not sep or not name:
+            raise ValueError(f'--tracker-param {item!r}: expected NAME:=VALUE')
+        if name not in TABLE.names:
+            raise ValueError(f'--tracker-param {item!r}: tracker_node has no parameter {name!r}')
+        out[name] = yaml.safe_load(text)
+    TABLE.validate(TABLE.resolve(out))  # a bad value is refused here, naming it
+    return out
+
+
+_RANGED = ('cpu_percent_total', 'latency_ms_p50', 'latency_ms_p99', 'homography_fraction')
+
+
+def _case_runs(name: str, args, tracker_params: dict) -> dict:
+    """args.case_runs runs of one camera-client case: every run, the ranges and the targets."""
+    from dhc_ros.bench import camera_client
+
+    runs = [camera_client.run_in_child(name, args.case_frames, 60, tracker_params, args.executor)
+            for _ in range(args.case_runs)]
+    return {
+        'runs': runs,
+        'range': {k: [min(r[k] for r in runs), max(r[k] for r in runs)] for k in _RANGED},
+        'targets': {'cpu_percent_total': camera_client.CPU_TARGET[name], **camera_client.LATENCY_TARGET_MS,
+                    'homography_fraction': camera_client.MIN_HOMOGRAPHY_FRACTION},
+        'met': all(camera_client.met(name, r) for r in runs),
+    }
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -52,6 +97,10 @@ def run(args: argparse.Namespace) -> dict:
         raise ValueError(f'--cases: unknown {unknown}; known: {sorted(camera_client.CASES)}')
     if args.case_frames < 30:
         raise ValueError(f'--case-frames must be >= 30, got {args.case_frames}')
+    if args.case_runs < 1:
+        raise ValueError(f'--case-runs must be >= 1, got {args.case_runs}')
+    tracker_params = _tracker_params(args.tracker_param)
+    load_start = os.getloadavg()[0]
     frames: list[tuple[int, float, str]] = []  # (stamp ns, processing ms, state)
     cmd_ns: list[int] = []
     measuring = False
@@ -92,7 +141,7 @@ def run(args: argparse.Namespace) -> dict:
         raise RuntimeError(f'only {len(lat)} of {len(frames)} frames gave a command')
     lat = np.array(lat)
     # One process each: a Fast DDS profile is read at a process's first participant.
-    measured = {name: camera_client.run_in_child(name, args.case_frames, warmup=60) for name in cases}
+    measured = {name: _case_runs(name, args, tracker_params) for name in cases}
     return {
         'latency_ms_p50': round(float(np.percentile(lat, 50)), 2),
         'latency_ms_p99': round(float(np.percentile(lat, 99)), 2),
@@ -104,4 +153,7 @@ def run(args: argparse.Namespace) -> dict:
         'measured_s': round(wall, 2),
         'frame_rate_hz': round(len(frames) / wall, 2),
         'cases': measured,
+        'loadavg': [round(load_start, 2), round(os.getloadavg()[0], 2)],
+        'case_settings': {'executor': args.executor or 'events', 'tracker_params': tracker_params,
+                          'frames': args.case_frames, 'runs': args.case_runs},
     }

@@ -152,6 +152,7 @@ class TrackerNode(LifecycleNode):
             self._log_goal()
         self._last_image_time = None  # monotonic time of the last image, processed or not
         self._last_status_time = None  # of the last image that was processed
+        self._last_status = None  # (level, state, monotonic time) of the last tracker/status sent
         self._pending_captures = []
         self._camera_warning = ''
         with self._interfaces:
@@ -425,14 +426,26 @@ class TrackerNode(LifecycleNode):
     # -- status -------------------------------------------------------------------------
     def _publish_status(self, header, result, processing_ms: float, stale: str = '') -> None:
         status = self.pipeline.status(result, processing_ms, stale)
+        level = _LEVEL[status.level]
+        if not (self.pipeline.settings.status_every_frame or stale
+                or self._status_due(level, status.fields['state'])):
+            self._diagnostics.update(level, status.message, header.frame_id or 'camera', status.fields,
+                                     header.stamp)
+            return
+        self._last_status = (level, status.fields['state'], time.monotonic())
         st = DiagnosticStatus(name=TABLE.node, hardware_id=header.frame_id or 'camera',
-                              level=_LEVEL[status.level], message=status.message)
+                              level=level, message=status.message)
         st.values = [KeyValue(key=k, value=v) for k, v in status.fields.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = header.stamp
         arr.header.frame_id = header.frame_id
         self._status_pub.publish(arr)
         self._diagnostics.update(st.level, st.message, st.hardware_id, status.fields, header.stamp)
+
+    def _status_due(self, level: int, state: str) -> bool:
+        """With status_every_frame false: a status is due on a new level or state, or after 1 s."""
+        last = self._last_status
+        return last is None or last[:2] != (level, state) or time.monotonic() - last[2] >= 1.0
 
     def _on_timer(self) -> None:
         """Say so in the status when no image was processed for 1 s (none came, all dropped, inactive)."""

@@ -78,6 +78,9 @@ TABLE = ParamTable('tracker_node', (
     Param('process_width', 0, 'process images wider than this downscaled to this width (INTER_AREA, '
           'intrinsics scaled to match; 0: native size)', 0, _MANY, read_only=True),
     Param('warn_period', 5.0, 'throttle period of the warnings about dropped images (s)', 1e-3, 3600.0),
+    Param('status_every_frame', True, 'publish tracker/status for every processed image (stamped with it: '
+          'what dhc bench loop and the bag tools read); false: once a second and at once when the '
+          'state or level changes, as /diagnostics'),
     Param('debug_max_lines', 80, 'most correspondence lines drawn in tracker/debug_image', 0, _MANY),
     Param('opencv_threads', 1, 'OpenCV worker threads (0: OpenCV default, all cores); also applied by '
           'dhc bag process', 0, 256),
@@ -160,6 +163,7 @@ class TrackerSettings:
     process_width: int = 0
     goal_save_file: str = ''
     autostart: bool = True
+    status_every_frame: bool = True
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> TrackerSettings:
@@ -173,4 +177,5 @@ class TrackerSettings:
                    p['capture_timeout'], p['warn_period'], p['debug_max_lines'], p['opencv_threads'],
                    p['rectified'], CameraMount.from_sequence(p['camera_mount']),
                    image_transport=p['image_transport'], process_width=p['process_width'],
-                   goal_save_file=p['goal_save_file'], autostart=p['autostart'])
+                   goal_save_file=p['goal_save_file'], autostart=p['autostart'],
+                   status_every_frame=p['status_every_frame'])

@@ -77,17 +77,34 @@ def test_sim(tmp_path):
 
 def test_loop(tmp_path):
     f = bench(tmp_path, 'loop', '--frames', '300', '--warmup', '1',
-              '--cases', 'mono8_640x480', 'jpeg_1280x720', '--case-frames', '90', timeout=400)
+              '--cases', 'mono8_640x480', 'jpeg_1280x720', '--case-frames', '90', '--case-runs', '1',
+              '--tracker-param', 'status_every_frame:=true', timeout=400)
     assert f['frames'] == 300 and f['frames_with_command'] > 0.9 * f['frames']
     assert 0 < f['latency_ms_p50'] <= f['latency_ms_p99'] <= f['latency_ms_max']
     assert set(f['cpu_percent']) == {'sim_node', 'tracker_node', 'controller_node'}
     assert f['cpu_percent_total'] == pytest.approx(sum(f['cpu_percent'].values()), abs=0.2)
     # The camera-client cases: frames counted at the camera, CPU of the two vision nodes alone.
     assert set(f['cases']) == {'mono8_640x480', 'jpeg_1280x720'}
-    for case in f['cases'].values():
-        assert case['frames_sent'] == 90 and case['homography_fraction'] > 0.9
-        assert set(case['cpu_percent']) == {'tracker_node', 'controller_node'}
-        assert 0 < case['latency_ms_p50'] <= case['latency_ms_p99']
+    for name, case in f['cases'].items():
+        (run,) = case['runs']
+        assert run['frames_sent'] == 90 and run['homography_fraction'] > 0.9
+        assert set(run['cpu_percent']) == {'tracker_node', 'controller_node'}
+        assert 0 < run['latency_ms_p50'] <= run['latency_ms_p99']
+        assert case['range']['cpu_percent_total'] == [run['cpu_percent_total']] * 2
+        assert case['targets']['cpu_percent_total'] == (15.0 if name.startswith('jpeg') else 10.0)
+        assert isinstance(case['met'], bool)
+    assert f['case_settings'] == {'executor': 'events', 'tracker_params': {'status_every_frame': True},
+                                  'frames': 90, 'runs': 1}
+
+
+@pytest.mark.parametrize('item, words', [
+    ('status_every_frame', 'expected NAME:=VALUE'), ('no_such:=1', "no parameter 'no_such'"),
+    ('process_width:=-5', 'process_width')])
+def test_loop_refuses_a_bad_tracker_param_naming_it(item, words):
+    from dhc_ros.bench.loop_bench import _tracker_params
+
+    with pytest.raises(ValueError, match=words):
+        _tracker_params([item])
 
 
 @pytest.mark.slow

@@ -540,3 +540,19 @@ def test_diagnostics_come_about_once_a_second_named_by_the_node(rig):
     assert sent >= 10 and 2 <= len(mine) <= 5, (sent, len(mine))  # not one per frame
     assert mine[-1].hardware_id == 'camera_optical_frame' and mine[-1].level == DiagnosticStatus.OK
     assert {kv.key for kv in mine[-1].values} >= {'state', 'frames', 'dropped', 'processing_ms'}
+
+
+@pytest.mark.parametrize('rig', [[Parameter('status_every_frame', value=False)]], indirect=True)
+def test_without_status_every_frame_the_status_comes_on_a_change_and_homographies_for_every_frame(rig):
+    rig.goal_pub.publish(bgr_msg(frame(-1)))
+    assert rig.h.spin_until(lambda: rig.node.pipeline.tracker.has_goal, 5.0)
+    rig.send_info()
+    for i in range(6):
+        n = len(rig.homographies)
+        rig.send(bgr_msg(frame(i % 3)), wait=False)
+        assert rig.h.spin_until(lambda n=n: len(rig.homographies) > n, 3.0)
+    # Six frames tracked within a second or so: one status, the first (a new state).
+    states = [status_values(a)['state'] for a in rig.status]
+    assert states[:1] == ['tracking'] and len(states) <= 2, states
+    rig.send(bgr_msg(np.zeros((480, 640, 3), np.uint8)), wait=False)  # lost: a change, at once
+    assert rig.h.spin_until(lambda: status_values(rig.status[-1])['state'] == 'lost', 3.0)

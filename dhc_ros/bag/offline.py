@@ -37,7 +37,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.storage import (
     BagError,
     BagReader,
@@ -51,6 +50,7 @@ from dhc_ros.behavior.tracker_pipeline import CameraIntrinsics, Status, TrackerP
 from dhc_ros.core.control import homography_error
 from dhc_ros.core.lens import Lens, calibration_fields
 from dhc_ros.core.tracker_config import set_opencv_threads
+from dhc_ros.msgs.cdr import image_from_cdr
 from dhc_ros.msgs.homography_msg import HOMOGRAPHY_LAYOUT
 from dhc_ros.msgs.odometry import odometry_pose
 from dhc_ros.msgs.stamps import split_ns, stamp_text

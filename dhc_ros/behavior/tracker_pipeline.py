@@ -2,7 +2,7 @@
 
 tracker_node drives a TrackerPipeline from its callbacks; `dhc bag process` drives the same
 object with a bag's messages in receive order, so a replay is the live node's run. Messages are
-read through their fields only (dhc_ros.msgs), so rclpy's, rosbags' and bag/cdr.py's
+read through their fields only (dhc_ros.msgs), so rclpy's, rosbags' and msgs/cdr.py's
 messages all work.
 
 A frame that cannot be used is dropped with a kind (DROP_KINDS) and a reason: the decoding
@@ -39,6 +39,7 @@ from dhc_ros.core.homography import intrinsics_matrix
 from dhc_ros.core.image_scale import downscale, process_size, scale_intrinsics
 from dhc_ros.core.lens import Lens, calibration_fields
 from dhc_ros.core.tracker_gates import TrackResult
+from dhc_ros.msgs.cdr import image_from_cdr
 from dhc_ros.msgs.images import ImageError, image_msg_to_gray, image_msg_to_gray_for_width
 
 if TYPE_CHECKING:
@@ -154,6 +155,8 @@ class FrameOutcome:
         gray: the decoded image (None if it could not be decoded), for the debug view.
         goal: the goal image the frame was compared with (None without one).
         capture: (success, message) of a goal capture requested with this frame, else None.
+        header: the image's header (stamp, frame_id), to stamp what the frame gives; None if the
+            serialized image could not be read.
     """
 
     result: TrackResult | None
@@ -161,6 +164,7 @@ class FrameOutcome:
     gray: np.ndarray | None = None
     goal: np.ndarray | None = None
     capture: tuple[bool, str] | None = None
+    header: object = None
 
     @property
     def H(self) -> np.ndarray | None:  # noqa: N802 (the paper's symbol)
@@ -429,10 +433,10 @@ class TrackerPipeline:
         return reason
 
     # -- frames ----------------------------------------------------------------------------------
-    def _drop(self, kind: str, reason: str, gray=None, capture=None) -> FrameOutcome:
+    def _drop(self, kind: str, reason: str, gray=None, capture=None, header=None) -> FrameOutcome:
         self.dropped[kind] += 1
         self.last_drop = f'{kind}: {reason}'
-        return FrameOutcome(None, (kind, reason), gray, self.tracker.goal_image, capture)
+        return FrameOutcome(None, (kind, reason), gray, self.tracker.goal_image, capture, header)
 
     def on_image(self, msg, capture: bool = False) -> FrameOutcome:
         """One camera image message (sensor_msgs/Image or CompressedImage): decode, check its size, track.
@@ -440,38 +444,48 @@ class TrackerPipeline:
         With capture=True the image first becomes the goal (if it can), and the outcome's
         `capture` says how that went. The outcome's gray is the image as processed (downscaled
         with process_width).
+
+        msg may also be the serialized (CDR) bytes of a sensor_msgs/Image, as a raw
+        subscription hands them over: read in place (msgs/cdr.py), without rclpy's copy of the
+        pixels; bytes that are not a complete Image are dropped (kind 'decode').
         """
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            try:
+                msg = image_from_cdr(msg)
+            except ValueError as exc:
+                return self._drop('decode', f'serialized sensor_msgs/Image unreadable: {exc}')
+        header = getattr(msg, 'header', None)
         try:
             # A capture keeps the native image (the goal is stored at native size); otherwise a
             # JPEG is decoded no larger than the processing needs (libjpeg's scaled decoding).
             gray, native = image_msg_to_gray_for_width(msg, 0 if capture else self.settings.process_width)
         except ImageError as exc:
-            return self._drop(exc.kind, str(exc))
+            return self._drop(exc.kind, str(exc), header=header)
         if self.camera_error:
-            return self._drop('camera_info', self.camera_error, gray)
+            return self._drop('camera_info', self.camera_error, gray, header=header)
         problem = None if self.camera is None else self.camera.size_problem(native, 'image')
         # No calibration of this image size: nothing to track with until a camera_info of it.
         self.awaiting_calibration = bool(problem) or not self.has_intrinsics
         if problem:
-            return self._drop('size', problem, gray)
+            return self._drop('size', problem, gray, header=header)
         captured = self._capture(gray) if capture else None
         if not self.has_intrinsics:
-            return self._drop('camera_info', NO_CAMERA_INFO, gray, captured)
+            return self._drop('camera_info', NO_CAMERA_INFO, gray, captured, header)
         goal = self.goal_native if self.tracker.has_goal else None
         if goal is not None and native != goal.shape[::-1]:
             return self._drop('size', f'image is {native[0]}x{native[1]} but the goal image is '
-                                      f'{goal.shape[1]}x{goal.shape[0]}', gray, captured)
+                                      f'{goal.shape[1]}x{goal.shape[0]}', gray, captured, header)
         gray = self._processed(gray, native)
         goal = self.tracker.goal_image
         try:
             result = self.tracker.process(gray)
         except Exception as exc:  # noqa: BLE001 (no image may stop the node)
-            return self._drop('processing', f'{type(exc).__name__}: {exc}', gray, captured)
+            return self._drop('processing', f'{type(exc).__name__}: {exc}', gray, captured, header)
         self.frames += 1
         if result.H is not None:
             self.frames_tracking += 1
         self.last_result = result
-        return FrameOutcome(result, None, gray, goal, captured)
+        return FrameOutcome(result, None, gray, goal, captured, header)
 
     def _capture(self, gray: np.ndarray) -> tuple[bool, str]:
         reason = self.set_goal(gray, 'capture_goal')

@@ -4,7 +4,7 @@ Topic `homography`: the 3x3 Euclidean H, goal -> current, row-major in `data` (9
 with layout.dim = [rows (size 3, stride 9), cols (size 3, stride 3)] and data_offset 0.
 
 Like every module of msgs/, reading needs only the message's fields (rclpy's messages,
-rosbags' and the raw CDR views of bag/cdr.py all have them): nothing here imports a ROS
+rosbags' and the raw CDR views of msgs/cdr.py all have them): nothing here imports a ROS
 package at load time, so the ROS-free drivers (`dhc bag process`) decode as the nodes do.
 """
 

@@ -1,7 +1,7 @@
 """Camera images: sensor_msgs/Image and CompressedImage to grey arrays, and arrays to Image.
 
 Duck-typed like all of msgs/ (no ROS import at load time): rclpy's messages, rosbags' and
-bag/cdr.py's raw views decode alike.
+msgs/cdr.py's raw views decode alike.
 """
 
 from __future__ import annotations

@@ -193,14 +193,19 @@ def make_executor(environ=None):
     rclpy since 7.1) queues events in C++ and calls back directly. Where rclpy lacks it, or with
     DHC_ROS_EXECUTOR=single, the SingleThreadedExecutor; any other value is an error naming it.
     """
+    import io
+
     from rclpy.executors import SingleThreadedExecutor
 
     if executor_choice(environ) == 'events':
         try:
             from rclpy.experimental.events_executor import EventsExecutor
+
+            return EventsExecutor()
         except ImportError:
-            return SingleThreadedExecutor()
-        return EventsExecutor()
+            pass
+        except io.UnsupportedOperation:
+            pass  # it enables faulthandler on sys.stderr, which needs a file descriptor (not so in pytest)
     return SingleThreadedExecutor()
 
 

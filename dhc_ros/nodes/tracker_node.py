@@ -66,6 +66,7 @@ from dhc_ros.core.debug_draw import draw_debug
 from dhc_ros.core.tracker_config import set_opencv_threads
 from dhc_ros.msgs.homography_msg import homography_to_msg
 from dhc_ros.msgs.images import image_to_msg
+from dhc_ros.msgs.stamps import set_stamp, stamp_ns
 from dhc_ros.nodes.diagnostics import DiagnosticsPublisher
 from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import CreatedInterfaces, NodeParameters, autostart, run_node
@@ -189,7 +190,9 @@ class TrackerNode(LifecycleNode):
             self.create_subscription(CompressedImage, self.image_topic, self._on_image, IMAGE_QOS)
         else:
             self.image_topic = self.resolve_topic_name('camera/image_raw')
-            self.create_subscription(Image, 'camera/image_raw', self._on_image, IMAGE_QOS)
+            # Raw: the serialized bytes, read in place by the pipeline (msgs/cdr.py); rclpy would
+            # copy the pixels into a message first (0.17 ms for 640x480 bgr8).
+            self.create_subscription(Image, 'camera/image_raw', self._on_image, IMAGE_QOS, raw=True)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)
         # The capture waits (awaits) for the next image: in the default, mutually exclusive
         # group it would keep the image callback from ever running.
@@ -417,11 +420,12 @@ class TrackerNode(LifecycleNode):
         if out.H is not None:
             self._h_pub.publish(homography_to_msg(out.H))
         elapsed = (time.perf_counter() - t0) * 1e3
-        self._publish_status(msg.header, out.result, elapsed)
+        header = ros_header(out.header)
+        self._publish_status(header, out.result, elapsed)
         self._last_status_time = time.monotonic()
         if self._debug_pub.get_subscription_count() > 0:
             canvas = draw_debug(out.goal, out.gray, out.result, self.pipeline.settings.debug_max_lines)
-            self._debug_pub.publish(image_to_msg(canvas, 'bgr8', msg.header.stamp, msg.header.frame_id))
+            self._debug_pub.publish(image_to_msg(canvas, 'bgr8', header.stamp, header.frame_id))
 
     # -- status -------------------------------------------------------------------------
     def _publish_status(self, header, result, processing_ms: float, stale: str = '') -> None:
@@ -464,6 +468,15 @@ class TrackerNode(LifecycleNode):
         with self._lock:
             result = self.pipeline.last_result if self.pipeline.tracker.has_goal else None
             self._publish_status(Header(stamp=self.get_clock().now().to_msg()), result, 0.0, stale=what)
+
+
+def ros_header(header) -> Header:
+    """A std_msgs/Header of an image's header: rclpy's as it is, a raw image's (msgs/cdr.py) copied."""
+    if isinstance(header, Header):
+        return header
+    out = Header(frame_id=header.frame_id)
+    set_stamp(out.stamp, stamp_ns(header.stamp))
+    return out
 
 
 def main(args=None) -> int:

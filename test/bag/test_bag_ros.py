@@ -16,12 +16,12 @@ import pytest
 from bag_helpers import DHC, Harness, decoded, payloads, string_bag
 from std_msgs.msg import String
 
-from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.info import summary
 from dhc_ros.bag.offline import ProcessOptions, process_bag
 from dhc_ros.bag.play import Player
 from dhc_ros.bag.record import Recorder
 from dhc_ros.bag.storage import BagReader, BagWriter
+from dhc_ros.msgs.cdr import image_from_cdr
 from dhc_ros.msgs.stamps import stamp_text
 from dhc_ros.nodes.qos import LATCHED
 

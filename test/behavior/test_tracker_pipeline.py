@@ -253,3 +253,21 @@ def test_a_repeated_camera_info_keeps_the_lens_and_a_refusal_is_not_remembered_a
     assert pipe.on_camera_info(info(fx=600.0)) is True and pipe.camera.K[0, 0] == 600.0
     pipe.set_camera(CameraIntrinsics.from_matrix(SC.camera.K, 640, 480))
     assert pipe.on_camera_info(info(fx=600.0)) is True  # set_camera replaced it: taken again
+
+
+def test_serialized_images_from_a_raw_subscription_track_like_messages_and_bad_bytes_drop():
+    from rclpy.serialization import serialize_message
+
+    from dhc_ros.msgs.images import image_to_msg
+
+    pipe = TrackerPipeline(settings())
+    pipe.set_camera(CameraIntrinsics.from_matrix(SC.camera.K, 640, 480))
+    assert pipe.set_goal(gray(SC.goal), 'test') is None
+    msg = image_to_msg(renderer().render(POSE), 'bgr8', frame_id='cam')
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 12, 345
+    out = pipe.on_image(serialize_message(msg))
+    assert out.H is not None and np.linalg.norm(out.H - truth(POSE)) < 0.01
+    assert (out.header.stamp.sec, out.header.stamp.nanosec, out.header.frame_id) == (12, 345, 'cam')
+    cut = pipe.on_image(serialize_message(msg)[:5000])
+    assert cut.dropped[0] == 'decode' and 'serialized sensor_msgs/Image unreadable' in cut.dropped[1]
+    assert cut.header is None and pipe.dropped['decode'] == 1

@@ -1,11 +1,11 @@
-"""bag.cdr: sensor_msgs/Image read in place from its CDR bytes, as rclpy and rosbags write them."""
+"""msgs.cdr: sensor_msgs/Image read in place from its CDR bytes, as rclpy and rosbags write them."""
 
 import numpy as np
 import pytest
 from rclpy.serialization import serialize_message
 
-from dhc_ros.bag.cdr import image_from_cdr
 from dhc_ros.bag.storage import typestore
+from dhc_ros.msgs.cdr import image_from_cdr
 from dhc_ros.msgs.images import image_to_msg, msg_to_gray
 
 

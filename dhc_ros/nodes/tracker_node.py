@@ -34,8 +34,8 @@ A managed (lifecycle) node: configure validates the parameters, builds the pipel
 goal file), creates the publishers (`homography` and `tracker/debug_image` as lifecycle
 publishers; `tracker/status` and /diagnostics keep reporting while inactive), subscriptions,
 the `capture_goal` service, the heartbeat timer and the frame worker; activate starts
-processing images; deactivate stops (the frame in progress finishes unpublished, a pending
-capture fails) and the node publishes no homography while inactive; camera_info and goal
+processing images; deactivate stops (the frame in progress finishes unpublished; a capture in
+progress ends first) and the node publishes no homography while inactive; camera_info and goal
 images are taken in every configured state. cleanup and shutdown destroy what configure
 created. With `autostart` (default) the constructor configures and activates.
 
@@ -53,10 +53,8 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
-from rclpy.task import Future
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from std_msgs.msg import Float64MultiArray, Header
 from std_srvs.srv import Trigger
@@ -84,6 +82,8 @@ _LEVEL = {'ok': DiagnosticStatus.OK, 'warn': DiagnosticStatus.WARN, 'stale': Dia
 
 # s: how long a frame that comes before any calibration waits for its camera_info.
 CALIBRATION_WAIT = 0.1
+# s: the sleep between two looks at the image subscription while capture_goal waits for an image.
+_CAPTURE_POLL = 0.005
 
 _SUCCESS, _FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 INACTIVE_CAPTURE = ('tracker_node is inactive (lifecycle): activate it first; capture_goal takes the next '
@@ -115,7 +115,6 @@ class TrackerNode(LifecycleNode):
         self.pipeline: TrackerPipeline | None = None
         self.active = False
         self.configure_error: Exception | None = None
-        self._pending_captures: list[Future] = []
         self._interfaces = CreatedInterfaces(self)
 
         def check(new):
@@ -154,7 +153,6 @@ class TrackerNode(LifecycleNode):
         self._last_image_time = None  # monotonic time of the last image, processed or not
         self._last_status_time = None  # of the last image that was processed
         self._last_status = None  # (level, state, monotonic time) of the last tracker/status sent
-        self._pending_captures = []
         self._camera_warning = ''
         with self._interfaces:
             self._create_interfaces(s)
@@ -187,17 +185,16 @@ class TrackerNode(LifecycleNode):
             # image_transport's naming: the compressed stream of base topic T is T/compressed,
             # after remapping (-r camera/image_raw:=/front/image_raw -> /front/image_raw/compressed).
             self.image_topic = self.resolve_topic_name('camera/image_raw') + '/compressed'
-            self.create_subscription(CompressedImage, self.image_topic, self._on_image, IMAGE_QOS)
+            self._image_sub = self.create_subscription(CompressedImage, self.image_topic, self._on_image,
+                                                       IMAGE_QOS)
         else:
             self.image_topic = self.resolve_topic_name('camera/image_raw')
             # Raw: the serialized bytes, read in place by the pipeline (msgs/cdr.py); rclpy would
             # copy the pixels into a message first (0.17 ms for 640x480 bgr8).
-            self.create_subscription(Image, 'camera/image_raw', self._on_image, IMAGE_QOS, raw=True)
+            self._image_sub = self.create_subscription(Image, 'camera/image_raw', self._on_image, IMAGE_QOS,
+                                                       raw=True)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)
-        # The capture waits (awaits) for the next image: in the default, mutually exclusive
-        # group it would keep the image callback from ever running.
-        self.create_service(Trigger, 'capture_goal', self._on_capture_goal,
-                            callback_group=ReentrantCallbackGroup())
+        self.create_service(Trigger, 'capture_goal', self._on_capture_goal)
         self._timer = self.create_timer(1.0, self._on_timer)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -220,12 +217,6 @@ class TrackerNode(LifecycleNode):
             self._latest = None
         with self._lock:  # the worker holds it for a whole frame: none is half done after this
             super().on_deactivate(None)  # the lifecycle publishers stop
-            for fut in self._pending_captures:
-                if not fut.done():
-                    fut.set_result((False, 'tracker_node was deactivated before a camera image came'))
-            self._pending_captures.clear()
-        if self.executor is not None:
-            self.executor.wake()
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Stop the frame worker and destroy what configure created."""
@@ -300,29 +291,27 @@ class TrackerNode(LifecycleNode):
         else:
             self._log_goal()
 
-    async def _on_capture_goal(self, request, response):
-        """Trigger: the next camera image becomes the goal (fails with the reason if refused)."""
-        fut = Future()
+    def _on_capture_goal(self, request, response):
+        """Trigger: the next camera image becomes the goal (fails with the reason if refused).
+
+        Synchronous: the executor (rclpy's EventsExecutor runs no coroutine callbacks) is busy
+        with this call until it returns, so the next image is taken here, straight from the
+        subscription, and processed with the capture as the worker would process it. Other
+        callbacks (camera_info, parameters, lifecycle transitions) wait at most capture_timeout.
+        """
         with self._lock:
             if not self.active:
                 response.success, response.message = False, INACTIVE_CAPTURE
                 self.get_logger().warn(f'capture_goal: {INACTIVE_CAPTURE}')
                 return response
-            self._pending_captures.append(fut)
         timeout = self.pipeline.settings.capture_timeout
-
-        def expire():
-            if not fut.done():
-                fut.set_result((False, f'no camera image arrived within {timeout} s'))
-
-        timer = self.create_timer(timeout, expire)
-        try:
-            ok, message = await fut
-        finally:
-            self.destroy_timer(timer)
-            with self._lock:
-                if fut in self._pending_captures:
-                    self._pending_captures.remove(fut)
+        with self._frame_ready:
+            self._latest = None  # a frame that came before the request is not the next one
+        ok, message = self._capture_next(time.monotonic() + timeout)
+        if ok is None:
+            why = f': the last was dropped ({message})' if message else ''
+            ok, message = False, (f'no usable camera image within {timeout} s{why}' if message
+                                  else f'no camera image arrived within {timeout} s')
         response.success, response.message = ok, message
         # rclpy keys its log contexts by call site: one call, one severity.
         if ok:
@@ -330,6 +319,24 @@ class TrackerNode(LifecycleNode):
         else:
             self.get_logger().warn(f'capture_goal: {message}')
         return response
+
+    def _capture_next(self, deadline: float) -> tuple[bool | None, str]:
+        """Images from the subscription until one is captured: (success, message); (None, why) at deadline."""
+        sub, dropped = self._image_sub, ''
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+            if taken is not None:
+                self._last_image_time = time.monotonic()
+                with self._lock:
+                    out = self._process(taken[0], capture=True)
+                if out.capture is not None:
+                    return out.capture
+                dropped = f'{out.dropped[0]}: {out.dropped[1]}'
+                continue
+            if time.monotonic() >= deadline:
+                return None, dropped
+            time.sleep(_CAPTURE_POLL)
 
     # -- camera -------------------------------------------------------------------------
     def _on_camera_info(self, msg: CameraInfo) -> None:
@@ -400,23 +407,17 @@ class TrackerNode(LifecycleNode):
                 self._calibrated.wait_for(lambda: self.pipeline.has_intrinsics or self._stopping,
                                           timeout=CALIBRATION_WAIT)
 
-    def _process(self, msg) -> None:
+    def _process(self, msg, capture: bool = False):
+        """One image through the pipeline, its homography, status and debug image out; the outcome."""
         t0 = time.perf_counter()
-        out = self.pipeline.on_image(msg, capture=bool(self._pending_captures))
-        if out.capture is not None:
-            if out.capture[0]:
-                self._log_goal()
-            for fut in self._pending_captures:
-                if not fut.done():
-                    fut.set_result(out.capture)
-            self._pending_captures.clear()
-            if self.executor is not None:
-                self.executor.wake()  # the awaiting service callback resumes now, not at the next event
+        out = self.pipeline.on_image(msg, capture=capture)
+        if out.capture is not None and out.capture[0]:
+            self._log_goal()
         if out.dropped is not None:
             self.get_logger().warn(f'dropped an image ({out.dropped[0]}): {out.dropped[1]}; dropped so far: '
                                    f'{sum(self.pipeline.dropped.values())}',
                                    throttle_duration_sec=self.pipeline.settings.warn_period)
-            return
+            return out
         if out.H is not None:
             self._h_pub.publish(homography_to_msg(out.H))
         elapsed = (time.perf_counter() - t0) * 1e3
@@ -426,6 +427,7 @@ class TrackerNode(LifecycleNode):
         if self._debug_pub.get_subscription_count() > 0:
             canvas = draw_debug(out.goal, out.gray, out.result, self.pipeline.settings.debug_max_lines)
             self._debug_pub.publish(image_to_msg(canvas, 'bgr8', header.stamp, header.frame_id))
+        return out
 
     # -- status -------------------------------------------------------------------------
     def _publish_status(self, header, result, processing_ms: float, stale: str = '') -> None:

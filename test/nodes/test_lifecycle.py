@@ -419,13 +419,11 @@ def test_tracker_inactive_publishes_no_homography_and_refuses_capture(trig):
     threading.Timer(0.2, lambda: trig.image_pub.publish(image(True))).start()
     res = trig.capture_goal()
     assert res.success, res.message
-    # A capture still waiting for its image when the node is deactivated fails, saying so.
-    pending = trig.capture.call_async(Trigger.Request())
-    h.spin_for(0.2)
-    assert not pending.done()
+    # Without an image the capture fails after capture_timeout, saying so. (It is synchronous:
+    # a transition requested meanwhile is served after it.)
+    res = trig.capture_goal()
+    assert not res.success and 'no camera image arrived within' in res.message
     assert trig.lc.set('deactivate')
-    assert h.spin_until(pending.done, 2.0)
-    assert not pending.result().success and 'deactivated' in pending.result().message
     h.spin_for(0.3)
     n = len(trig.homographies)
     trig.feed(1.0)

@@ -1,6 +1,7 @@
 """tracker_node with real rclpy in one process: images in, homography and status out."""
 
 import functools
+import threading
 import time
 
 import cv2
@@ -92,6 +93,19 @@ class Rig:
                 return status_values(mine()[0])
             self.image_pub.publish(msg)
         raise AssertionError('no status for the image')
+
+    def send_later(self, msg: Image, delay: float = 0.2) -> int:
+        """Publish an image from another thread after `delay` s (this one waits on a service); its stamp."""
+        self.seq += 1
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 1000 + self.seq, 0
+        msg.header.frame_id = 'camera_optical_frame'
+        threading.Timer(delay, lambda: self.image_pub.publish(msg)).start()
+        return 1000 + self.seq
+
+    def status_of(self, sec: int) -> dict | None:
+        """The status values stamped with an image's stamp, or None."""
+        mine = [s for s in self.status if s.header.stamp.sec == sec]
+        return status_values(mine[0]) if mine else None
 
     def send_info(self, info=None):
         self.info_pub.publish(info or camera_info())
@@ -203,20 +217,21 @@ def test_capture_goal_takes_the_next_frame_and_refuses_a_featureless_one(rig):
     assert rig.h.spin_until(fut.done, 5.0)
     assert not fut.result().success and 'no camera image' in fut.result().message
 
-    # A featureless frame is refused, with the reason.
+    # A featureless frame is refused, with the reason. (The service waits synchronously: the
+    # image comes from another thread meanwhile, as from a camera driver.)
     fut = rig.capture.call_async(Trigger.Request())
-    rig.h.spin_for(0.1)
-    rig.send(bgr_msg(np.full((480, 640, 3), 90, np.uint8)))
+    rig.send_later(bgr_msg(np.full((480, 640, 3), 90, np.uint8)))
     assert rig.h.spin_until(fut.done, 5.0)
     assert not fut.result().success and 'fewer than min_goal_features' in fut.result().message
     assert not rig.node.pipeline.tracker.has_goal
 
     fut = rig.capture.call_async(Trigger.Request())
-    rig.h.spin_for(0.1)
-    st = rig.send(bgr_msg(frame(1)))
+    sec = rig.send_later(bgr_msg(frame(1)))
     assert rig.h.spin_until(fut.done, 5.0)
     assert fut.result().success and 'goal captured' in fut.result().message, fut.result().message
     # The captured frame is the goal: it and its successor give H = I.
+    assert rig.h.spin_until(lambda: rig.status_of(sec), 2.0)
+    st = rig.status_of(sec)
     assert st['state'] == 'tracking' and st['goal'] == 'capture_goal'
     rig.send(bgr_msg(frame(1)))
     assert rig.h.spin_until(lambda: len(rig.homographies) >= 2, 2.0)
@@ -478,8 +493,7 @@ def test_a_captured_goal_survives_a_restart(tmp_path):
         rig.send_info()
         assert rig.capture.wait_for_service(timeout_sec=5.0)
         fut = rig.capture.call_async(Trigger.Request())
-        rig.h.spin_for(0.1)
-        rig.send(bgr_msg(frame(-1)))
+        rig.send_later(bgr_msg(frame(-1)))
         assert rig.h.spin_until(fut.done, 5.0)
         assert fut.result().success and 'saved to' in fut.result().message, fut.result().message
     finally:

@@ -12,7 +12,12 @@ the measured window, in percent of one core.
 `cases` (bench/camera_client.py): tracker_node and controller_node alone, fed by an
 independent camera at 30 Hz in another process (640x480 bgr8 with the large-images profile,
 640x480 mono8, 1280x720 JPEG with process_width 640), with the shipped parameter files; CPU of
-the two node processes from /proc, frames and homographies counted at the camera.
+the two node processes from /proc, frames and homographies counted at the camera. Each case
+runs --case-runs times (fresh processes each time); the JSON has every run, the range of each
+figure, the targets (camera_client.CPU_TARGET, LATENCY_TARGET_MS, MIN_HOMOGRAPHY_FRACTION) and
+whether every run met them. --executor and --tracker-param measure one setting against the
+shipped ones; the latency needs tracker/status for every frame (status_every_frame: true, the
+default), otherwise it is NaN and the case does not count as met.
 """
 
 from __future__ import annotations

@@ -191,3 +191,49 @@ def test_ros2_run_is_stopped_with_its_node(ros2_ws, graph, tmp_path, how):
         assert not group_alive(proc.pid)
     h, node = graph
     assert h.spin_until(lambda: name not in names_in_graph(node), 30.0), f'{name} still in the graph'
+
+
+@pytest.mark.slow
+def test_ros2_lifecycle_brings_the_managed_nodes_up_and_down(ros2_ws, graph, tmp_path):
+    """`ros2 lifecycle` against nodes started with autostart false, as a lifecycle manager does."""
+    ns = '/robot3'
+
+    def lifecycle(*args):
+        return ros2_ws.run('lifecycle', *args, timeout=60)
+
+    def state(node):
+        proc = retry(lambda: lifecycle('get', '--no-daemon', f'{ns}/{node}'), lambda p: p.returncode == 0)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        return proc.stdout.split()[0]
+
+    with ExitStack() as stack:
+        procs = []
+        for n in ('controller_node', 'tracker_node'):
+            out = stack.enter_context(open(tmp_path / f'{n}.log', 'w'))
+            # After the shipped file, which says autostart: true.
+            proc = ros2_ws.popen('run', 'dhc_ros', n, '--ros-args', '-r', f'__ns:={ns}', '--params-file',
+                                 f'config/{NODES[n]}', '-p', 'autostart:=false', cwd=ROOT, stdout=out)
+            stack.callback(stop_process, proc)
+            procs.append(proc)
+        names = [f'{ns}/controller_node', f'{ns}/tracker_node']
+        missing = wait_for_nodes(graph, names, START_DEADLINE, procs)
+        assert not missing, missing
+
+        def transition(node, *names):
+            for t in names:
+                # Without the daemon each call discovers the node anew: retried while not found.
+                proc = retry(lambda t=t: lifecycle('set', '--no-daemon', f'{ns}/{node}', t),
+                             lambda p: 'Node not found' not in p.stderr)
+                assert proc.returncode == 0 and 'Transitioning successful' in proc.stdout, (
+                    t, proc.stdout + proc.stderr)
+
+        assert state('controller_node') == state('tracker_node') == 'unconfigured'
+        transition('controller_node', 'configure', 'activate', 'deactivate')
+        assert state('controller_node') == 'inactive'
+        transition('tracker_node', 'configure')
+        # Inactive, the tracker refuses capture_goal with the reason.
+        ok, message = service_response(ros2_ws.run('service', 'call', f'{ns}/capture_goal',
+                                                   'std_srvs/srv/Trigger', timeout=60))
+        assert not ok and 'inactive (lifecycle)' in message, message
+        for p in procs:
+            assert p.poll() is None, 'a node exited'

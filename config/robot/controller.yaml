@@ -19,6 +19,13 @@
     wz_max: 0.5
     max_accel: [2.5, 2.5, 3.2]
     max_decel: [2.5, 2.5, 3.2]
+    # The convergence law stays the paper's P law (convergence_law: p, the default). To arrive
+    # sooner, `convergence_law: scheduled` with a gain_far this base can brake from: at most
+    # 2 max_decel / max speed, and 1.5 to 2 with 0.1-0.2 s of lag or delay plus the camera's
+    # latency (docs/convergence.md, "A real base" and `dhc demo`); the default 10 rings on such a
+    # base. The node warns at start when gain_far breaks the braking rule.
+    # convergence_law: scheduled
+    # convergence_gain_far: 1.5
     # Jazzy's ros2_controllers bases (mecanum_drive_controller, diff_drive_controller) and nav2
     # take geometry_msgs/TwistStamped.
     use_stamped_cmd_vel: true

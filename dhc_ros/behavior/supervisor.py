@@ -43,8 +43,8 @@ from dhc_ros.core.control import (
     GoalDetector,
     check_homography,
     homography_error,
-    mounted_command,
 )
+from dhc_ros.core.convergence import law_command
 from dhc_ros.core.normal_estimate import NormalEstimate, NormalEstimator
 from dhc_ros.core.ramp import ramp_toward
 
@@ -189,6 +189,11 @@ class CommandSupervisor:
             return 'ramping'
         return 'zero' if self.stop_reason else 'law'
 
+    @property
+    def convergence_law(self) -> str:
+        """The convergence law that makes the commands ('p' or 'scheduled'; the status reports it)."""
+        return self.settings.convergence_law
+
     def status(self) -> tuple[str, str, str]:
         """(level 'ok' or 'warn', state, message) for controller/status."""
         state, out = self.state, self.output
@@ -292,9 +297,11 @@ class CommandSupervisor:
         est = self.estimator.update(h, t_ns, odom) if self.estimator is not None else None
         reached = self.goal.update(h)
         # At the goal the target is zero whatever the law says (stop_at_goal), as before.
-        # The law's level-camera twist, mapped to the base by the mount, then saturated.
+        # The law's level-camera twist (convergence_law: the P law or the scheduled one, with
+        # the same n, d, gains and limits), mapped to the base by the mount, then saturated.
         self.law_cmd = (ZERO if (reached and s.stop_at_goal)
-                        else mounted_command(h, self.law_config(), s.camera_mount))
+                        else law_command(s.convergence_law, h, self.law_config(), s.camera_mount,
+                                         s.convergence))
         stop = self.stop_reason
         cmd, silenced = None, False
         if stop is None:

@@ -26,6 +26,14 @@ from pathlib import Path
 from dhc_ros.cli.args import positive_int
 from dhc_ros.params.presets import REALISTIC, REALISTIC_BASE, apply_preset
 
+# core.convergence.CONVERGENCE_LAWS, spelled out so that `dhc --help` does not import numpy
+# (a test checks that they agree).
+CONVERGENCE_LAW_NAMES = ('p', 'scheduled')
+# convergence_gain_far of the scheduled law on a base with dynamics (--realistic, --realistic-base)
+# unless --gain-far says otherwise: the node's default 10 suits the ideal base and rings on this one
+# (docs/convergence.md, "A real base"; 1.5 kept the overshoot below 2 cm in `dhc demo --realistic`).
+REALISTIC_GAIN_FAR = 1.5
+
 
 def _pose(text: str) -> tuple[float, float, float]:
     try:
@@ -35,6 +43,13 @@ def _pose(text: str) -> tuple[float, float, float]:
     if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
         raise argparse.ArgumentTypeError(f'pose must be three finite numbers x,y,psi, got {text!r}')
     return vals
+
+
+def _positive(text: str) -> float:
+    v = _non_negative(text)
+    if v == 0.0:
+        raise argparse.ArgumentTypeError('must be > 0')
+    return v
 
 
 def _fraction(text: str) -> float:
@@ -77,6 +92,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              '--realistic-base (--noise still overrides its noise)')
     parser.add_argument('--c1', type=_negative, default=None, help='translation gain (< 0)')
     parser.add_argument('--c2', type=_negative, default=None, help='rotation gain (< 0)')
+    parser.add_argument('--convergence-law', choices=CONVERGENCE_LAW_NAMES, default=None,
+                        help="controller_node's convergence_law: p (the paper's P law, the default) or "
+                             'scheduled (docs/convergence.md)')
+    parser.add_argument('--gain-far', type=_positive, default=None, metavar='G',
+                        help='convergence_gain_far of the scheduled law (1/s; default 10, or '
+                             f'{REALISTIC_GAIN_FAR:g} with --realistic or --realistic-base)')
     parser.add_argument('--t-max', type=_non_negative, default=120.0, help='time limit in seconds')
     parser.add_argument('--out', default='runs', help='parent folder of the run folder (default runs/)')
     parser.add_argument('--no-bag', action='store_true', help='do not record an MCAP bag')
@@ -163,6 +184,8 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
             summary['bag'] = {'path': str(recorder.path), 'messages': recorder.counts}
     summary['exit_codes'] = loop.exit_codes
     summary['interrupted'] = interrupted
+    summary['arrival'] = arrival_figures(loop.monitor.rec.poses, loop.t_start, summary['goal'] or sc.goal,
+                                         start)
     summary['options'] = {'start': list(start), **_options_summary(args, opts)}
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=2)
@@ -198,6 +221,12 @@ def _loop_options(args: argparse.Namespace, start=None):
     for name in ('c1', 'c2'):
         if getattr(args, name) is not None:
             opts.controller[name] = getattr(args, name)
+    if getattr(args, 'convergence_law', None) is not None:
+        opts.controller['convergence_law'] = args.convergence_law
+    if getattr(args, 'gain_far', None) is not None:
+        opts.controller['convergence_gain_far'] = args.gain_far
+    elif opts.controller.get('convergence_law') == 'scheduled' and (realistic or args.realistic_base):
+        opts.controller['convergence_gain_far'] = REALISTIC_GAIN_FAR
     return opts
 
 
@@ -206,6 +235,8 @@ def _options_summary(args: argparse.Namespace, opts) -> dict:
     realistic = getattr(args, 'realistic', False)
     out = {'texture': args.texture, 'noise_std': opts.sim.get('noise_std', 0.0),
            'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2, 't_max': args.t_max,
+           'convergence_law': getattr(args, 'convergence_law', None) or 'p',
+           'gain_far': getattr(args, 'gain_far', None),
            'realistic': realistic, 'realistic_base': args.realistic_base}
     if realistic:
         out['overrides'] = {'sim': opts.sim, 'tracker': opts.tracker, 'controller': opts.controller}
@@ -290,6 +321,36 @@ def _run_fleet(args: argparse.Namespace) -> int:
     return 0 if reached else 1
 
 
+def arrival_figures(poses, t_start, goal, start, limits=None) -> dict:
+    """Time to l_e, overshoot and the lower bound on the minimum time, from the recorded poses.
+
+    poses: (t, x, y, psi) of the ground truth; t_start: the run's start on the same clock.
+    Overshoot: how far x and y went beyond the goal, away from the start (m, the norm of both).
+    lower_bound_s: core.convergence.minimum_time_bound for the default saturation limits.
+    """
+    import numpy as np
+
+    from dhc_ros.core.convergence import minimum_time_bound
+    from dhc_ros.core.paper import L_E
+    from dhc_ros.core.vehicle import Limits
+
+    limits = limits or Limits()
+    out = {'time_to_l_e_s': None, 'overshoot_m': None,
+           'lower_bound_s': minimum_time_bound(start, goal, limits),
+           'lower_bound_l_e_s': minimum_time_bound(start, goal, limits, L_E)}
+    if not poses:
+        return out
+    a = np.array(poses, dtype=float)
+    e = a[:, 1:] - np.asarray(goal, dtype=float)
+    e[:, 2] = (e[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
+    inside = np.flatnonzero(np.linalg.norm(e, axis=1) < L_E)
+    if inside.size:
+        out['time_to_l_e_s'] = round(float(a[inside[0], 0]) - (t_start or 0.0), 3)
+    away = np.sign(np.asarray(goal[:2], dtype=float) - np.asarray(start[:2], dtype=float))
+    out['overshoot_m'] = float(np.hypot(*np.maximum(0.0, e[:, :2] * away).max(axis=0)))
+    return out
+
+
 def _print_summary(s: dict, out) -> None:
     e = s['final_error'] or {'x': math.nan, 'y': math.nan, 'psi': math.nan}
     tr, ct = s['tracker_status'], s['controller_status']
@@ -298,6 +359,12 @@ def _print_summary(s: dict, out) -> None:
           f'psi {e["psi"]:+.4f} rad (tolerance {s["tolerance"]} on the norm)')
     print('tracker:    ' + ', '.join(f'{k}={v}' for k, v in tr.items()))
     print('controller: ' + ', '.join(f'{k}={v}' for k, v in ct.items()))
+    a = s.get('arrival')
+    if a:
+        t_le = a['time_to_l_e_s']
+        print(f"convergence_law {s.get('options', {}).get('convergence_law', 'p')}: within l_e after "
+              f"{'-' if t_le is None else f'{t_le:.2f} s'}, overshoot {a['overshoot_m'] or 0.0:.3f} m; "
+              f"lower bound {a['lower_bound_l_e_s']:.2f} s to l_e, {a['lower_bound_s']:.2f} s to the goal")
     if s['dead_processes']:
         print(f'processes that died: {s["dead_processes"]}', file=sys.stderr)
     if out is None:
@@ -318,7 +385,13 @@ def _run_law_only(args: argparse.Namespace) -> int:
     cfg = ControllerConfig(c1=args.c1 or -0.5, c2=args.c2 or -0.5, n=tuple(n), d=d)
     start = args.start or sc.start
     dt = 1.0 / 30.0
-    res = run_analytic(sc.goal, start, sc.plane, cfg, dt=dt, t_max=args.t_max)
+    from dhc_ros.core.convergence import ConvergenceConfig, law_command
+
+    name = getattr(args, 'convergence_law', None) or 'p'
+    gain_far = getattr(args, 'gain_far', None)
+    conv = ConvergenceConfig() if gain_far is None else ConvergenceConfig(gain_far=gain_far)
+    res = run_analytic(sc.goal, start, sc.plane, cfg, dt=dt, t_max=args.t_max,
+                       law=lambda h, c: law_command(name, h, c, None, conv))
     print(f'law only (analytic H): goal {sc.goal}, start {tuple(round(v, 3) for v in start)}, '
           f'n = {np.round(n, 4)}, d = {d:.4f}')
     print(f'{"t [s]":>6} {"x":>7} {"y":>7} {"psi":>7} {"vx":>7} {"vy":>7} {"wz":>7}')

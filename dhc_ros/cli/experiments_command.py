@@ -18,7 +18,7 @@ from dhc_ros.cli.args import positive_int
 # a test checks it).
 NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
 # Experiments run by name only, not by `all` (their own module; see docs/experiments.md).
-EXTRA = ('normal-estimate',)
+EXTRA = ('normal-estimate', 'convergence')
 # robust_fit.FIT_METHODS' keys, spelled out so that `dhc --help` does not import OpenCV.
 FIT_METHOD_NAMES = ('magsac', 'ransac', 'usac_fast')
 FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
@@ -81,6 +81,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f'is not part of all)')
     parser.add_argument('--runs', type=positive_int, default=1000,
                         help='runs per condition (default 1000, as in the paper)')
+    parser.add_argument('--sweep-runs', type=positive_int, default=100,
+                        help='convergence only: runs per condition of the P-gain sweep that picks P\'s '
+                             'best gains (default 100; at most --runs)')
     parser.add_argument('--seed', type=_seed, default=0, help='base seed (default 0)')
     where = parser.add_mutually_exclusive_group()
     where.add_argument('--jobs', type=positive_int, default=None,
@@ -205,6 +208,10 @@ def run(args: argparse.Namespace) -> int:
             from dhc_ros.experiments import normal_sweep
             with open_workers(args) as workers:
                 return normal_sweep.run(args, _settings(args), workers)
+        if args.name == 'convergence':
+            from dhc_ros.experiments import convergence_sweep
+            with open_workers(args) as workers:
+                return convergence_sweep.run(args, _settings(args), workers)
         return _run(args)
     finally:
         signal.signal(signal.SIGTERM, previous)

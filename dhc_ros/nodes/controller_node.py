@@ -108,6 +108,7 @@ class ControllerNode(LifecycleNode):
             f'alpha_mode={law.alpha_mode} limits=({law.limits.vx_max}, {law.limits.vy_max}, '
             f'{law.limits.wz_max}) max_accel={list(s.accel.accel)} max_decel={list(s.accel.decel)} '
             f'timeout={s.timeout}s zero_hold={s.zero_hold}s n_source={s.n_source} '
+            f'convergence_law={s.convergence_law} '
             f'{"enabled" if s.start_enabled else "disabled until enable(true)"} '
             f'cmd_vel={"TwistStamped" if s.use_stamped_cmd_vel else "Twist"}')
         return _SUCCESS
@@ -343,7 +344,7 @@ class ControllerNode(LifecycleNode):
         level, state, st.message = sup.status()
         st.level = _LEVELS[level]
         fields = {'state': state, 'cmd_vel': sup.output, 'enabled': str(sup.enabled),
-                  'estop': str(sup.estop), **sup.counts}
+                  'estop': str(sup.estop), 'convergence_law': sup.convergence_law, **sup.counts}
         fields.update({'h_error': f'{sup.last_error:.6g}', 'solution': sup.last_cmd.solution,
                        'saturated': str(sup.last_cmd.saturated)})
         fields.update({f'dropped[{k}]': v for k, v in sup.drop_reasons.items()})

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.control import ALPHA_MODES, POLICIES, ControllerConfig
+from dhc_ros.core.convergence import CONVERGENCE_LAWS, ConvergenceConfig
 from dhc_ros.core.normal_estimate import EstimatorConfig
 from dhc_ros.core.ramp import AccelLimits
 from dhc_ros.core.vehicle import Limits
@@ -25,6 +26,7 @@ _LAW = ControllerConfig()
 # A real base wants its own figures (nav2's velocity_smoother ships 2.5 m/s^2 and 3.2 rad/s^2).
 _NO_LIMIT = AccelLimits()
 _EST = EstimatorConfig()
+_CONV = ConvergenceConfig()
 N_SOURCES = ('parameter', 'estimate')
 
 TABLE = ParamTable('controller_node', (
@@ -47,6 +49,16 @@ TABLE = ParamTable('controller_node', (
     Param('wz_max', _LAW.limits.wz_max, 'saturation of the yaw rate (rad/s)', 0.001, 100.0),
     Param('keep_direction', _LAW.keep_direction, 'saturate vx and vy together (the translation keeps '
           'its direction)'),
+    Param('convergence_law', 'p', 'how the command closes in on the goal: p (the paper\'s P law, Eq. 10) or '
+          'scheduled (the same direct law with its gain raised outside convergence_vicinity; '
+          'docs/convergence.md)', choices=CONVERGENCE_LAWS),
+    Param('convergence_gain_far', _CONV.gain_far, 'scheduled: gain (1/s) of the faster loop outside the '
+          'vicinity; <= 1 / control period, 1.5 to 2 on a base with lag (the default rings there)',
+          0.01, 1000.0),
+    Param('convergence_vicinity', _CONV.vicinity, 'scheduled: radius in ||H - I||_F (the units of '
+          'goal_tolerance) inside which the law is the P law; keep it above goal_tolerance', 1e-6, 10.0),
+    Param('convergence_same_path', _CONV.same_path_as_p, "scheduled: follow the P law's own path, only "
+          'faster (slower than the default, converges exactly where P does)'),
     Param('goal_tolerance', 0.005, 'the goal is reached when ||H - I||_F stays below this ...', 1e-6, 10.0),
     Param('goal_consecutive', 5, '... for this many consecutive valid homographies', 1, 10000),
     Param('stop_at_goal', True, 'publish zero while the goal counts as reached'),
@@ -116,6 +128,8 @@ class ControllerSettings:
     estimator: EstimatorConfig = EstimatorConfig()
     plane_normal_frame_id: str = 'goal_camera_optical_frame'
     autostart: bool = True
+    convergence_law: str = 'p'
+    convergence: ConvergenceConfig = _CONV
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> ControllerSettings:
@@ -135,7 +149,11 @@ class ControllerSettings:
                    estimator=EstimatorConfig(max_std_deg=p['estimate_max_std_deg'],
                                              min_parallax=p['estimate_min_parallax'],
                                              min_displacement=p['estimate_min_displacement']),
-                   plane_normal_frame_id=p['plane_normal_frame_id'], autostart=p['autostart'])
+                   plane_normal_frame_id=p['plane_normal_frame_id'], autostart=p['autostart'],
+                   convergence_law=p['convergence_law'],
+                   convergence=ConvergenceConfig(gain_far=p['convergence_gain_far'],
+                                                 vicinity=p['convergence_vicinity'],
+                                                 same_path_as_p=p['convergence_same_path']))
 
     def start_warnings(self) -> list[str]:
         """What a first run on a real base should not keep (controller_node logs each at start)."""
@@ -147,4 +165,28 @@ class ControllerSettings:
             out.append(f'acceleration limits effectively off ({", ".join(off)} >= '
                        f"{EFFECTIVELY_UNLIMITED:g}): the base gets the law's steps; set the base's limits "
                        "(config/robot/controller.yaml has nav2's)")
+        out.extend(self.convergence_warnings())
+        return out
+
+    def convergence_warnings(self) -> list[str]:
+        """What makes convergence_law scheduled slower or rougher than it should be (empty for p)."""
+        if self.convergence_law != 'scheduled':
+            return []
+        conv, law, out = self.convergence, self.law, []
+        if conv.vicinity <= self.goal_tolerance:
+            out.append(f'convergence_vicinity {conv.vicinity:g} <= goal_tolerance {self.goal_tolerance:g}: '
+                       'the scheduled law keeps its high gain down to the goal test, so the noise of H '
+                       'reaches cmd_vel amplified; keep it above (docs/convergence.md)')
+        if conv.gain_far <= max(abs(law.c1), abs(law.c2)):
+            out.append(f'convergence_gain_far {conv.gain_far:g} <= max(|c1|, |c2|): the scheduled law is '
+                       'the P law')
+        # Braking rule (docs/convergence.md): v^2 / (2 a) must fit in the linear zone v / gain_far.
+        lim = law.limits
+        speeds = (lim.vx_max, lim.vy_max, lim.wz_max)
+        rules = [2.0 * a / v for a, v in zip(self.accel.decel, speeds, strict=True)
+                 if a < EFFECTIVELY_UNLIMITED]
+        if rules and conv.gain_far > min(rules):
+            out.append(f'convergence_gain_far {conv.gain_far:g} > 2 max_decel / max speed = '
+                       f'{min(rules):.3g}: the base cannot brake as late as the scheduled law asks and '
+                       'overshoots; use 2 to 3 on a base with lag (docs/convergence.md)')
         return out

@@ -8,7 +8,7 @@ STAMP := $(VENV)/.dhc-installed
 # DDS never leaves this machine (tests, CI and demo alike).
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 
-.PHONY: venv demo test lint docs clean sysdeps noble-test
+.PHONY: venv demo test lint docs clean sysdeps noble-test mutation
 
 venv: $(STAMP)
 
@@ -23,7 +23,7 @@ demo: $(STAMP)
 	$(VENV)/bin/dhc demo $(DEMO_ARGS)
 
 test: $(STAMP) sysdeps
-	$(VENV)/bin/ruff check dhc_ros test launch
+	$(VENV)/bin/ruff check dhc_ros test launch tools
 	$(PY) -m pytest $(PYTEST_ARGS)
 	PYTHON=$(PYTHON) bash .ci/noble-test $(NOBLE_PYTEST_ARGS)
 
@@ -48,8 +48,13 @@ sysdeps:
 docs: $(STAMP)
 	$(PY) -m dhc_ros.params.docs .
 
+# Mutation testing of the control and vision core (tools/mutation.py, docs/mutation.md): slow, so
+# not part of `make test`. MUTATION_ARGS picks targets or options, e.g. MUTATION_ARGS='control ramp'.
+mutation: $(STAMP)
+	$(PY) tools/mutation.py $(MUTATION_ARGS)
+
 lint: $(STAMP)
-	$(VENV)/bin/ruff check dhc_ros test launch
+	$(VENV)/bin/ruff check dhc_ros test launch tools
 
 clean:
 	rm -rf $(VENV) .venv-noble build install log *.egg-info

@@ -1,3 +1,5 @@
+import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -5,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dhc_ros.behavior.supervisor import CommandSupervisor
+from dhc_ros.behavior.supervisor import CommandSupervisor, Update
 from dhc_ros.core.control import ZERO, direct_command
 from dhc_ros.core.homography import euclidean_homography
 from dhc_ros.core.ramp import min_transition_time
@@ -680,3 +682,240 @@ def test_one_axis_still_ramping_keeps_the_command_ramping():
     up = sup.on_tick(PERIOD)  # the tick carries the ramp on for the one axis
     assert up.command is not None and abs(up.command.vx) > abs(first.vx)
     assert (up.command.vy, up.command.wz) == (law.vy, law.wz)
+
+
+# -- what the node reads from each Update and from status(), exactly -------------------------------
+
+def _servo(sup, h=H_FAR, t=0, n=40):
+    for _ in range(n):
+        sup.on_homography(h, t)
+        t += PERIOD
+    return t
+
+
+def test_every_update_says_the_state_after_it():
+    sup = make()
+    assert sup.on_invalid('bad message').state == 'timed_out'
+    assert sup.on_homography(np.full((3, 3), math.nan), 0).state == 'timed_out'
+    assert sup.on_homography(H, 1).state == 'controlling'
+    assert sup.on_tick(2).state == 'controlling'
+    assert sup.on_estop(True, 3).state == 'estop'
+    assert sup.on_estop(True, 4).state == 'estop'  # repeated: nothing published, the state still said
+    assert sup.on_estop(False, 5).state == 'disabled'
+    assert sup.counts['received'] == 3 and sup.counts['dropped'] == 2
+    sup.on_invalid('again')
+    assert sup.counts['received'] == 4 and sup.counts['dropped'] == 3
+
+
+def test_the_status_message_of_each_state():
+    sup = limited()
+    t = _servo(sup, n=1)
+    assert sup.status() == ('ok', 'ramping', "ramping toward the law's command within max_accel / max_decel")
+    t = _servo(sup, t=t)
+    assert sup.state == 'controlling' and sup.output == 'law'
+    assert sup.status() == ('ok', 'controlling', 'controlling')
+    sup.on_estop(True, t)
+    sup.on_estop(False, t + 1)
+    assert sup.status() == ('ok', 'disabled', 'disabled since the e-stop (now clear): call enable(true) to '
+                                              'resume; publishing zero (zero_hold)')
+    for k in range(60):
+        sup.on_tick(t + k * PERIOD)
+    assert sup.silent and sup.status()[2].endswith('; cmd_vel silent, free for other sources')
+    inactive = CommandSupervisor(ControllerSettings.from_parameters(PARAMS), active=False)
+    assert inactive.status() == ('ok', 'inactive',
+                                 'inactive (lifecycle): homographies ignored until the node is activated; '
+                                 'cmd_vel silent, free for other sources')
+
+
+def test_enable_answers():
+    sup = make()
+    assert sup.set_enabled(True) == (True, 'already enabled')
+    assert sup.set_enabled(False) == (True, 'disabled: ramping to zero within max_decel, zero for zero_hold, '
+                                            'then silent')
+    assert sup.enabled is False
+    assert sup.set_enabled(False) == (True, 'already disabled')
+    assert sup.set_enabled(True) == (True, 'enabled: servoing on valid homographies') and sup.enabled is True
+    sup.on_estop(True, 0)
+    assert sup.set_enabled(True) == (False, 'e-stop is active: clear it (estop false) before enabling')
+    for start in (True, False):
+        off = CommandSupervisor(ControllerSettings.from_parameters({**PARAMS, 'start_enabled': start}),
+                                active=False)
+        starts = 'enabled (start_enabled)' if start else 'disabled (start_enabled is false)'
+        for on in (True, False):
+            assert off.set_enabled(on) == (False, f'inactive (lifecycle): activate the node before '
+                                                  f'enable({str(on).lower()}); activation starts {starts}')
+
+
+def test_a_supervisor_made_inactive_has_nothing_to_hold():
+    sup = CommandSupervisor(ControllerSettings.from_parameters(PARAMS), active=False)
+    assert sup.active is False and sup.silent is True and sup.output == 'silent'
+    assert sup.on_estop(True, 0).command is None  # nothing was published: no zero to send
+    assert sup.on_homography(H, 1) == Update(None, state='estop')
+    assert sup.on_tick(2) == Update(None, state='estop')
+    sup.on_estop(False, 3)
+    sup.activate()
+    assert sup.silent is False and sup.active is True and sup.state == 'disabled'  # the e-stop outlives it
+
+
+def test_the_lifecycle_state_after_each_transition():
+    sup = limited()
+    t = _servo(sup)
+    steps = sup.ramp_down(t)
+    assert sup.active is False
+    out = list(itertools.islice(steps, 200))
+    assert 0 < len(out) < 200 and out[-1][1] == ZERO  # it ends: ramp, hold, then silence
+    assert [b - a for (a, _), (b, _) in zip(out, out[1:], strict=False)] == [PERIOD] * (len(out) - 1)
+    sup.activate()
+    assert sup.active is True and sup.silent is False
+    # A latch taken over after a cleanup: disabled, and the status says it is the e-stop's doing.
+    fresh = make()
+    fresh.restore_estop_latch((False, True))
+    assert fresh.enabled is False and fresh.status()[2].startswith('disabled since the e-stop (now clear)')
+
+
+def test_the_watchdog_period_is_the_nanosecond_nearest_one_over_rate():
+    sup = make(rate=3.0, zero_hold=0.0)  # 1 / 3 s = 333333333.3 ns
+    sup.on_homography(H, 0)
+    out = list(itertools.islice(sup.ramp_down(0), 10))
+    assert [t for t, _ in out][:2] == [0, 333_333_333]
+
+
+@pytest.mark.parametrize('hold', [0.7, 0.3])
+def test_the_zero_hold_boundary_is_the_nanosecond(hold):
+    sup = make(zero_hold=hold, timeout=0.1)
+    tick(sup, 0)  # timed out from the start: zero from t = 0
+    end = round(hold * S)
+    assert tick(sup, end) == (ZERO, False)  # exactly zero_hold after the first zero: still held
+    up = sup.on_tick(end + 1)
+    assert up.command is None and up.silenced
+
+
+def test_odometry_freshness_boundary_with_an_inexact_timeout():
+    # timeout 0.7 s: 700000000 ns; odometry 700000001 ns old is stale.
+    sup = make(n_source='estimate', use_odom=True, timeout=0.7)
+    seen = []
+    original = sup.estimator.update
+    sup.estimator.update = lambda h, t, odom=None: (seen.append(odom), original(h, t, odom))[1]
+    sup.on_odometry((1.0, 2.0, 0.1), 0)
+    sup.on_homography(H, 700_000_000)
+    sup.on_homography(H, 700_000_001)
+    assert seen == [(1.0, 2.0, 0.1), None]
+
+
+def test_the_planar_input_gate_follows_its_parameter():
+    off = np.eye(3)
+    off[1] = [0.1, 1.0, 0.0]  # middle row 0.1 off [0, 1, 0]
+    assert make().on_homography(off, 0).dropped is None  # the default 0.2 lets it through
+    strict = make(input_max_planar_residual=0.05)
+    assert strict.on_homography(off, 0).dropped.startswith('homography is inconsistent with planar motion')
+
+
+def test_last_error_and_the_law_command_at_the_goal():
+    sup = make(goal_tolerance=0.1, goal_consecutive=1)
+    sup.on_homography(H, 0)
+    assert sup.last_error == pytest.approx(np.linalg.norm(H - np.eye(3)))
+    assert sup.law_cmd == direct_command(H, sup.settings.law)
+    sup.on_homography(H_NEAR, 1)
+    assert sup.goal.reached and sup.law_cmd == ZERO  # stop_at_goal: the target is zero
+    assert sup.last_error == pytest.approx(np.linalg.norm(H_NEAR - np.eye(3)))
+
+
+def test_ramping_commands_carry_the_laws_solution_and_saturation():
+    sup = limited()
+    law = direct_command(H_FAR, sup.settings.law)
+    cmd = sup.on_homography(H_FAR, 0).command
+    assert cmd != law and (cmd.solution, cmd.saturated) == (law.solution, law.saturated) == ('IV', True)
+
+
+def test_at_the_goal_the_ticks_carry_the_ramp_down_and_say_the_goal_is_reached():
+    sup = limited(goal_tolerance=0.1, goal_consecutive=1)
+    t = _servo(sup, n=40)
+    assert abs(sup.last_cmd.vx) == 0.5
+    assert sup.on_homography(H_NEAR, t).goal_reached  # the goal: ramp down from 0.5 m/s
+    ups = [sup.on_tick(t + k * PERIOD) for k in range(1, 5)]  # homographies slower than the rate
+    assert all(u.command is not None and u.goal_reached is True and not u.silenced for u in ups)
+    speeds = [abs(u.command.vx) for u in ups]
+    assert speeds == sorted(speeds, reverse=True) and speeds[0] < 0.5
+    plain = make()
+    plain.on_homography(H, 0)
+    quiet = plain.on_tick(PERIOD)
+    assert quiet.command is None and quiet.goal_reached is None and not quiet.silenced
+    plain.set_enabled(False)
+    assert plain.on_tick(2 * PERIOD).goal_reached is False
+
+
+def test_an_h_at_the_time_of_the_last_zero_still_ramps_from_the_next_tick():
+    sup = limited()
+    assert tick(sup, 0) == (ZERO, False)
+    first = sup.on_homography(H_FAR, 0).command  # no time has passed: no change yet
+    assert (first.vx, first.vy, first.wz) == (0.0, 0.0, 0.0) and sup.state == 'ramping'
+    up = sup.on_tick(PERIOD)
+    np.testing.assert_allclose(np.abs(twist(up.command)), [0.05, 0.05, 0.1], atol=1e-12)
+
+
+def test_the_estimate_reaches_the_law_as_it_changes_and_a_bad_one_keeps_the_guess():
+    sup = make(n_source='estimate', n=[-1.0, 0.0, 0.3], d=1.0, estimate_max_std_deg=5.0)
+    assert sup.estimator.config.max_std_deg == 5.0  # the estimator's parameters reach it
+    rng = np.random.default_rng(1)
+    seen = set()
+    for k, s in enumerate(np.linspace(0.0, 0.8, 40)):
+        pose = (-4.0 + 6.0 * s, -4.0 + 6.0 * s - 2.0 * math.sin(math.pi * s), 0.6)
+        h = euclidean_homography(SC.goal, pose, SC.plane) + rng.normal(0.0, 1e-4, (3, 3))
+        up = sup.on_homography(h, k * S // 20)
+        assert up.estimate is sup.estimator.estimate
+        if up.estimate.trustworthy:
+            assert sup.law_config().n == up.estimate.n  # the latest estimate, not a cached older one
+            seen.add(up.estimate.n)
+    assert len(seen) > 5
+    # The policy's solution unusable for the estimated n (a frontal wall has n1 = 0): the guess stays.
+    frontal = make(n_source='estimate', policy='III', n=[-1.0, 0.0, 0.3])
+    frontal.estimator.estimate = dataclasses.replace(frontal.estimator.estimate, n=(0.0, 0.0, 1.0),
+                                                     trustworthy=True)
+    assert frontal.law_config() is frontal.settings.law
+
+
+def test_scale_known():
+    assert not make(d=1.0).scale_known()  # up to scale
+    assert make(d=4.2).scale_known()
+    sup = make(n_source='estimate', d=1.0)
+    assert not sup.scale_known()
+    est = sup.estimator.estimate
+    sup.estimator.estimate = dataclasses.replace(est, trustworthy=True, n=(0.0, 0.0, 1.0), d=3.0,
+                                                 d_trustworthy=True)
+    assert sup.scale_known()
+    sup.estimator.estimate = dataclasses.replace(est, trustworthy=False, d=3.0, d_trustworthy=True)
+    assert not sup.scale_known()
+    sup.estimator.estimate = dataclasses.replace(est, trustworthy=True, n=(0.0, 0.0, 1.0), d=None,
+                                                 d_trustworthy=False)
+    assert not sup.scale_known()
+
+
+def test_a_command_with_one_axis_moving_is_not_zero():
+    # Stopping with y slow to decelerate and x, yaw at once: (0, vy, 0) keeps ramping down, no jump.
+    sup = make(max_accel=[1e6, 1e6, 1e6], max_decel=[1e6, 0.5, 1e6], zero_hold=0.2)
+    t = _servo(sup, n=3)
+    sup.set_enabled(False)
+    vy = []
+    for k in range(1, 30):
+        up = sup.on_tick(t + k * PERIOD)
+        if up.command is not None:
+            assert up.command.vx == 0.0 and up.command.wz == 0.0
+            vy.append(abs(up.command.vy))
+    np.testing.assert_allclose(vy[:4], [0.475, 0.45, 0.425, 0.4], atol=1e-12)  # 0.5 m/s^2 x 50 ms a tick
+    assert vy[19] == 0.0 and all(a >= b for a, b in zip(vy, vy[1:], strict=False))
+
+
+def test_inactive_inputs_still_say_the_state():
+    sup = CommandSupervisor(ControllerSettings.from_parameters(PARAMS), active=False)
+    assert sup.on_invalid('bad') == Update(None, state='inactive')
+    assert sup.counts['received'] == 0
+
+
+def test_the_first_command_after_an_estop_steps_by_the_time_since_the_estop_zero():
+    sup = limited()
+    t = _servo(sup)
+    sup.on_estop(True, t)
+    sup.on_estop(False, t + 1)
+    sup.set_enabled(True)
+    first = sup.on_homography(H_FAR, t + 10 * MS).command  # 10 ms after the e-stop's zero
+    np.testing.assert_allclose(np.abs(twist(first)), [0.01, 0.01, 0.02], atol=1e-12)

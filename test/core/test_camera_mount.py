@@ -256,3 +256,10 @@ def test_level_homography_from_3d_geometry_for_any_mount(mount):
         n, d = plane_in_camera(sc.plane, mount.camera_pose(sc.goal))
         np.testing.assert_allclose(mount.level_normal(n_actual), n, atol=1e-12)
         assert d_actual == pytest.approx(d, abs=1e-12)
+
+
+@pytest.mark.parametrize('name', ['x', 'y', 'z', 'roll', 'pitch', 'yaw'])
+def test_each_mount_value_must_be_finite_naming_it(name):
+    for bad in (math.nan, math.inf):
+        with pytest.raises(ValueError, match=f'^camera_mount {name} must be finite, got {bad}$'):
+            CameraMount(**{name: bad})

@@ -1,4 +1,5 @@
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -6,6 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
+from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.control import (
     SOLUTIONS,
     ZERO,
@@ -15,14 +17,22 @@ from dhc_ros.core.control import (
     _denominators,
     check_homography,
     direct_command,
+    law_twist,
+    mounted_command,
     select_solution,
     solutions,
 )
-from dhc_ros.core.homography import Plane, euclidean_homography, plane_in_camera, wrap_angle
+from dhc_ros.core.homography import (
+    Plane,
+    euclidean_homography,
+    planar_motion_residual,
+    plane_in_camera,
+    wrap_angle,
+)
 from dhc_ros.core.law_sim import run_analytic
 from dhc_ros.core.paper import L_E
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.core.vehicle import Limits
+from dhc_ros.core.vehicle import Limits, saturate, saturate_twist
 
 SC = paper_scenario()
 N_TRUE, D_TRUE = plane_in_camera(SC.plane, SC.goal)
@@ -274,3 +284,290 @@ def test_goal_detector_tolerance_is_strict_and_reset_forgets():
     det.update(near)
     det.reset()
     assert not det.update(near) and det.update(near) and det.reached
+
+
+# -- each gain, each policy, saturation, the mount, the input gate: what users rely on ---------------
+
+WIDE = Limits(1e3, 1e3, 1e3)  # no saturation: the law itself
+H_OFF = euclidean_homography(SC.goal, (0.5, 1.0, 0.3), SC.plane)  # translated and turned
+
+
+def test_each_gain_acts_on_its_own_axis_with_its_own_value():
+    t1, t3, w = solutions(H_OFF, N_TRUE, D_TRUE, 0.0)['IV']
+    assert min(abs(t1), abs(t3), abs(w)) > 0.1
+    cmd = direct_command(H_OFF, ControllerConfig(c1=-0.3, c2=-0.8, n=tuple(N_TRUE), d=D_TRUE, limits=WIDE))
+    # Corrected Eq. (8) with C = diag(c1, c1, c2): vx = -c1 dt3, vy = c1 dt1, wz = c2 dalpha.
+    assert (cmd.vx, cmd.vy, cmd.wz) == pytest.approx((0.3 * t3, -0.3 * t1, -0.8 * w), rel=1e-12)
+    # c1 moves the translation only, c2 the yaw rate only.
+    c1_twice = direct_command(H_OFF, ControllerConfig(c1=-0.6, c2=-0.8, n=tuple(N_TRUE), d=D_TRUE,
+                                                      limits=WIDE))
+    c2_half = direct_command(H_OFF, ControllerConfig(c1=-0.3, c2=-0.4, n=tuple(N_TRUE), d=D_TRUE,
+                                                     limits=WIDE))
+    assert (c1_twice.vx, c1_twice.vy, c1_twice.wz) == pytest.approx((2 * cmd.vx, 2 * cmd.vy, cmd.wz),
+                                                                    rel=1e-12)
+    assert (c2_half.vx, c2_half.vy, c2_half.wz) == pytest.approx((cmd.vx, cmd.vy, cmd.wz / 2), rel=1e-12)
+
+
+def test_zero_gains_are_refused():
+    for name in ('c1', 'c2'):
+        for value in (0.0, -0.0, 1e-9):
+            with pytest.raises(ValueError, match=f'^{name} must be < 0'):
+                ControllerConfig(**{name: value})
+        ControllerConfig(**{name: -1e-9})  # any negative gain is valid
+
+
+def _poses(count, seed):
+    rng = np.random.default_rng(seed)
+    return [(rng.uniform(-4, 3), rng.uniform(-4, 3), rng.uniform(-0.6, 0.6)) for _ in range(count)]
+
+
+@pytest.mark.parametrize('limits', [Limits(), Limits(0.05, 0.2, 0.01), Limits(2.0, 0.01, 3.0), WIDE])
+def test_saturation_never_enlarges_a_command_and_keeps_its_direction(limits):
+    poses = _poses(30, 11) + [(1.95, 2.02, 0.01), (2.0, 1.99, -0.02)]  # and two near the goal
+    for pose in poses:
+        h = euclidean_homography(SC.goal, pose, SC.plane)
+        for keep in (False, True):
+            cfg = ControllerConfig(limits=limits, keep_direction=keep)
+            (rvx, rvy, rwz), _ = law_twist(h, cfg)
+            cmd = direct_command(h, cfg)
+            for raw, out, lim in ((rvx, cmd.vx, limits.vx_max), (rvy, cmd.vy, limits.vy_max),
+                                  (rwz, cmd.wz, limits.wz_max)):
+                assert abs(out) <= min(abs(raw), lim) + 1e-15  # never larger, never beyond the limit
+                assert out * raw >= 0.0  # never reversed
+                if abs(raw) <= lim and not keep:
+                    assert out == raw  # within its limit: untouched
+            if keep:
+                # One factor in ]0, 1] for vx and vy: the translation keeps its direction exactly.
+                s = max(abs(rvx) / limits.vx_max, abs(rvy) / limits.vy_max, 1.0)
+                assert (cmd.vx, cmd.vy) == pytest.approx((rvx / s, rvy / s), rel=1e-12, abs=0.0)
+                if s == 1.0:
+                    assert (cmd.vx, cmd.vy) == (rvx, rvy)  # a small command is never scaled up
+            assert cmd.saturated == ((cmd.vx, cmd.vy, cmd.wz) != (rvx, rvy, rwz))
+
+
+def test_a_small_command_is_not_scaled_up_to_the_limit():
+    near = euclidean_homography(SC.goal, (1.9, 2.05, 0.02), SC.plane)
+    for keep in (False, True):
+        cfg = ControllerConfig(keep_direction=keep)
+        raw, _ = law_twist(near, cfg)
+        assert max(abs(v) for v in raw) < 0.2
+        assert direct_command(near, cfg).as_array().tolist() == list(raw)
+    lim = Limits(0.5, 0.5, 0.5)
+    assert saturate_twist(0.1, -0.05, 0.2, lim, keep_direction=True) == (0.1, -0.05, 0.2)
+    assert saturate_twist(2.0, 0.1, -3.0, lim) == (0.5, 0.1, -0.5)  # default: each axis on its own
+    assert saturate_twist(2.0, 1.0, -3.0, lim, True) == pytest.approx((0.5, 0.25, -0.5))
+
+
+def test_config_takes_any_sequence_for_n_and_names_bad_values_first():
+    cfg = ControllerConfig(n=np.array([-1.0, 0.0, 1.0]))
+    assert cfg.n == (-1.0, 0.0, 1.0) and all(type(v) is float for v in cfg.n)
+    assert ControllerConfig(n=[-1, 0, 1]).n == (-1.0, 0.0, 1.0)
+    for bad in (None, ('a', 'b', 'c'), 3.0):
+        with pytest.raises(ValueError, match='^n must be three finite numbers'):
+            ControllerConfig(n=bad)
+    with pytest.raises(ValueError, match='^n must not be the zero vector$'):
+        ControllerConfig(n=(0.0, 0.0, 0.0))
+    for value in (0.0, 1.0, 1.5, -0.1, math.inf):
+        with pytest.raises(ValueError, match='^min_denominator must'):
+            ControllerConfig(min_denominator=value)
+    assert ControllerConfig(n=(0.0, 0.0, 1.0), min_denominator=0.999).min_denominator == 0.999
+
+
+def test_usable_solutions_depend_on_the_direction_of_n_only():
+    # n need not be unit: the denominators are compared with min_denominator |n|.
+    for scale in (0.1, 1.0, 10.0):
+        n = (0.1 * scale, 0.0, 1.0 * scale)
+        ControllerConfig(n=n, policy='III', min_denominator=0.09)  # n1 / |n| = 0.0995: usable
+        with pytest.raises(ValueError, match="policy 'III'"):
+            ControllerConfig(n=n, policy='III', min_denominator=0.1)
+        assert select_solution(n, 0.0, 'III', 0.09) == ('III',)
+        assert select_solution(n, 0.0, 'III', 0.1) == ()
+    # A denominator exactly at min_denominator |n| is still usable ("below" is refused).
+    n = (0.6, 0.0, 0.8)
+    assert math.sqrt(sum(v * v for v in n)) == 1.0
+    ControllerConfig(n=n, policy='III', min_denominator=0.6)
+    assert select_solution(n, 0.0, 'III', 0.6) == ('III',)
+    # Validation looks at alpha_s = 0: on a frontal wall I divides by n1 cos 0 + n3 sin 0 = 0.
+    with pytest.raises(ValueError, match="policy 'I'"):
+        ControllerConfig(n=(0.0, 0.0, 1.0), policy='I')
+
+
+def test_selection_follows_alpha_s():
+    n = tuple(N_TRUE)  # gamma = 3 pi / 4
+    # alpha_s = pi / 4: cos(gamma - alpha_s) = 0, so I and II are not used.
+    assert select_solution(n, math.pi / 4, 'fused', 0.05) == ('III', 'IV')
+    assert select_solution(n, math.pi / 4, 'I', 0.05) == ()
+    assert select_solution(n, math.pi / 4, 'IV', 0.05) == ('IV',)
+    # alpha_s = gamma: sin(gamma - alpha_s) = 0, III and IV are not; auto falls back to the
+    # I/II solution that divides by the larger of |n1|, |n3|.
+    assert select_solution((-0.9, 0.0, 0.3), math.atan2(0.3, -0.9), 'auto', 0.05) == ('II',)
+    assert select_solution((-0.3, 0.0, 0.9), math.atan2(0.9, -0.3), 'auto', 0.05) == ('I',)
+    assert select_solution((-0.3, 0.0, 0.9), 0.0, 'auto', 0.05) == ('IV',)
+
+
+def test_a_solution_that_divides_by_zero_is_none_and_the_others_are_finite():
+    h = H_OFF
+    frontal = solutions(h, (0.0, 0.0, 1.0), 3.0, 0.0)  # n1 = 0: II and III divide by it; I by n1 cos + n3 sin
+    assert frontal['I'] is None and frontal['II'] is None and frontal['III'] is None
+    assert all(math.isfinite(v) for v in frontal['IV'])
+    side = solutions(h, (1.0, 0.0, 0.0), 3.0, 0.0)  # n3 = 0: I and IV divide by it, III and IV by n3 cos
+    assert side == {'I': None, 'II': side['II'], 'III': None, 'IV': None}
+    assert all(math.isfinite(v) for v in side['II'])
+    # At alpha_s != 0 the shared denominators no longer vanish: still None, never a division by zero.
+    turned = solutions(h, (0.0, 0.0, 1.0), 3.0, 0.3)
+    assert turned['II'] is None and turned['III'] is None
+    assert all(math.isfinite(v) for v in turned['I'] + turned['IV'])
+    turned = solutions(h, (1.0, 0.0, 0.0), 3.0, 0.3)
+    assert turned['I'] is None and turned['IV'] is None
+    assert all(math.isfinite(v) for v in turned['II'] + turned['III'])
+    both = solutions(h, (1.0, 0.0, 1.0), 3.0, 0.0)  # n1 = n3 = 1: every solution exists
+    assert all(s is not None and all(math.isfinite(v) for v in s) for s in both.values())
+
+
+def _expected(h, cfg, names, alpha_s=0.0):
+    sols = solutions(h, cfg.n, cfg.d, alpha_s)
+    t1, t3, w = (sum(sols[s][i] for s in names) / len(names) for i in range(3))
+    return -cfg.c1 * t3, cfg.c1 * t1, cfg.c2 * w
+
+
+@pytest.mark.parametrize('policy, names', [('I', ['I']), ('II', ['II']), ('III', ['III']), ('IV', ['IV']),
+                                           ('auto', ['IV']), ('fused', ['I', 'II', 'III', 'IV'])])
+def test_each_policy_drives_with_its_solutions(policy, names):
+    cfg = ControllerConfig(policy=policy, limits=WIDE)
+    cmd = direct_command(H_OFF, cfg)
+    assert cmd.solution == '+'.join(names)
+    assert (cmd.vx, cmd.vy, cmd.wz) == pytest.approx(_expected(H_OFF, cfg, names), rel=1e-12)
+    assert law_twist(H_OFF, cfg) == ((cmd.vx, cmd.vy, cmd.wz), cmd.solution)
+
+
+def test_fused_averages_the_usable_solutions_only():
+    cfg = ControllerConfig(policy='fused', limits=WIDE)
+    cmd = direct_command(H_OFF, cfg, alpha_s=math.pi / 4)  # I and II unusable there
+    assert cmd.solution == 'III+IV'
+    assert (cmd.vx, cmd.vy, cmd.wz) == pytest.approx(_expected(H_OFF, cfg, ['III', 'IV'], math.pi / 4),
+                                                     rel=1e-12)
+
+
+def test_alpha_mode_zero_uses_alpha_s_zero():
+    cfg = ControllerConfig(limits=WIDE)
+    assert direct_command(H_OFF, cfg) == direct_command(H_OFF, cfg, alpha_s=0.0)
+    assert direct_command(H_OFF, cfg) != direct_command(H_OFF, cfg, alpha_s=0.3)
+
+
+def _overflowing(axis):
+    """An H (finite) whose law twist overflows on one axis only (policy IV, the paper's n)."""
+    h = np.eye(3)
+    if axis == 'vy':
+        h[0, 2] = 1e308  # dt1 = d h13 / n3 overflows; dt3 and dalpha stay finite
+    else:
+        h[2, 2] = 1e308  # dt3 = d h33 / n3 overflows; dalpha = n1 h33 / n3 = -1e308 is finite ...
+        h[0, 2] = -1e308  # ... and h13 = cos(0) dalpha cancels it in dt1
+    return h
+
+
+@pytest.mark.parametrize('axis', ['vx', 'vy'])
+def test_a_law_that_overflows_on_one_axis_gives_zero(axis):
+    cfg = ControllerConfig(policy='IV')
+    with np.errstate(over='ignore', invalid='ignore'):
+        assert law_twist(_overflowing(axis), cfg) is None
+        assert direct_command(_overflowing(axis), cfg) == ZERO
+        assert mounted_command(_overflowing(axis), cfg, CameraMount(yaw=0.2)) == ZERO
+
+
+def test_mounted_command_is_the_base_twist_of_the_law_saturated_afterwards():
+    cfg = ControllerConfig(limits=Limits(0.5, 0.3, 0.4))
+    for alpha_s in (None, 0.3):
+        plain = direct_command(H_OFF, cfg, alpha_s)
+        # No mount and the identity mount: direct_command, bit for bit (also alpha_s reaches the law).
+        assert mounted_command(H_OFF, cfg, None, alpha_s) == plain
+        assert mounted_command(H_OFF, cfg, CameraMount(), alpha_s) == plain
+        for mount in (CameraMount(x=0.4, y=-0.2, yaw=0.3), CameraMount(yaw=-0.5), CameraMount(y=1.0)):
+            law, name = law_twist(H_OFF, cfg, alpha_s)
+            base = mount.camera_twist_to_base(law)
+            expect = saturate_twist(*base.tolist(), cfg.limits)
+            cmd = mounted_command(H_OFF, cfg, mount, alpha_s)
+            assert (cmd.vx, cmd.vy, cmd.wz) == pytest.approx(expect, rel=1e-12, abs=1e-15)
+            assert cmd.solution == name == plain.solution
+            assert cmd.saturated == (expect != tuple(base.tolist()))
+    turned = CameraMount(yaw=0.3)
+    assert mounted_command(H_OFF, cfg, turned, 0.3) != mounted_command(H_OFF, cfg, turned)
+    assert mounted_command(np.full((3, 3), np.nan), cfg, CameraMount(yaw=0.3)) == ZERO
+
+
+@pytest.mark.parametrize('mount', [CameraMount(x=1.7e308), CameraMount(y=1.7e308)])
+def test_a_mount_that_maps_the_law_to_a_non_finite_twist_gives_zero(mount):
+    cfg = ControllerConfig(c2=-100.0)  # a yaw rate of several rad/s before saturation
+    law, _ = law_twist(H_OFF, cfg)
+    assert abs(law[2]) > 2.0
+    with np.errstate(over='ignore'):
+        assert not np.all(np.isfinite(mount.camera_twist_to_base(law)))
+        assert mounted_command(H_OFF, cfg, mount) == ZERO
+
+
+def test_the_input_gate_reasons_and_figures():
+    assert check_homography(np.full((3, 3), np.nan)) == 'homography contains NaN or Inf'
+    assert check_homography([[1, 0, 0], [0, 1, 0], [0, 0, None]]) == 'homography contains NaN or Inf'
+    assert check_homography([[1, 0, 0], [0, 1, 0], [0, 0, 1]]) is None  # any array-like of numbers
+    ill = check_homography(np.diag([100.0, 1.0, 1e-3]))  # condition 1e5
+    assert ill == 'homography is singular or ill-conditioned (condition 1e+05 > 10000)'
+    assert check_homography(np.diag([100.0, 1.0, 1e-3]), max_condition=1e6) is None
+    # The default limit is 1e4, inclusive.
+    assert check_homography(np.diag([1.0, 1.0, 1e-4])) is None
+    assert check_homography(np.diag([1.0, 1.0, 1.0 / 10000.5])) is not None
+    # A singular H is named so, with no numpy warning on the way.
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        assert check_homography(np.diag([1.0, 1.0, 0.0])) == \
+            'homography is singular or ill-conditioned (condition inf > 10000)'
+        assert check_homography(np.zeros((3, 3))) is not None
+
+
+def test_the_planar_gate_reads_the_middle_row_of_the_normalized_h():
+    # The scale of H does not matter: its middle row is compared after division by sigma_2.
+    for scale in (1.0, 3.0, 0.2):
+        assert check_homography(scale * H_OFF) is None
+    row = np.eye(3)
+    row[1] = [0.3, 1.0, 0.0]  # middle ROW off [0, 1, 0]: not planar motion
+    assert check_homography(row).startswith('homography is inconsistent with planar motion')
+    col = np.eye(3)
+    col[0, 1], col[2, 1] = 0.3, -0.3  # middle COLUMN off, middle row exact: planar
+    assert check_homography(col) is None
+    last = np.eye(3)
+    last[2] = [0.3, 0.0, 1.0]  # the last row is the law's business, not the gate's
+    assert check_homography(last) is None
+    # The limit is inclusive: an H exactly at it passes.
+    r = planar_motion_residual(row / np.linalg.svd(row, compute_uv=False)[1])
+    assert check_homography(row, max_planar_residual=r) is None
+    assert check_homography(row, max_planar_residual=r * (1 - 1e-9)) is not None
+
+
+def test_goal_detector_defaults_and_the_streak_restarts_from_zero():
+    det = GoalDetector()  # ||H - I|| < 0.02 for 5 consecutive updates
+    near, far = np.eye(3), np.eye(3)
+    near[0, 2], far[0, 2] = 0.0199, 0.0201
+    assert [det.update(near) for _ in range(5)] == [False] * 4 + [True]
+    assert not det.update(far) and not det.reached
+    det = GoalDetector(tolerance=0.1, consecutive=2)
+    assert [det.update(np.eye(3)) for _ in range(2)] == [False, True]
+    assert not det.update(np.eye(3) * 2.0)  # a far update: the streak starts again from zero
+    assert not det.update(np.eye(3)) and det.update(np.eye(3))
+    det = GoalDetector(tolerance=0.1, consecutive=1)  # one update is enough
+    assert det.update(np.eye(3)) and det.reached
+    for kwargs, word in ((dict(tolerance=0.0), '^goal tolerance must be finite and > 0'),
+                         (dict(tolerance=math.nan), '^goal tolerance'),
+                         (dict(consecutive=0), '^goal consecutive count must be >= 1')):
+        with pytest.raises(ValueError, match=word):
+            GoalDetector(**kwargs)
+
+
+def test_limits_and_the_array_form_of_the_saturation():
+    for name in ('vx_max', 'vy_max', 'wz_max'):
+        for bad in (0.0, -0.5, math.inf, math.nan):
+            with pytest.raises(ValueError, match=f'^{name} must be finite and > 0'):
+                Limits(**{name: bad})
+    lim = Limits(0.5, 0.3, 0.2)
+    assert np.array_equal(saturate([1, -1, 0], lim), [0.5, -0.3, 0.0])  # any sequence of numbers
+    assert np.array_equal(saturate((None, 0.1, 0.1), lim), np.zeros(3))  # unreadable: nothing unsafe
+    assert np.array_equal(saturate((0.1, 0.1, math.inf), lim), np.zeros(3))
+    with pytest.raises(ValueError, match=r'^a command is \(vx, vy, wz\), got shape \(2,\)$'):
+        saturate((0.1, 0.1), lim)

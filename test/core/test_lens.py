@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from dhc_ros.core.lens import Lens
+from dhc_ros.core.lens import Lens, calibration_fields
 
 W, H = 640, 480
 K = [500.0, 0.0, 319.5, 0.0, 500.0, 239.5, 0.0, 0.0, 1.0]
@@ -190,3 +190,140 @@ def test_equality_compares_every_field():
     assert lens('barrel') != lens('rational')
     assert lens('barrel') != lens('barrel', K_SKEW)
     assert lens('barrel') != Lens.from_fields(W + 2, H, *LENSES['barrel'], K)
+
+
+# -- construction and its checks, what each call returns ---------------------------------------------
+
+P = [500.0, 0.0, 319.5, 0.0, 0.0, 500.0, 239.5, 0.0, 0.0, 0.0, 1.0, 0.0]
+
+
+def test_calibration_fields_reads_camera_calibrations_yaml_layout():
+    # Hand-written YAML may hold integers: the arrays are float64 all the same.
+    doc = {'image_width': 640, 'image_height': 480, 'distortion_model': 'plumb_bob',
+           'camera_matrix': {'rows': 3, 'cols': 3, 'data': [500, 0, 320, 0, 500, 240, 0, 0, 1]},
+           'distortion_coefficients': {'rows': 1, 'cols': 5, 'data': [0, 0, 0, 0, 1]},
+           'projection_matrix': {'rows': 3, 'cols': 4, 'data': [500, 0, 320, 0, 0, 500, 240, 0, 0, 0, 1, 0]}}
+    w, h, model, d, k, p = calibration_fields(doc)
+    assert (w, h, model) == (640, 480, 'plumb_bob') and type(w) is int and type(h) is int
+    assert k.dtype == np.float64 and k.tolist() == [500.0, 0.0, 320.0, 0.0, 500.0, 240.0, 0.0, 0.0, 1.0]
+    assert d.dtype == np.float64 and d.tolist() == [0.0, 0.0, 0.0, 0.0, 1.0]
+    assert p.dtype == np.float64 and p.tolist() == [500.0, 0.0, 320.0, 0.0, 0.0, 500.0, 240.0, 0.0, 0.0, 0.0,
+                                                    1.0, 0.0]
+    same = Lens.from_fields(W, H, 'plumb_bob', [0, 0, 0, 0, 1], [500, 0, 320, 0, 500, 240, 0, 0, 1])
+    assert Lens.from_fields(w, h, model, d, k, p) == same
+    # Optional fields absent, or present but empty: '' and empty float arrays.
+    for extra in ({}, {'distortion_model': None, 'distortion_coefficients': None, 'projection_matrix': None},
+                  {'distortion_coefficients': {'data': None}, 'projection_matrix': {'data': []}}):
+        doc = {'image_width': '320', 'image_height': 240.0, 'camera_matrix': {'data': K}, **extra}
+        w, h, model, d, k, p = calibration_fields(doc)
+        assert (w, h, model) == (320, 240, '')
+        assert d.shape == (0,) and p.shape == (0,) and d.dtype == p.dtype == np.float64
+        assert k.tolist() == K
+    with pytest.raises(KeyError):
+        calibration_fields({'image_width': 1, 'image_height': 1})
+
+
+@pytest.mark.parametrize('k, ok', [
+    (np.eye(3), True),  # normalized coordinates
+    ([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.0]], True),
+    ([[500.0, 1.5, 320.0], [0.0, 480.0, 240.0], [0.0, 0.0, 1.0]], True),  # skew is allowed
+    ([[0.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 1.0]], False),
+    ([[500.0, 0.0, 320.0], [0.0, 0.0, 240.0], [0.0, 0.0, 1.0]], False),
+    ([[500.0, 0.0, 320.0], [0.0, -500.0, 240.0], [0.0, 0.0, 1.0]], False),
+    ([[500.0, 0.0, 320.0], [0.5, 500.0, 240.0], [0.0, 0.0, 1.0]], False),  # k21 must be 0
+    ([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, 2.0]], False),
+    ([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.1, 0.0, 1.0]], False),
+    ([[500.0, 0.0, 320.0], [0.0, 500.0, 240.0], [0.0, 0.0, None]], False),
+    ([[500.0, 0.0], [0.0, 500.0]], False),
+])
+def test_k_must_be_a_pinhole_matrix(k, ok):
+    if ok:
+        assert np.array_equal(Lens(np.array(k, dtype=float)).K, np.array(k, dtype=float))
+        return
+    with pytest.raises(ValueError, match='^K is not a pinhole matrix with fx, fy > 0: '):
+        Lens(k)
+
+
+def test_the_refusals_name_what_is_wrong():
+    with pytest.raises(ValueError, match=r'^K is not a pinhole matrix with fx, fy > 0: \[0.0, 0.0, 0.0'):
+        Lens(np.zeros((3, 3)))
+    with pytest.raises(ValueError, match=r'^a pinhole lens takes no distortion coefficients, got \[0.1\]$'):
+        Lens(np.eye(3), D=[0.1])
+    with pytest.raises(ValueError, match=r"^unknown distortion model 'fish' \(supported: plumb_bob, "
+                                         r'rational_polynomial, equidistant\)$'):
+        Lens(np.eye(3), model='fish', D=[0.1])
+    with pytest.raises(ValueError, match=r"^unknown distortion model 'fish' \(supported: plumb_bob, "
+                                         r'rational_polynomial, equidistant; or rectified: true'):
+        Lens.from_fields(W, H, 'fish', [0.1], K)
+    with pytest.raises(ValueError, match=r'^distortion coefficients must be finite, got \[nan, 0.0'):
+        Lens(np.eye(3), model='plumb_bob', D=[None, 0, 0, 0, 0])
+    with pytest.raises(ValueError, match='^distortion coefficients must be finite'):
+        Lens.from_fields(W, H, 'plumb_bob', [None, 0, 0, 0, 0], K)
+    for w, h in ((-1, 480), (640, -1)):
+        with pytest.raises(ValueError, match=f'^image size must not be negative, got {w}x{h}$'):
+            Lens(np.eye(3), w, h)
+    with pytest.raises(ValueError, match='^K is not a pinhole matrix'):
+        Lens.from_fields(W, H, '', [], [500, 0, 320, 0, 500, 240, 0, 0, None])
+    with pytest.raises(ValueError, match='^rectified: P must hold 12 values, got 0$'):
+        Lens.from_fields(W, H, 'plumb_bob', [], K, None, rectified=True)
+
+
+def test_a_lens_holds_its_fields_normalized():
+    lz = Lens([[1, 0, 0], [0, 1, 0], [0, 0, 1]], 640.0, 480.0, 'plumb_bob', [[-0.28, 0.07, 0, 0, 0]])
+    assert isinstance(lz.K, np.ndarray) and lz.K.dtype == np.float64 and np.array_equal(lz.K, np.eye(3))
+    assert type(lz.width) is int and type(lz.height) is int and (lz.width, lz.height) == (640, 480)
+    assert isinstance(lz.D, np.ndarray) and lz.D.dtype == np.float64 and lz.D.shape == (5,)
+    assert Lens(np.eye(3), 0, 0).width == 0 and Lens(np.eye(3), 1, 1).height == 1  # 0 x 0: unknown size
+    # None for D is no distortion; a rectified lens keeps the image size.
+    assert Lens.from_fields(W, H, 'plumb_bob', None, K).is_pinhole
+    rect = Lens.from_fields(W, H, 'plumb_bob', [], K, P, rectified=True)
+    assert (rect.width, rect.height) == (W, H)
+    assert lens('barrel').describe() == 'plumb_bob [-0.28, 0.07, 0.0005, -0.0003, 0]'
+    assert lens('fisheye').describe() == 'equidistant [-0.02, 0.01, -0.005, 0.001]'
+
+
+def test_scaled_takes_each_axis_its_own_factor():
+    lz = lens('barrel')
+    wide = lz.scaled(0.5, 0.25)
+    assert (wide.width, wide.height) == (W // 2, H // 4)
+    assert wide.K[0, 0] == pytest.approx(0.5 * lz.K[0, 0])
+    assert wide.K[1, 1] == pytest.approx(0.25 * lz.K[1, 1])
+    assert np.array_equal(wide.D, lz.D)
+
+
+def test_points_come_back_as_float_arrays_one_point_or_many():
+    pin = Lens(np.array(K).reshape(3, 3), W, H)
+    for call in (pin.distort_points, pin.undistort_points):
+        out = call([[100, 200], [300, 50]])
+        assert out.dtype == np.float64 and out.tolist() == [[100.0, 200.0], [300.0, 50.0]]
+        assert call(np.zeros((0, 2))).shape == (0, 2)
+    lz = lens('barrel')
+    corner = np.array([[10.0, 12.0]])
+    one = lz.undistort_points(corner)
+    assert one.shape == (1, 2) and np.hypot(*(one - corner)[0]) > 10.0  # a single point is undistorted too
+    assert np.allclose(lz.distort_points(one), corner, atol=0.01)
+    assert lz.undistort_points(np.zeros((0, 2))).shape == (0, 2)
+
+
+def test_distortion_maps_need_an_image_size():
+    lz = Lens.from_fields(0, 0, *LENSES['barrel'], K)
+    with pytest.raises(ValueError, match='^distortion_maps needs an image size, got 0x0$'):
+        lz.distortion_maps()
+    for w, h in ((10, 0), (0, 10)):
+        with pytest.raises(ValueError, match=f'^distortion_maps needs an image size, got {w}x{h}$'):
+            lz.distortion_maps(w, h)
+    mx, my = lz.distortion_maps(1, 1)
+    assert mx.shape == my.shape == (1, 1) and mx.dtype == np.float32
+
+
+def test_pixels_the_lens_cannot_produce_map_to_minus_one():
+    # f = 250: the fold-over radius 0.727 f = 182 px is inside the 640 x 480 image.
+    k = [250.0, 0.0, 319.5, 0.0, 250.0, 239.5, 0.0, 0.0, 1.0]
+    lz = Lens.from_fields(W, H, 'plumb_bob', [-0.28, 0.0, 0.0, 0.0, 0.0], k)
+    mx, my = lz.distortion_maps()
+    outside = (mx == -1.0) & (my == -1.0)
+    assert outside[0, 0] and outside[-1, -1]  # the corners
+    assert not outside[240, 320] and abs(mx[240, 320] - 320.0) < 1.0  # the centre maps near itself
+    assert np.all(np.isfinite(mx)) and np.all(np.isfinite(my))
+    assert np.all((mx == -1.0) == (my == -1.0))
+    assert np.all(mx[~outside] >= 0.0)

@@ -61,3 +61,42 @@ def test_a_step_needs_no_more_than_its_time_and_goes_as_far_as_it_can(prev, want
     # ... and if it stopped short, it used the whole step.
     if abs(new - want) > 1e-12:
         assert min_transition_time(prev, new, accel, decel) == pytest.approx(dt, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize('prev, want, dt, expect', [
+    (1.0, -0.5, 0.5, 0.0),  # reversal from 1 m/s: 0.5 s at 2 m/s^2 just reaches zero
+    (-0.5, 1.0, 0.5, 0.25),  # reversal: 0.25 s to stop, then 0.25 s at 1 m/s^2
+    (0.5, -0.3, 0.1, 0.3),  # reversal still short of zero: not the target's mirror image
+    (1.0, 0.5, 0.5, 0.5),  # slowing on the same side
+])
+def test_reversals_from_and_to_one_go_through_zero_within_the_limits(prev, want, dt, expect):
+    assert ramp_axis(prev, want, 1.0, 2.0, dt) == pytest.approx(expect, abs=1e-12)
+    assert min_transition_time(prev, ramp_axis(prev, want, 1.0, 2.0, dt), 1.0, 2.0) <= dt + 1e-12
+
+
+@pytest.mark.parametrize('prev, new, expect', [
+    (1.0, -0.5, 1.0),  # 0.5 s to stop at 2 m/s^2, 0.5 s to reach 0.5 at 1 m/s^2
+    (-0.5, 1.0, 1.25),  # 0.25 s + 1 s
+    (0.0, -1.0, 1.0),  # from rest: accel
+    (1.0, 0.0, 0.5),  # to rest: decel
+    (-1.0, -0.25, 0.375),
+    (0.25, 0.25, 0.0),
+])
+def test_min_transition_time_reverses_through_zero(prev, new, expect):
+    assert min_transition_time(prev, new, 1.0, 2.0) == pytest.approx(expect, abs=1e-12)
+
+
+def test_only_a_rounding_residue_is_snapped_to_the_target():
+    # Slow limits (1 mm/s^2): a step of 1 s moves by 1e-3; the target 5e-7 further is not reached.
+    assert ramp_axis(0.0, 1e-3 + 5e-7, 1e-3, 1e-3, 1.0) == pytest.approx(1e-3, abs=1e-15)
+    assert ramp_axis(0.0, 1e-3 + 5e-7, 1e-3, 1e-3, 1.0) != 1e-3 + 5e-7
+    # Fast limits (100 m/s^2, 1 ms): a residue of a few 1e-11 is far below 1e-9 x 0.1 m/s.
+    assert ramp_axis(0.1 + 3e-11, 0.0, 100.0, 100.0, 0.001) == 0.0
+
+
+def test_a_twist_has_three_axes_and_other_lengths_are_refused():
+    lim = AccelLimits((1.0, 1.0, 1.0), (1.0, 1.0, 1.0))
+    with pytest.raises(ValueError):
+        ramp_toward((0.0, 0.0), (1.0, 1.0, 1.0), lim, 0.1)
+    with pytest.raises(ValueError):
+        ramp_toward((0.0, 0.0, 0.0, 0.0), (1.0, 1.0, 1.0), lim, 0.1)

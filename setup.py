@@ -24,6 +24,8 @@ setup(
          glob('config/*.yaml') + glob('config/*.xml') + glob('config/*.rviz')),
         # The real-robot parameter set: dhc.launch.py's default with sim:=false.
         ('share/' + package_name + '/config/robot', glob('config/robot/*.yaml')),
+        # sim_node's world files (world_file: l_route finds config/worlds/l_route.yaml).
+        ('share/' + package_name + '/config/worlds', glob('config/worlds/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py') + glob('launch/*.launch.xml')),
     ],
     install_requires=['setuptools'],

@@ -28,6 +28,12 @@
     # public domain; coffee: CC0; chelsea, rocket, immunohistochemistry, hubble_deep_field, ...) or the
     # path of any image file. The texture is printed on the side of the wall that faces the goal.
     texture: motorcycle_left
+    # A world of several textured walls instead of the single wall above (plane, wall_center,
+    # wall_size and texture are then not used): the path of a world file (YAML; format in
+    # docs/simulator.md, "World files") or the name of a shipped one, config/worlds/NAME.yaml:
+    # l_route (an L-shaped corridor, 12 m route with a 90 degree turn; try start_pose [0.0, 0.0, 0.0]).
+    # '' (the default) is the paper's single wall, its images bit for bit as before.
+    world_file: ''
     background: 0           # grey level of everything that is not the wall (0..255)
     # Camera calibration: the colour camera of the TUM RGB-D benchmark, freiburg1 sequences (Sturm et
     # al., IROS 2012): fx 517.3, fy 516.5, cx 318.6, cy 255.3, 640x480. Also tum_freiburg2,

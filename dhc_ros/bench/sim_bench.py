@@ -4,6 +4,8 @@ By default the default camera (640x480, ideal pinhole); --resolution renders and
 larger image, --realistic turns on the camera realism of `dhc demo --realistic` (mount,
 distortion, blur, vignetting, exposure drift, noise; 1280x720 unless --resolution says
 otherwise) and subscribes camera/image_raw/compressed as well, so its encoding is counted.
+--world renders and publishes a world file (sim_node's world_file, e.g. l_route) instead of the
+paper's wall, along the world's route (its `route` poses, 200 frames spread over its length).
 """
 
 from __future__ import annotations
@@ -26,6 +28,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="sim_node's resolution parameter (default: native, or the preset's)")
     parser.add_argument('--realistic', action='store_true',
                         help="the camera realism of `dhc demo --realistic`, compressed images subscribed")
+    parser.add_argument('--world', default='',
+                        help="sim_node's world_file: a world file or a shipped world's name (l_route); "
+                             "rendered along its route (default: the paper's single wall)")
+    parser.add_argument('--render-only', action='store_true',
+                        help='time the renderer only; do not start sim_node')
 
 
 def _overrides(args: argparse.Namespace) -> dict:
@@ -35,29 +42,55 @@ def _overrides(args: argparse.Namespace) -> dict:
     out = dict(REALISTIC['sim']) if getattr(args, 'realistic', False) else {}
     if getattr(args, 'resolution', None) is not None:
         out['resolution'] = args.resolution
+    if getattr(args, 'world', ''):
+        from dhc_ros.params.sim_params import load_sim_world
+
+        out['world_file'] = args.world
+        route = load_sim_world(args.world).route
+        if route:
+            out['start_pose'] = list(route[0])  # in the world, not the paper's start
     return out
+
+
+def _route_poses(route, frames: int):
+    """`frames` poses spread evenly over a route's length (metres, plus 1 m per radian turned)."""
+    import numpy as np
+
+    pts = np.asarray(route, dtype=float)
+    steps = np.hypot(*np.diff(pts[:, :2], axis=0).T) + np.abs(np.diff(pts[:, 2]))
+    at = np.concatenate([[0.0], np.cumsum(steps)])
+    s = np.linspace(0.0, at[-1], frames)
+    return np.column_stack([np.interp(s, at, pts[:, k]) for k in range(3)])
 
 
 def _render_ms(frames: int, repeats: int, overrides: dict | None = None) -> dict:
     import numpy as np
 
-    from dhc_ros.core.render import DEFAULT_TEXTURE, PlaneRenderer, load_texture
+    from dhc_ros.core.render import DEFAULT_TEXTURE, PlaneRenderer, WorldRenderer, load_texture
     from dhc_ros.core.simulator import Simulator
-    from dhc_ros.params.sim_params import TABLE, SimSettings
+    from dhc_ros.params.sim_params import TABLE, SimSettings, load_sim_world
 
     values = {n: TABLE[n].default for n in TABLE.names}
     values.update({k: tuple(v) if isinstance(v, list) else v for k, v in (overrides or {}).items()})
     s = SimSettings.from_parameters(values)
     sc = s.scenario
-    if overrides:
+    world = load_sim_world(s.world_file)
+    scene = None if world is None else world.textured_rects()
+    if set(overrides or {}) - {'world_file', 'start_pose'}:
         # The optics as sim_node renders them (mount, distortion remap, blur, vignetting).
-        renderer = Simulator(sc, load_texture(DEFAULT_TEXTURE), s.sim, mount=s.mount, lens=s.lens)
+        renderer = Simulator(sc, load_texture(DEFAULT_TEXTURE) if scene is None else None, s.sim,
+                             mount=s.mount, lens=s.lens, scene=scene)
+    elif scene is not None:
+        renderer = WorldRenderer(scene, sc.camera)
     else:
         renderer = PlaneRenderer(sc, load_texture(DEFAULT_TEXTURE))
-    # Straight from start to goal in (x, y, psi), plus the goal itself, whose view has a wall
-    # corner behind the camera (the slower, clipped path).
-    s = np.linspace(0.0, 1.0, frames)[:, None]
-    poses = (1 - s) * np.array(sc.start) + s * np.array(sc.goal)
+    if world is not None and len(world.route) >= 2:
+        poses = _route_poses(world.route, frames)
+    else:
+        # Straight from start to goal in (x, y, psi), plus the goal itself, whose view has a wall
+        # corner behind the camera (the slower, clipped path).
+        s = np.linspace(0.0, 1.0, frames)[:, None]
+        poses = (1 - s) * np.array(sc.start) + s * np.array(sc.goal)
     out = {}
     for mono, key in ((False, 'render_ms'), (True, 'render_ms_mono8')):
         for p in poses[:20]:
@@ -76,6 +109,7 @@ def _render_ms(frames: int, repeats: int, overrides: dict | None = None) -> dict
         out[key.replace('_ms', '_cpu_ms')] = round(statistics.median(cpu), 3)
     out['render_frames'] = len(poses) * repeats
     out['render_size'] = f'{sc.camera.width}x{sc.camera.height}'
+    out['render_world'] = "the paper's wall" if world is None else world.source
     return out
 
 
@@ -148,6 +182,10 @@ def run(args: argparse.Namespace) -> dict:
     figures = _render_ms(args.frames, args.repeats, overrides)
     figures['camera_rate_hz'] = args.camera_rate
     figures['sim_overrides'] = overrides
+    if getattr(args, 'render_only', False):
+        figures['load_average_1min'] = round(os.getloadavg()[0], 2)
+        figures['targets'] = {'render_ms': 3.0}
+        return figures
     for encoding in ('mono8', 'bgr8'):
         node = _node_cpu(args.seconds, args.camera_rate, encoding, overrides=overrides, compressed=compressed)
         figures['node_' + encoding] = node
@@ -158,7 +196,8 @@ def run(args: argparse.Namespace) -> dict:
     figures['cpu_percent_30hz'] = figures['node_mono8']['cpu_percent']
     figures['load_average_1min'] = round(os.getloadavg()[0], 2)
     figures['what'] = ('render_ms: median wall time of PlaneRenderer.render (BGR) over poses from '
-                       "the paper's start to its goal (_mono8: grey); cpu_percent_30hz: user+system "
+                       "the paper's start to its goal (with --world: WorldRenderer.render along the "
+                       "world's route; _mono8: grey); cpu_percent_30hz: user+system "
                        'CPU of the sim_node process (default parameters, mono8) over the measured '
                        'seconds, in % of one core, with one image subscriber and a 20 Hz cmd_vel '
                        'stream; node_bgr8: the same with bgr8 images; node_bgr8_large_images_profile: '

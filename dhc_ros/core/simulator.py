@@ -35,7 +35,7 @@ import numpy as np
 
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.lens import Lens
-from dhc_ros.core.render import PlaneRenderer
+from dhc_ros.core.render import PlaneRenderer, WorldRenderer
 from dhc_ros.core.scenario import Scenario
 from dhc_ros.core.vehicle import BaseDynamics, Limits, VelocityLoop, integrate_twist, saturate
 
@@ -144,17 +144,22 @@ class Simulator:
 
     Args:
         scenario: start, goal, wall and camera (its K and image size are the delivered image's).
-        texture: BGR uint8 texture of the wall, shape (H, W, 3).
+        texture: BGR uint8 texture of the wall, shape (H, W, 3) (unused with a scene).
         config: run-time settings (changeable later with configure()).
         background: grey level of everything that is not the wall.
         mount: the camera's pose on the vehicle (default: at its origin, level, looking along x).
         lens: the camera's distortion (default: none); its K must be the scenario camera's.
+        scene: the textured rectangles of a world (core/world.py's World.textured_rects()),
+            drawn by a WorldRenderer instead of the scenario's single wall; None (the default):
+            the scenario's wall, PlaneRenderer's images bit for bit.
     """
 
-    def __init__(self, scenario: Scenario, texture: np.ndarray, config: SimConfig | None = None,
-                 background: int = 0, mount: CameraMount | None = None, lens: Lens | None = None):
+    def __init__(self, scenario: Scenario, texture: np.ndarray | None, config: SimConfig | None = None,
+                 background: int = 0, mount: CameraMount | None = None, lens: Lens | None = None,
+                 scene=None):
         self.scenario = scenario
-        self.renderer = PlaneRenderer(scenario, texture, background, mount)
+        self.scene = None if scene is None else tuple(scene)
+        self.renderer = self._renderer(scenario, texture, background, mount)
         self.lens = lens
         self._distortion = None if lens is None or lens.is_pinhole else self._distortion_canvas(
             scenario, texture, background, mount, lens)
@@ -321,6 +326,11 @@ class Simulator:
         return integrate_twist(self.pose, self._next_velocity(t), min(float(now) - t, self.dt))
 
     # --- camera ---------------------------------------------------------------------------
+    def _renderer(self, scenario: Scenario, texture, background: int, mount: CameraMount | None):
+        if self.scene is None:
+            return PlaneRenderer(scenario, texture, background, mount)
+        return WorldRenderer(self.scene, scenario.camera, background, mount)
+
     def _distortion_canvas(self, scenario, texture, background, mount, lens):
         """A pinhole renderer wide enough for the distorted view, and the remap maps (fixed point)."""
         cam = scenario.camera
@@ -338,7 +348,7 @@ class Simulator:
         ox, oy = int(min(lo_x, 0)), int(min(lo_y, 0))
         width, height = int(max(hi_x, cam.width)) - ox, int(max(hi_y, cam.height)) - oy
         canvas_cam = dataclasses.replace(cam, cx=cam.cx - ox, cy=cam.cy - oy, width=width, height=height)
-        canvas = PlaneRenderer(dataclasses.replace(scenario, camera=canvas_cam), texture, background, mount)
+        canvas = self._renderer(dataclasses.replace(scenario, camera=canvas_cam), texture, background, mount)
         mx = np.where(valid, map_x - ox, -1.0).astype(np.float32)
         my = np.where(valid, map_y - oy, -1.0).astype(np.float32)
         # Fixed-point maps: half the remap time of float maps, 1/32 px resolution.

@@ -11,7 +11,9 @@ as image_transport's compressed publisher; encoded only while someone subscribes
 back to the `start_pose` parameter, at rest, and the goal image is published again.
 
 The physics and the camera live in dhc_ros.core.simulator; this node only feeds it the ROS clock and
-messages. The odom frame is the world frame of the scenario (x_W, y_W on the ground).
+messages. The odom frame is the world frame of the scenario (x_W, y_W on the ground). With the
+`world_file` parameter the camera sees a world of several textured rectangles (core/world.py)
+instead of the single wall.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from dhc_ros.msgs.stamps import split_ns
 from dhc_ros.nodes.fastdds_large_samples import large_sample_warning
 from dhc_ros.nodes.qos import LATCHED
 from dhc_ros.nodes.ros_params import NodeParameters, run_node
-from dhc_ros.params.sim_params import TABLE, SimSettings
+from dhc_ros.params.sim_params import TABLE, SimSettings, load_sim_world
 
 
 def _stamp(ns: int) -> TimeMsg:
@@ -66,8 +68,12 @@ class SimNode(Node):
                                       on_change=self._on_settings)
         s = self._settings = self._params.settings
         self._stamped = s.use_stamped_cmd_vel
-        self.sim = Simulator(s.scenario, load_texture(s.texture), s.sim, background=s.background,
-                             mount=s.mount, lens=s.lens)
+        # world_file '' keeps the paper's single wall (PlaneRenderer); a world replaces it. A bad
+        # world file stops the node here, with the file, rectangle and field in the message.
+        self.world = load_sim_world(s.world_file)
+        scene = None if self.world is None else self.world.textured_rects()
+        self.sim = Simulator(s.scenario, load_texture(s.texture) if scene is None else None, s.sim,
+                             background=s.background, mount=s.mount, lens=s.lens, scene=scene)
         # Simulator time is seconds since this epoch, so that float seconds keep ns precision.
         self._epoch_ns = self.get_clock().now().nanoseconds
         self.sim.reset(s.start, now=0.0)
@@ -102,12 +108,17 @@ class SimNode(Node):
             f'ready: camera {cam.name} {cam.width}x{cam.height} fx={cam.fx} fy={cam.fy} cx={cam.cx} '
             f'cy={cam.cy} at {s.camera_rate} Hz ({s.encoding}), physics {s.sim.physics_rate} Hz, '
             f'odom {s.odom_rate} Hz, '
-            f'texture {s.texture!r}, start {s.start}, goal {s.scenario.goal}, '
+            f'{self._scene_text()}, start {s.start}, goal {s.scenario.goal}, '
             f'cmd_vel={"TwistStamped" if self._stamped else "Twist"}, '
             f'base {"ideal" if s.sim.base == BaseDynamics() else s.sim.base}, '
             f'camera_mount {list(s.mount.translation) + [s.mount.roll, s.mount.pitch, s.mount.yaw]}, '
             f'lens {s.lens.describe() if s.lens else "pinhole"}, '
             f'compressed {s.compressed_codec if s.publish_compressed else "off"}')
+
+    def _scene_text(self) -> str:
+        if self.world is None:
+            return f'texture {self._settings.texture!r}'
+        return f'world {self.world.source} ({len(self.world.surfaces())} rectangles)'
 
     # -- parameters ---------------------------------------------------------------------
     def _on_settings(self, old: SimSettings, new: SimSettings) -> None:

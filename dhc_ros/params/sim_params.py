@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.image_compression import CODECS, DEFAULT_JPEG_QUALITY, DEFAULT_PNG_LEVEL
@@ -13,11 +14,13 @@ from dhc_ros.core.render import DEFAULT_TEXTURE, RESOLUTIONS, resized_camera
 from dhc_ros.core.scenario import CAMERAS, CameraModel, Scenario, paper_scenario
 from dhc_ros.core.simulator import SimConfig
 from dhc_ros.core.vehicle import UNLIMITED_ACCEL, BaseDynamics, Limits
+from dhc_ros.core.world import World, load_world
 from dhc_ros.params.common import CAMERA_MOUNT
+from dhc_ros.params.package_files import config_file
 from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['CAMERA_CHOICES', 'DISTORTION_CHOICES', 'ENCODINGS', 'RESOLUTION_CHOICES', 'TABLE',
-           'SimSettings']
+           'SimSettings', 'load_sim_world', 'world_path']
 
 ENCODINGS = ('mono8', 'bgr8')
 DISTORTION_CHOICES = ('none',) + tuple(DISTORTION_MODELS)
@@ -76,6 +79,9 @@ TABLE = ParamTable('sim_node', (
           length=2, read_only=True),
     Param('texture', DEFAULT_TEXTURE, 'a photo that scikit-image ships (motorcycle_left, astronaut, '
           'coffee, chelsea, ...) or an image file path', read_only=True),
+    Param('world_file', '', 'a world file of textured rectangles (YAML, docs/simulator.md "World files") or '
+          "the name of a shipped one (l_route); '' = the paper's single wall (plane, wall_center, wall_size, "
+          'texture), which a world replaces', read_only=True),
     Param('background', 0, 'grey level of everything that is not the wall', 0, 255, read_only=True),
     Param('camera', _CAM.name, 'camera calibration: a published camera, or custom (custom_intrinsics and '
           'image_size)', choices=CAMERA_CHOICES, read_only=True),
@@ -156,6 +162,7 @@ class SimSettings:
     compressed_codec: str = 'jpeg'
     jpeg_quality: int = DEFAULT_JPEG_QUALITY
     png_level: int = DEFAULT_PNG_LEVEL
+    world_file: str = ''  # '': the paper's single wall
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> SimSettings:
@@ -197,4 +204,34 @@ class SimSettings:
                    lens=None if lens is None or lens.is_pinhole else lens,
                    distortion_model=model, distortion=d, publish_compressed=p['publish_compressed'],
                    compressed_codec=p['compressed_codec'], jpeg_quality=p['jpeg_quality'],
-                   png_level=p['png_level'])
+                   png_level=p['png_level'], world_file=p['world_file'].strip())
+
+
+def world_path(world_file: str) -> Path | None:
+    """The file the world_file parameter names: a path, or a shipped world's name; None for ''.
+
+    A bare name (no folder, no suffix) that is not a file is looked up as config/worlds/NAME.yaml
+    (installed share directory, else the source tree).
+
+    Raises:
+        FileNotFoundError: neither exists; the message names the parameter and where it looked.
+    """
+    name = world_file.strip()
+    if not name:
+        return None
+    path = Path(name).expanduser()
+    if path.is_file():
+        return path
+    if path.name == name and not path.suffix:
+        try:
+            return config_file(f'worlds/{name}.yaml')
+        except FileNotFoundError as e:
+            raise FileNotFoundError(f'world_file {name!r} is neither a file nor a shipped world: '
+                                    f'{e}') from None
+    raise FileNotFoundError(f'world_file {name!r}: no such file')
+
+
+def load_sim_world(world_file: str) -> World | None:
+    """The world of the world_file parameter, validated and its images loaded; None for ''."""
+    path = world_path(world_file)
+    return None if path is None else load_world(path)

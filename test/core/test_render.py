@@ -392,3 +392,270 @@ def test_resized_camera_keeps_the_horizontal_field_of_view(size):
     top = (ref.shape[0] - img.shape[0]) // 2
     band = ref[top:top + img.shape[0]]
     assert ncc(img[5:-5, 5:-5], band[5:-5, 5:-5]) > 0.97
+
+
+# --- worlds of several rectangles (core/world.py, WorldRenderer) ------------------------------
+# SHA-256 prefixes of render(pose) (BGR, grey) by the renderer before worlds existed (commit
+# 4952137's PlaneRenderer code path; the same with OpenCV 4.14 and Noble's 4.6): with no world
+# file the images stay these, bit for bit. The last three: Simulator.render with `dhc demo
+# --realistic`'s camera (mount, distortion, blur, vignetting).
+BEFORE_WORLDS = {
+    SC.goal: ('cc363fb357625ba4', '9aea7e404ce44a4f'),
+    SC.start: ('86550f5a143aaaf4', '5b41cc15a179c9d2'),
+    (0.0, 0.0, 1.2): ('8848a8ec782789ff', '8cb838be58c58f83'),
+    (4.5, 4.5, math.pi / 4): ('5f4e492a37564f60', '369720c1d6f20bcc'),
+    (5.0, 4.0, -0.6): ('fbadf031eee60b4f', '293f9ca0aeb9153a'),
+    (8.0, 8.0, -3 * math.pi / 4): ('0b150fd32588b1da', '7818f5542a040415'),
+    (-1.0, 0.5, 0.9): ('aa2d172b09f3b121', '44c3bd6822d446ed'),
+}
+BEFORE_WORLDS_REALISTIC = {
+    SC.goal: ('a008e3c87b562cbf', 'c5faf5e055cec99f'),
+    SC.start: ('a75a45358ebbb8a6', '846a2363167f84e2'),
+    (0.0, 0.0, 1.2): ('91ede4323d24de17', '5eb20daa7faaf8b5'),
+}
+
+
+def digests(render, pose):
+    return tuple(hashlib.sha256(render(pose, mono).tobytes()).hexdigest()[:16] for mono in (False, True))
+
+
+def realistic_settings():
+    from dhc_ros.params.presets import REALISTIC
+    from dhc_ros.params.sim_params import TABLE, SimSettings
+
+    values = {n: TABLE[n].default for n in TABLE.names}
+    values.update({k: tuple(v) if isinstance(v, list) else v for k, v in REALISTIC['sim'].items()})
+    return SimSettings.from_parameters(values)
+
+
+@pytest.mark.parametrize('pose', list(BEFORE_WORLDS))
+def test_without_a_world_the_images_are_todays_bit_for_bit(pose):
+    from dhc_ros.core.simulator import Simulator
+
+    assert digests(RENDERER.render, pose) == BEFORE_WORLDS[pose]
+    sim = Simulator(SC, TEXTURE)  # what sim_node builds with world_file ''
+    assert type(sim.renderer) is PlaneRenderer
+    assert digests(sim.render, pose) == BEFORE_WORLDS[pose]
+
+
+@pytest.mark.parametrize('pose', list(BEFORE_WORLDS_REALISTIC))
+def test_without_a_world_the_realistic_camera_is_todays_bit_for_bit(pose):
+    from dhc_ros.core.simulator import Simulator
+
+    s = realistic_settings()
+    sim = Simulator(s.scenario, TEXTURE, s.sim, mount=s.mount, lens=s.lens)
+    assert digests(sim.render, pose) == BEFORE_WORLDS_REALISTIC[pose]
+
+
+def world_ray_cast(rects, camera, axes, background=0):
+    """Reference for worlds, from first principles: one ray per pixel, the nearest hit wins.
+
+    `rects` are TexturedRects, `axes` (right, down, forward, centre) of the camera in the world.
+    A rectangle's face normal is its rotation's first column, the texture's columns run along
+    the second, its rows against the third. Returns the image and the index of the rectangle
+    each pixel shows (-1: background, also for the back of a rectangle).
+    """
+    right, down, fwd, c = (np.asarray(a, float) for a in axes)
+    w, h = camera.width, camera.height
+    uu, vv = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    xn, yn = (uu - camera.cx) / camera.fx, (vv - camera.cy) / camera.fy
+    rays = xn[..., None] * right + yn[..., None] * down + fwd
+    best = np.full((h, w), np.inf)
+    index = np.full((h, w), -1)
+    img = np.full((h, w, 3), background, np.uint8)
+    for i, r in enumerate(rects):
+        rot, p = np.asarray(r.rotation), np.asarray(r.center, float)
+        n, e_r, up = rot[:, 0], rot[:, 1], rot[:, 2]
+        with np.errstate(divide='ignore', invalid='ignore'):
+            lam = ((p - c) @ n) / (rays @ n)
+        hit = c + lam[..., None] * rays
+        s, t = (hit - p) @ e_r, (hit - p) @ up
+        width, height = r.size
+        inside = (lam > 1e-3) & np.isfinite(lam) & (np.abs(s) <= width / 2) & (np.abs(t) <= height / 2)
+        nearer = inside & (lam < best)
+        best[nearer] = lam[nearer]
+        front = (c - p) @ n > 0
+        index[nearer] = i if front else -1
+        th, tw = r.texture.shape[:2]
+        tu = ((s + width / 2) * tw / width - 0.5).astype(np.float32)
+        tv = ((height / 2 - t) * th / height - 0.5).astype(np.float32)
+        seen = cv2.remap(r.texture, np.where(inside, tu, -10).astype(np.float32),
+                         np.where(inside, tv, -10).astype(np.float32), cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE)
+        img[nearer] = seen[nearer] if front else background
+    return img, index
+
+
+def level_axes(pose):
+    x, y, psi = pose
+    return ((math.sin(psi), -math.cos(psi), 0.0), (0.0, 0.0, -1.0), (math.cos(psi), math.sin(psi), 0.0),
+            (x, y, 0.0))
+
+
+def l_route():
+    from dhc_ros.core.world import load_world
+    from dhc_ros.params.package_files import config_file
+
+    return load_world(config_file('worlds/l_route.yaml'))
+
+
+# Poses in the L-shaped corridor: start, on leg 1 turned a little, in the corner looking into it,
+# just after the turn, on leg 2 looking back at the inner corner, near the end wall, and outside
+# the corridor behind its walls (backs of rectangles hiding the textured faces beyond).
+L_POSES = {
+    'start': (0.0, 0.0, 0.0),
+    'leg1_yawed': (3.0, 0.5, 0.35),
+    'corner_diagonal': (6.0, 0.0, math.pi / 4),
+    'leg2_start': (6.0, 0.2, math.pi / 2 + 0.15),
+    'leg2_back': (6.5, 5.0, -2.2),
+    'near_end': (6.0, 7.3, math.pi / 2),
+    'outside': (3.0, -5.0, math.pi / 2),
+}
+
+
+@pytest.mark.parametrize('name', list(L_POSES))
+@pytest.mark.parametrize('mounted', [False, True])
+def test_world_render_equals_ray_casting_with_occlusion(name, mounted):
+    from dhc_ros.core.render import WorldRenderer
+
+    world = l_route()
+    rects = world.textured_rects()
+    pose = L_POSES[name]
+    mount = MOUNT if mounted else None
+    r = WorldRenderer(rects, SC.camera, mount=mount)
+    ref, index = world_ray_cast(rects, SC.camera, mounted_axes(pose, MOUNT) if mounted else level_axes(pose))
+    labels = r.labels(pose)
+    # Which wall each pixel shows: the same but for the one-pixel seams between walls.
+    assert np.count_nonzero(labels != index) < 0.006 * labels.size, np.count_nonzero(labels != index)
+    img = r.render(pose)
+    diff = np.abs(img.astype(int) - ref.astype(int))
+    assert diff.mean() < 0.8, diff.mean()
+    assert np.count_nonzero(diff.max(axis=2) > 24) < 0.006 * labels.size
+    if name == 'outside':  # behind the outer wall: its back hides the corridor
+        assert np.all(labels == -1) and np.all(img == 0)
+    else:
+        assert len(set(np.unique(labels)) - {-1}) >= 2 or name == 'near_end'
+
+
+def flat(bgr, size=(8, 8)):
+    return np.full(size + (3,), bgr, np.uint8)
+
+
+def rect(name, x, y, width, height, yaw, texture, z=0.0):
+    from dhc_ros.core.camera_mount import rot_z
+    from dhc_ros.core.render import TexturedRect
+
+    return TexturedRect(name, (x, y, z), rot_z(yaw), (width, height), texture)
+
+
+RED, BLUE, GREEN = (0, 0, 255), (255, 0, 0), (0, 255, 0)
+
+
+def test_a_near_rectangle_hides_a_far_one_whatever_the_order():
+    from dhc_ros.core.render import WorldRenderer
+
+    near = rect('near', 4.0, 0.0, 2.0, 2.0, math.pi, flat(RED))
+    far = rect('far', 8.0, 0.0, 8.0, 6.0, math.pi, flat(BLUE))
+    pose = (0.0, 0.0, 0.0)
+    cam = SC.camera
+    images = [WorldRenderer(order, cam).render(pose) for order in ([near, far], [far, near])]
+    np.testing.assert_array_equal(images[0], images[1])
+    img = images[0]
+    cy = int(round(cam.cy))
+    assert tuple(img[cy, int(round(cam.cx))]) == RED  # the near one, in front of the far one
+    assert tuple(img[cy, int(round(cam.cx + cam.fx * 3.0 / 8.0))]) == BLUE  # beside it: the far one
+    assert tuple(img[int(round(cam.cy - cam.fy * 3.5 / 8.0)), int(round(cam.cx))]) == (0, 0, 0)  # above both
+    # Its labels say the same, and the fractions add up to what is seen.
+    r = WorldRenderer([near, far], cam)
+    labels = r.labels(pose)
+    assert labels[cy, int(round(cam.cx))] == 0 and labels[cy, int(round(cam.cx + cam.fx * 3.0 / 8.0))] == 1
+    cov = r.coverage(pose)
+    assert cov['near'] == pytest.approx((2 * cam.fx / 4) * (2 * cam.fy / 4) / (640 * 480), rel=0.02)
+    assert cov['near'] + cov['far'] == pytest.approx(np.mean(img.max(axis=2) > 0), abs=1e-3)
+
+
+def test_the_back_of_a_rectangle_hides_what_is_behind_it():
+    from dhc_ros.core.render import WorldRenderer
+
+    back = rect('back', 4.0, 0.0, 2.0, 2.0, 0.0, flat(RED))  # its face looks away from the camera
+    far = rect('far', 8.0, 0.0, 8.0, 6.0, math.pi, flat(BLUE))
+    r = WorldRenderer([back, far], SC.camera, background=40)
+    img = r.render((0.0, 0.0, 0.0))
+    cx, cy = int(round(SC.camera.cx)), int(round(SC.camera.cy))
+    assert tuple(img[cy, cx]) == (40, 40, 40) and tuple(img[cy, cx + 200]) == BLUE
+    # Only the back in view: background, as PlaneRenderer shows the back of its wall.
+    assert np.all(WorldRenderer([back], SC.camera, background=40).render((0.0, 0.0, 0.0)) == 40)
+
+
+def test_rectangles_behind_the_camera_or_outside_the_view_change_nothing():
+    from dhc_ros.core.render import WorldRenderer
+
+    far = rect('far', 8.0, 0.0, 8.0, 6.0, math.pi, TEXTURE)
+    behind = rect('behind', -4.0, 0.0, 8.0, 6.0, 0.0, flat(RED))  # faces the camera, behind it
+    aside = rect('aside', 2.0, 30.0, 4.0, 4.0, -math.pi / 2, flat(GREEN))  # far to the left
+    pose = (0.0, 0.5, 0.2)
+    alone = WorldRenderer([far], SC.camera).render(pose)
+    np.testing.assert_array_equal(WorldRenderer([behind, far, aside], SC.camera).render(pose), alone)
+
+
+def test_the_paper_wall_as_a_world_renders_as_plane_renderer():
+    from dhc_ros.core.render import WorldRenderer
+    from dhc_ros.core.world import paper_world
+
+    r = WorldRenderer(paper_world(SC).textured_rects(), SC.camera)
+    for pose in list(RAY_POSES.values()) + HOMOGRAPHY_POSES:
+        for mono in (False, True):
+            a, b = r.render(pose, mono).astype(int), RENDERER.render(pose, mono).astype(int)
+            # The same single warp. Its matrix differs in the last bits (the wall's axes from
+            # cos/sin of yaw -3 pi / 4 here, from 1/sqrt 2 there), which the warp's 1/32-pixel
+            # coordinates absorb: identical at all these poses with OpenCV 4.14 and 4.6; a rare
+            # rounding flip would change a few pixels by a grey level or so.
+            assert np.count_nonzero(a != b) <= 30 and np.abs(a - b).max() <= 16, (pose, np.abs(a - b).max())
+
+
+def test_world_grey_render_matches_the_colour_render():
+    from dhc_ros.core.render import WorldRenderer
+
+    r = WorldRenderer(l_route().textured_rects(), SC.camera)
+    for pose in (L_POSES['start'], L_POSES['corner_diagonal']):
+        grey = r.render(pose, mono=True).astype(int)
+        converted = cv2.cvtColor(r.render(pose), cv2.COLOR_BGR2GRAY).astype(int)
+        assert np.abs(grey - converted).max() <= 2 and np.abs(grey - converted).mean() < 0.5
+
+
+def test_a_floor_is_seen_below_the_walls_by_a_camera_looking_down():
+    from dhc_ros.core.render import WorldRenderer
+    from dhc_ros.core.world import Floor, Rectangle, World
+
+    wall = Rectangle('wall', (8.0, 0.0, 1.0), (0.0, 0.0, math.pi), (20.0, 4.0), 'astronaut')
+    world = World((wall,), Floor('gravel', -1.0, (4.0, 0.0), (12.0, 20.0)))
+    rects = world.textured_rects()
+    mount = CameraMount(pitch=0.3)
+    pose = (0.0, 0.0, 0.0)
+    r = WorldRenderer(rects, SC.camera, mount=mount)
+    labels = r.labels(pose)
+    # The wall above, the floor below; where they meet the floor line is at depth 8 m.
+    assert np.all(labels[:20] == 0) and np.all(labels[-20:] == 1)
+    ref, index = world_ray_cast(rects, SC.camera, mounted_axes(pose, mount))
+    assert np.count_nonzero(labels != index) < 0.003 * labels.size
+    assert np.abs(r.render(pose).astype(int) - ref.astype(int)).mean() < 0.8
+
+
+def test_a_world_through_a_distorting_lens_and_a_mount():
+    from dhc_ros.core.lens import Lens
+    from dhc_ros.core.simulator import Simulator
+
+    rects = l_route().textured_rects()
+    cam = SC.camera
+    d = [-0.28, 0.07, 0.0005, -0.0003, 0.0]
+    lens = Lens.from_fields(cam.width, cam.height, 'plumb_bob', d, cam.K.reshape(-1))
+    mount = CameraMount(0.2, 0.0, 0.3, 0.0, 0.12, 0.0)
+    pose = (2.0, 0.3, 0.1)
+    sim = Simulator(SC, None, mount=mount, lens=lens, scene=rects)
+    distorted = sim.render(pose, mono=True)
+    pinhole = Simulator(SC, None, mount=mount, scene=rects).render(pose, mono=True)
+    # Undistorting the rendered frame gives back the pinhole view of the mounted camera.
+    undistorted = cv2.undistort(distorted, cam.K, np.array(d))
+    inner = (slice(60, 420), slice(80, 560))
+    assert ncc(undistorted[inner], pinhole[inner]) > 0.95
+    assert ncc(distorted[inner], pinhole[inner]) < ncc(undistorted[inner], pinhole[inner])

@@ -361,3 +361,85 @@ def test_distortion_coefficients_must_match_the_model():
                 Parameter('distortion', value=BARREL_D)])
     finally:
         h.close()
+
+
+# --- worlds (world_file) --------------------------------------------------------------------
+def test_default_world_publishes_todays_images_bit_for_bit(rig):
+    import hashlib
+
+    from dhc_ros.core.render import PlaneRenderer
+
+    h, sim, _, _, got = rig
+    assert sim.get_parameter('world_file').value == '' and sim.world is None
+    assert type(sim.sim.renderer) is PlaneRenderer
+    # The start view's grey frame before worlds existed (test/core/test_render.py, BEFORE_WORLDS).
+    frame = msg_to_gray(got['image'][-1])
+    assert hashlib.sha256(frame.tobytes()).hexdigest()[:16] == '5b41cc15a179c9d2'
+
+
+L_START = [2.0, 0.0, 0.0]  # on leg 1 of the L route, looking along it at the corner's far wall
+
+
+def texture_seen_from_l_start(img, tex_shape):
+    """Sample `img` where the pinhole camera at L_START sees each pixel of corner_far's texture.
+
+    From first principles: the wall is x = 8, 4 x 4 m centred at (8, 0, 1), textured toward -x;
+    its texture's columns run along -y (the right of a viewer looking along +x) and its rows
+    downward. The camera at (2, 0, 0) looks along +x: a wall point (8, y, z) is at camera
+    (x, y, z) = (-y, -z, 6).
+    """
+    cam = CAMERAS['tum_freiburg1']
+    th, tw = tex_shape
+    tu, tv = np.meshgrid(np.arange(tw, dtype=float), np.arange(th, dtype=float))
+    y = 2.0 - (tu + 0.5) * 4.0 / tw
+    z = 3.0 - (tv + 0.5) * 4.0 / th
+    u = cam.fx * (-y) / 6.0 + cam.cx
+    v = cam.fy * (-z) / 6.0 + cam.cy
+    return cv2.remap(img, u.astype(np.float32), v.astype(np.float32), cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_CONSTANT, borderValue=0), v >= 0
+
+
+@pytest.mark.parametrize('rig', [[Parameter('world_file', value='l_route'),
+                                  Parameter('start_pose', value=L_START)]], indirect=True)
+def test_the_l_world_shows_the_expected_wall_from_a_pose_on_the_route(rig):
+    from dhc_ros.core.render import WorldRenderer
+
+    h, sim, _, _, got = rig
+    assert isinstance(sim.sim.renderer, WorldRenderer)
+    assert sim.world.source.endswith('config/worlds/l_route.yaml')
+    frame = msg_to_gray(got['image'][-1])
+    # Exactly the core's render of the world at the pose.
+    np.testing.assert_array_equal(frame, sim.sim.renderer.render(L_START, mono=True))
+    # The wall ahead is corner_far: its photo, rectified from where a pinhole camera sees it,
+    # matches that photo and no other wall's.
+    names = [r.name for r in sim.world.rectangles]
+    textures = {r.name: cv2.cvtColor(r.texture, cv2.COLOR_BGR2GRAY) for r in sim.world.textured_rects()}
+    ahead = textures['corner_far']
+    seen, valid = texture_seen_from_l_start(frame, ahead.shape)
+    small = (slice(None, None, 4), slice(None, None, 4))  # texture detail finer than the image's pixels
+    scores = {}
+    for name in names:
+        tex = cv2.resize(textures[name], (ahead.shape[1], ahead.shape[0]), interpolation=cv2.INTER_AREA)
+        a = cv2.GaussianBlur(seen, (0, 0), 2.0)[small][valid[small]].astype(float)
+        b = cv2.GaussianBlur(tex, (0, 0), 2.0)[small][valid[small]].astype(float)
+        a, b = a - a.mean(), b - b.mean()
+        scores[name] = float((a * b).sum() / np.sqrt((a * a).sum() * (b * b).sum()))
+    assert scores['corner_far'] > 0.95, scores
+    assert max(v for k, v in scores.items() if k != 'corner_far') < 0.5, scores
+    # The side walls are in view too, and the default wall's image is not.
+    assert sim.sim.renderer.coverage(L_START)['leg1_right'] > 0.05
+    assert not np.array_equal(frame, Simulator(SC, load_texture(DEFAULT_TEXTURE)).render(L_START, mono=True))
+
+
+def test_a_bad_world_file_refuses_to_start_naming_file_rectangle_and_field(tmp_path):
+    path = tmp_path / 'broken_world.yaml'
+    path.write_text('rectangles:\n  - {name: north, position: [1.0, 0.0, 0.0], size: [2.0, -1.0], '
+                    'image: coffee}\n')
+    h = Harness()
+    try:
+        with pytest.raises(ValueError, match=r'broken_world.yaml: rectangle 0 \(north\): size'):
+            SimNode(context=h.context, parameter_overrides=[Parameter('world_file', value=str(path))])
+        with pytest.raises(FileNotFoundError, match='no_such_world'):
+            SimNode(context=h.context, parameter_overrides=[Parameter('world_file', value='no_such_world')])
+    finally:
+        h.close()

@@ -1,12 +1,12 @@
 """sensor_msgs/Image read straight from its CDR bytes, the pixels left in place.
 
-rosbags' deserializer and rclpy's both copy the pixel array out of the message (rclpy: 0.17 ms
-for a 640x480 bgr8 image, 0.5 % of a core at 30 Hz); `dhc bag process` and tracker_node (a raw
-subscription) only need to read it once (msgs/images.msg_to_gray), so ImageView keeps a view of
-the serialized bytes instead. The layout is fixed by the message definition and the CDR
-(XCDR1) rules ROS 2 uses: a 4-byte encapsulation header (byte 1: 0 big-endian, 1
-little-endian), then the fields in order, each aligned to its size counted from the end of the
-header; strings are a u32 length that includes the terminating NUL, then the bytes.
+rosbags' deserializer and rclpy's both copy the pixel array out of the message; `dhc bag
+process` and tracker_node (a raw subscription) only need to read it once
+(msgs/images.msg_to_gray), so ImageView keeps a view of the serialized bytes instead. The
+layout is fixed by the message definition and the CDR (XCDR1) rules ROS 2 uses: a 4-byte
+encapsulation header (byte 1: 0 big-endian, 1 little-endian), then the fields in order, each
+aligned to its size counted from the end of the header; strings are a u32 length that
+includes the terminating NUL, then the bytes.
 """
 
 from __future__ import annotations

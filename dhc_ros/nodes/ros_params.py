@@ -190,7 +190,7 @@ def make_executor(environ=None):
     rclpy's SingleThreadedExecutor rebuilds a wait set and walks every entity in Python for each
     event: at 30 images, 30 camera_infos and 20-30 homographies a second that was most of the
     two nodes' CPU (docs/performance.md). The EventsExecutor (rclpy.experimental, in Jazzy's
-    rclpy since 7.1) queues events in C++ and calls back directly. Where rclpy lacks it, or with
+    rclpy since 7.1.4) queues events in C++ and calls back directly. Where rclpy lacks it, or with
     DHC_ROS_EXECUTOR=single, the SingleThreadedExecutor; any other value is an error naming it.
     """
     import io

@@ -190,7 +190,7 @@ class TrackerNode(LifecycleNode):
         else:
             self.image_topic = self.resolve_topic_name('camera/image_raw')
             # Raw: the serialized bytes, read in place by the pipeline (msgs/cdr.py); rclpy would
-            # copy the pixels into a message first (0.17 ms for 640x480 bgr8).
+            # copy the pixels into a message first.
             self._image_sub = self.create_subscription(Image, 'camera/image_raw', self._on_image, IMAGE_QOS,
                                                        raw=True)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)

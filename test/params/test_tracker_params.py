@@ -16,6 +16,8 @@ def shipped(*names: str) -> TrackerSettings:
 def test_the_real_robot_set_takes_its_goal_by_capture_and_no_made_up_intrinsics():
     s = shipped('robot/tracker.yaml')
     assert s.goal_source == 'capture' and s.intrinsics is None
+    # A robot's computer: tracker/status at 1 Hz and on a change, not per frame.
+    assert s.status_every_frame is False and shipped('tracker.yaml').status_every_frame is True
 
 
 def test_no_shipped_file_sets_the_tracker_intrinsics_even_combined():

@@ -98,8 +98,8 @@ def _numbers(value, n: int, what: str) -> tuple[float, ...]:
     return tuple(out)
 
 
-def _key(folder: Path, i: int, doc) -> RouteKey:
-    """Key i of route.yaml, checked; ValueError naming the field (the caller adds file and key)."""
+def _key(folder: Path, doc) -> RouteKey:
+    """One key of route.yaml, checked; ValueError naming the field (the caller adds file and key)."""
     if not isinstance(doc, dict):
         raise ValueError(f'must be a mapping, got {type(doc).__name__}')
     unknown = sorted(set(doc) - {'image', 'pose', 'n', 'd', 'region', 'calibration'})
@@ -178,7 +178,7 @@ def load_route(folder: str | os.PathLike) -> Route:
     out = []
     for i, key in enumerate(keys):
         try:
-            out.append(_key(folder, i, key))
+            out.append(_key(folder, key))
         except ValueError as exc:
             raise ValueError(f'{path}: key {i}: {exc}') from None
     return Route(folder, frame_id, tuple(out))

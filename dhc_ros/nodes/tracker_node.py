@@ -432,21 +432,18 @@ class TrackerNode(LifecycleNode):
     # -- status -------------------------------------------------------------------------
     def _publish_status(self, header, result, processing_ms: float, stale: str = '') -> None:
         status = self.pipeline.status(result, processing_ms, stale)
-        level = _LEVEL[status.level]
-        if not (self.pipeline.settings.status_every_frame or stale
+        level, hardware_id = _LEVEL[status.level], header.frame_id or 'camera'
+        if (self.pipeline.settings.status_every_frame or stale
                 or self._status_due(level, status.fields['state'])):
-            self._diagnostics.update(level, status.message, header.frame_id or 'camera', status.fields,
-                                     header.stamp)
-            return
-        self._last_status = (level, status.fields['state'], time.monotonic())
-        st = DiagnosticStatus(name=TABLE.node, hardware_id=header.frame_id or 'camera',
-                              level=level, message=status.message)
-        st.values = [KeyValue(key=k, value=v) for k, v in status.fields.items()]
-        arr = DiagnosticArray(status=[st])
-        arr.header.stamp = header.stamp
-        arr.header.frame_id = header.frame_id
-        self._status_pub.publish(arr)
-        self._diagnostics.update(st.level, st.message, st.hardware_id, status.fields, header.stamp)
+            self._last_status = (level, status.fields['state'], time.monotonic())
+            st = DiagnosticStatus(name=TABLE.node, hardware_id=hardware_id, level=level,
+                                  message=status.message)
+            st.values = [KeyValue(key=k, value=v) for k, v in status.fields.items()]
+            arr = DiagnosticArray(status=[st])
+            arr.header.stamp = header.stamp
+            arr.header.frame_id = header.frame_id
+            self._status_pub.publish(arr)
+        self._diagnostics.update(level, status.message, hardware_id, status.fields, header.stamp)
 
     def _status_due(self, level: int, state: str) -> bool:
         """With status_every_frame false: a status is due on a new level or state, or after 1 s."""

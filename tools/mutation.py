@@ -712,15 +712,34 @@ def inspect_getattr(obj, name):
     return getattr(obj, name)
 
 
-def _child(target: Target, tests: list[str], code, m: Mutant | None, fresh: bool, order, result_fd: int,
-           trace: bool = False, log: str | None = None) -> None:
-    """In a forked child: apply the mutant (none: the original), run the tests, report, exit."""
+def _run_child(result_fd: int, body, log: str | None = None) -> None:
+    """The shell of a forked child: body()'s result to result_fd as JSON, then exit without cleanup.
+
+    The child gets its own process group and its output goes to `log` (default nowhere); an
+    exception is reported as a runner error (rc -1) for the parent to decide on.
+    """
     status = 3
     try:
         os.setpgid(0, 0)
         fd = os.open(log or os.devnull, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         os.dup2(fd, 1)
         os.dup2(fd, 2)
+        os.write(result_fd, json.dumps(body()).encode())
+        status = 0
+    except BaseException as exc:  # noqa: BLE001 (report anything, the parent decides)
+        try:
+            os.write(result_fd, json.dumps({'rc': -1, 'failed': f'runner error: {exc!r}'}).encode())
+        except OSError:
+            pass
+    finally:
+        os._exit(status)
+
+
+def _child(target: Target, tests: list[str], code, m: Mutant | None, fresh: bool, order, result_fd: int,
+           trace: bool = False, log: str | None = None) -> None:
+    """In a forked child: apply the mutant (none: the original), run the tests, report, exit."""
+    def body() -> dict:
+        nonlocal fresh
         if code is not None and not fresh:
             try:
                 _swap(target, m, code)
@@ -741,16 +760,9 @@ def _child(target: Target, tests: list[str], code, m: Mutant | None, fresh: bool
         rc = int(pytest.main(_pytest_args(tests, '-x'), plugins=[rec]))
         sys.settrace(None)
         calls = {k: sorted(v) for k, v in rec.calls.items()}
-        os.write(result_fd, json.dumps({'rc': rc, 'failed': rec.failed, 'durations': rec.durations,
-                                        'calls': calls}).encode())
-        status = 0
-    except BaseException as exc:  # noqa: BLE001 (report anything, the parent decides)
-        try:
-            os.write(result_fd, json.dumps({'rc': -1, 'failed': f'runner error: {exc!r}'}).encode())
-        except OSError:
-            pass
-    finally:
-        os._exit(status)
+        return {'rc': rc, 'failed': rec.failed, 'durations': rec.durations, 'calls': calls}
+
+    _run_child(result_fd, body, log)
 
 
 @dataclass
@@ -934,19 +946,12 @@ def run_mutants(target: Target, snap: Snapshot, mutants: list[Mutant], spawn, du
 
 def _serve_child(target: Target, session, m: Mutant | None, code, order, result_fd: int) -> None:
     """In a child forked in the session: swap the mutant in, run the tests in order, stop at a failure."""
-    status = 3
-    try:
-        os.setpgid(0, 0)
-        fd = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(fd, 1)
-        os.dup2(fd, 2)
+    def body() -> dict:
         if code is not None:
             try:
                 _swap(target, m, code)
             except (LookupError, ValueError, AttributeError):
-                os.write(result_fd, b'{"rc": -2}')  # the closure changed: run it afresh instead
-                status = 0
-                return
+                return {'rc': -2}  # the closure changed: run it afresh instead
         rec = _Recorder(None, marks=result_fd)
         session.config.pluginmanager.register(rec, 'dhc-mutation-recorder')
         items = sorted(session.items, key=lambda it: order.get(it.nodeid, -1.0))
@@ -955,16 +960,9 @@ def _serve_child(target: Target, session, m: Mutant | None, code, order, result_
             item.config.hook.pytest_runtest_protocol(item=item, nextitem=nextitem)
             if rec.failed:
                 break
-        os.write(result_fd, json.dumps({'rc': 1 if rec.failed else 0, 'failed': rec.failed,
-                                        'durations': rec.durations}).encode())
-        status = 0
-    except BaseException as exc:  # noqa: BLE001 (report anything, the parent decides)
-        try:
-            os.write(result_fd, json.dumps({'rc': -1, 'failed': f'runner error: {exc!r}'}).encode())
-        except OSError:
-            pass
-    finally:
-        os._exit(status)
+        return {'rc': 1 if rec.failed else 0, 'failed': rec.failed, 'durations': rec.durations}
+
+    _run_child(result_fd, body)
 
 
 def _fork_in_session(target: Target, session):

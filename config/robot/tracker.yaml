@@ -8,6 +8,6 @@
     goal_source: capture
     # A 720p or larger camera: process it at 640 px wide (intrinsics scaled to match).
     process_width: 640
-    # tracker/status once a second and on a change, not for every frame: about 3 % of a core
+    # tracker/status once a second and on a change, not for every frame: 1.5-3 % of a core
     # less at 30 Hz with a subscriber (docs/performance.md); /diagnostics is unchanged.
     status_every_frame: false

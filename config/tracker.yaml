@@ -17,12 +17,19 @@
     goal_source: topic        # topic: camera/goal_image (latched; the simulator publishes it)
                               # file: goal_image_file, read at start (the node exits naming the file
                               #       if it is missing, unreadable or has too few features)
-                              # capture: only the capture_goal service (which works with every source)
+                              # capture: only the capture_goal service (which works with every other source)
+                              # route: the keys of route_folder, one after the other (below)
     goal_image_file: ''       # any image file OpenCV reads, for goal_source: file
     goal_save_file: ''        # a .png: each successful capture_goal saves the goal there (native size)
                               # with its calibration in the .yaml beside it; goal_source: file with
                               # goal_image_file: the same path loads it after a restart ('': not saved)
     capture_timeout: 2.0      # s: capture_goal fails if no camera image arrives within this
+    # --- repeating a route (goal_source: route; docs/route.md) ----------------------------
+    route_folder: ''          # the route to repeat: a folder with route.yaml
+    route_reverse: false      # true: the keys last to first (homing)
+    route_autostart: true     # false: wait for the route/start service
+    route_switch_tolerance: 0.25  # ||H - I||_F against an intermediate key below which it is passed
+    route_lost_timeout: 0.5   # s without a valid H against the current key: route state lost
     # --- camera -------------------------------------------------------------------------
     # The lens comes from camera/camera_info (K and D: raw, distorted images are fine;
     # plumb_bob, rational_polynomial and equidistant; any other model is refused in the status

@@ -6,7 +6,7 @@ the image, the base's odometry pose when it was taken, the plane's unit normal n
 level camera optical frame, pointing toward the plane, n3 > 0) and distance d, and optionally
 the image region of that plane (a polygon: a key at a corner sees two walls, and the tracker
 keeps only the goal features inside it) and the camera calibration it was taken with (the
-tracker's goal sidecar format, behavior/tracker_pipeline.GoalCalibration).
+tracker's goal sidecar format, behavior/goal_files.GoalCalibration).
 
 `load_route` checks everything a repeat relies on and refuses a route with an error that names
 the file, the key and the field; `write_route` writes one atomically (a folder that appears
@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from dhc_ros.behavior.tracker_pipeline import GoalCalibration
+from dhc_ros.behavior.goal_files import GoalCalibration
 
 __all__ = ['ROUTE_FILE', 'ROUTE_FORMAT', 'Route', 'RouteKey', 'load_route', 'write_route']
 

@@ -25,6 +25,10 @@ Rules (docs/controller.md "What it guarantees" says them for users):
   (timed out, disabled unless start_enabled). The e-stop input is taken in every state, and
   the e-stop's "servoing off until enable(true)" outlives deactivate / activate (and, through
   `estop_latch`, a cleanup).
+- Route (docs/route.md): a homography tagged with a route key (msgs/homography_msg.RouteTag)
+  drives the law with that key's n and d, never another's; the goal test runs only on the
+  route's last key (an intermediate key is passed without a stop, and the goal streak starts
+  again with each key). The normal estimate is not used for tagged homographies.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ from dhc_ros.core.control import (
 from dhc_ros.core.convergence import law_command
 from dhc_ros.core.normal_estimate import NormalEstimate, NormalEstimator
 from dhc_ros.core.ramp import ramp_toward
+from dhc_ros.msgs.homography_msg import RouteTag
 
 if TYPE_CHECKING:
     from dhc_ros.params.controller_params import ControllerSettings
@@ -149,6 +154,8 @@ class CommandSupervisor:
               or old.estimator != settings.estimator):
             self.estimator = NormalEstimator(settings.estimator)
         self._law_cache: tuple | None = None
+        self._route: RouteTag | None = None  # the tag of the last valid route homography
+        self._route_laws: dict[tuple, object] = {}  # (n, d) -> the law's configuration for them
         self._period_ns = max(1, round(1e9 / settings.rate))
 
     # -- state ----------------------------------------------------------------------------
@@ -188,6 +195,11 @@ class CommandSupervisor:
         if not _same_twist(self.last_cmd, self.target):
             return 'ramping'
         return 'zero' if self.stop_reason else 'law'
+
+    @property
+    def route(self) -> RouteTag | None:
+        """The route tag of the last valid homography (None: no route, or the last H was untagged)."""
+        return self._route
 
     @property
     def convergence_law(self) -> str:
@@ -244,7 +256,9 @@ class CommandSupervisor:
         return Update(None, dropped=self.drop(reason), state=self.state)
 
     def scale_known(self) -> bool:
-        """Whether d is a distance: estimated, or set to other than the 1.0 of 'up to scale'."""
+        """Whether d is a distance: a route key's, estimated, or set to other than 1.0 ('up to scale')."""
+        if self._route is not None:
+            return True
         est = self.estimator.estimate if self.estimator is not None else None
         if est is not None and est.trustworthy and est.d_trustworthy:
             return True
@@ -258,6 +272,8 @@ class CommandSupervisor:
         (17), and moving is what creates the parallax the estimate needs (docs/normal-estimation.md).
         """
         law = self.settings.law
+        if self._route is not None:
+            return self._route_law(self._route)
         est = self.estimator.estimate if self.estimator is not None else None
         if est is None or not est.trustworthy:
             return law
@@ -271,11 +287,22 @@ class CommandSupervisor:
             self._law_cache = (key, cfg)
         return self._law_cache[1]
 
-    def on_homography(self, h: np.ndarray, t_ns: int, odom=None) -> Update:
+    def _route_law(self, tag: RouteTag):
+        """The law's configuration with a route key's n and d (ValueError if the law cannot use them)."""
+        key = (tag.n, tag.d)
+        cfg = self._route_laws.get(key)
+        if cfg is None:
+            cfg = dataclasses.replace(self.settings.law, n=tag.n, d=tag.d)
+            self._route_laws[key] = cfg
+        return cfg
+
+    def on_homography(self, h: np.ndarray, t_ns: int, odom=None, route: RouteTag | None = None) -> Update:
         """One homography received at t_ns: what to publish, or why H was dropped.
 
         odom: with n_source 'estimate', the base's odometry pose (x, y, yaw) at t_ns; None takes
             the last on_odometry pose if it is younger than `timeout` (else no odometry).
+        route: the route key H was computed against (its n and d drive the law; the goal test
+            runs on the last key only), or None.
 
         While inactive the homography is ignored: not counted, no law, no estimate, nothing out.
         """
@@ -288,14 +315,27 @@ class CommandSupervisor:
         self.counts['received'] += 1
         s = self.settings
         reason = check_homography(h, s.input_max_condition, s.input_max_planar_residual)
+        if reason is None and route is not None:
+            try:
+                self._route_law(route)
+            except ValueError as exc:
+                reason = f'route key {route.key}: its plane cannot drive the law ({exc})'
         if reason is not None:
             return Update(None, dropped=self.drop(reason), state=self.state)
         self.counts['accepted'] += 1
         self._last_valid_ns = t_ns
         resumed, self.timed_out = self.timed_out, False
         self.last_error = homography_error(h)
-        est = self.estimator.update(h, t_ns, odom) if self.estimator is not None else None
-        reached = self.goal.update(h)
+        if route is None:
+            self._route = None
+            est = self.estimator.update(h, t_ns, odom) if self.estimator is not None else None
+            reached = self.goal.update(h)
+        else:
+            if self._route is None or self._route.key != route.key:
+                self.goal.reset()  # a streak against one key says nothing of the next
+            self._route, est = route, None
+            # An intermediate key is passed, not reached: the goal test belongs to the last one.
+            reached = self.goal.update(h) if route.final else False
         # At the goal the target is zero whatever the law says (stop_at_goal), as before.
         # The law's level-camera twist (convergence_law: the P law or the scheduled one, with
         # the same n, d, gains and limits), mapped to the base by the mount, then saturated.

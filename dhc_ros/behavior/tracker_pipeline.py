@@ -34,15 +34,21 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
+from dhc_ros.behavior.goal_files import GoalCalibration, goal_sidecar_path
+from dhc_ros.behavior.route import load_route
+from dhc_ros.behavior.route_repeat import RouteRepeat
 from dhc_ros.core.feature_tracker import Tracker
 from dhc_ros.core.homography import intrinsics_matrix
 from dhc_ros.core.image_scale import downscale, process_size, scale_intrinsics
-from dhc_ros.core.lens import Lens, calibration_fields
+from dhc_ros.core.lens import Lens
+from dhc_ros.core.route_follower import FollowConfig
 from dhc_ros.core.tracker_gates import TrackResult
 from dhc_ros.msgs.cdr import image_from_cdr
 from dhc_ros.msgs.images import ImageError, image_msg_to_gray, image_msg_to_gray_for_width
 
 if TYPE_CHECKING:
+    from dhc_ros.behavior.route_repeat import RouteFrame
+    from dhc_ros.msgs.homography_msg import RouteTag
     from dhc_ros.params.tracker_params import TrackerSettings
 
 __all__ = ['DROP_KINDS', 'CameraIntrinsics', 'FrameOutcome', 'GoalCalibration', 'Status', 'TrackerPipeline',
@@ -93,42 +99,6 @@ class CameraIntrinsics:
         return None
 
 
-def goal_sidecar_path(image_path: str) -> str:
-    """The calibration file saved beside a goal image: the same name with .yaml (goal.png -> goal.yaml)."""
-    return os.path.splitext(image_path)[0] + '.yaml'
-
-
-@dataclass(frozen=True)
-class GoalCalibration:
-    """What a goal image's sidecar file says about the camera that took it.
-
-    The file is in camera_calibration's YAML layout (image_width, image_height, camera_matrix,
-    distortion_model, distortion_coefficients; `dhc bag process --camera-info` reads it too)
-    plus the image's name, its SHA-256 and where K came from.
-    """
-
-    K: np.ndarray  # noqa: N815 (the usual symbol)
-    width: int
-    height: int
-    sha256: str
-    intrinsics: str  # 'camera_info' or 'parameters'
-
-    @classmethod
-    def load(cls, path: str) -> GoalCalibration:
-        """Read a sidecar file; ValueError naming the file and the field."""
-        import yaml
-
-        try:
-            with open(path) as f:
-                doc = yaml.safe_load(f)
-            width, height, _model, _d, k, _p = calibration_fields(doc)
-            return cls(k.reshape(3, 3), width, height, str(doc.get('image_sha256', '')),
-                       str(doc.get('intrinsics', '')))
-        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError, AttributeError) as exc:
-            raise ValueError(f'goal calibration file {path!r} cannot be read (needs image_width, '
-                             f'image_height and camera_matrix.data with 9 numbers): {exc}') from exc
-
-
 def _atomic_write(path: str, data: bytes) -> None:
     """Write data to path through a temporary file in its folder: a reader sees the old or the new file."""
     folder = os.path.dirname(os.path.abspath(path))
@@ -157,6 +127,8 @@ class FrameOutcome:
         capture: (success, message) of a goal capture requested with this frame, else None.
         header: the image's header (stamp, frame_id), to stamp what the frame gives; None if the
             serialized image could not be read.
+        route: repeating a route, what the route made of the frame (the tag H is published
+            with, why an H is withheld, the events); None otherwise.
     """
 
     result: TrackResult | None
@@ -165,11 +137,19 @@ class FrameOutcome:
     goal: np.ndarray | None = None
     capture: tuple[bool, str] | None = None
     header: object = None
+    route: RouteFrame | None = None
 
     @property
     def H(self) -> np.ndarray | None:  # noqa: N802 (the paper's symbol)
-        """The Euclidean homography to publish, or None."""
-        return None if self.result is None else self.result.H
+        """The Euclidean homography to publish, or None (repeating a route: only with its tag)."""
+        if self.result is None or (self.route is not None and self.route.tag is None):
+            return None
+        return self.result.H
+
+    @property
+    def route_tag(self) -> RouteTag | None:
+        """The route tag to publish H with (None without a route)."""
+        return None if self.route is None else self.route.tag
 
 
 @dataclass(frozen=True)
@@ -209,8 +189,9 @@ class TrackerPipeline:
         self.camera_error = ''
         self._info_key: tuple | None = None  # the last CameraInfo taken (_calibration_key)
         self.awaiting_calibration = False  # the last image had no camera_info of its size
-        self.tracker = Tracker(None, self._parameter_k(settings), settings.tracker,
-                               level=_level(settings))
+        self._tracker = Tracker(None, self._parameter_k(settings), settings.tracker,
+                                level=_level(settings))
+        self.route: RouteRepeat | None = None
         self.goal_origin = 'none'
         self.goal_error = ''
         self.dropped = dict.fromkeys(DROP_KINDS, 0)
@@ -228,19 +209,31 @@ class TrackerPipeline:
     # -- settings ------------------------------------------------------------------------
     def check(self, settings: TrackerSettings) -> None:
         """ValueError if `settings` would refuse the current goal image (e.g. min_goal_features grew)."""
-        if settings.tracker != self.settings.tracker and self.tracker.has_goal:
-            Tracker(self.tracker.goal_image, self.tracker.K, settings.tracker)
+        if settings.tracker != self.settings.tracker:
+            for t in self._all_trackers():
+                _rebuilt(t, settings.tracker)
 
     def configure(self, settings: TrackerSettings) -> None:
         """Take new settings; the goal is kept (check() them first), the tracks start again."""
         old, self.settings = self.settings, settings
         if settings.tracker != old.tracker:
-            self.tracker = Tracker(self.tracker.goal_image, self.tracker.K, settings.tracker,
-                                   self.tracker.lens, self.tracker.level)
+            self._tracker = Tracker(self._tracker.goal_image, self._tracker.K, settings.tracker,
+                                    self._tracker.lens, self._tracker.level)
+            if self.route is not None:
+                self.route.trackers = [_rebuilt(t, settings.tracker) for t in self.route.trackers]
         if self.camera is None:
             self._apply_intrinsics()
         if settings.camera_mount != old.camera_mount:
-            self.tracker.set_level_rotation(_level(settings))
+            for t in self._all_trackers():
+                t.set_level_rotation(_level(settings))
+
+    @property
+    def tracker(self) -> Tracker:
+        """The tracker the frames go to: the goal's, or the current route key's."""
+        return self._tracker if self.route is None else self.route.tracker
+
+    def _all_trackers(self) -> list[Tracker]:
+        return [self._tracker] + ([] if self.route is None else self.route.trackers)
 
     # -- processing size -------------------------------------------------------------------
     @staticmethod
@@ -265,10 +258,11 @@ class TrackerPipeline:
 
     def _apply_intrinsics(self) -> None:
         """The tracker's lens: the camera's (or the intrinsics parameter's), scaled to the processing size."""
-        if self.camera is not None:
-            self.tracker.set_lens(self.camera.lens.scaled(*self._scale))
-        else:
-            self.tracker.set_intrinsics(scale_intrinsics(self._native_k(), *self._scale))
+        for t in self._all_trackers():
+            if self.camera is not None:
+                t.set_lens(self.camera.lens.scaled(*self._scale))
+            else:
+                t.set_intrinsics(scale_intrinsics(self._native_k(), *self._scale))
 
     def _processed(self, gray: np.ndarray, native: tuple[int, int] | None = None) -> np.ndarray:
         """The image at the processing size; the tracker's lens is scaled for it.
@@ -325,7 +319,7 @@ class TrackerPipeline:
             return problem
         previous = self._scale
         try:
-            self.tracker.set_goal(self._processed(gray))
+            self._tracker.set_goal(self._processed(gray))
         except ValueError as exc:
             if self._scale != previous:
                 self._scale = previous
@@ -335,6 +329,43 @@ class TrackerPipeline:
         self.goal_origin, self.goal_error = origin, ''
         self.goal_calibration = None
         return None
+
+    def load_route(self, folder: str, follow: FollowConfig, reverse: bool = False,
+                   start: bool = True) -> None:
+        """Repeat the route in `folder`: every key becomes a goal; ValueError naming the route and key.
+
+        Each key's tracker is built now, its goal features limited to the key's region (at the
+        processing size), so a switch costs nothing. The keys must all have one size, which the
+        camera's images must have too (checked per frame, as for a goal image).
+        """
+        route = load_route(folder)
+        images = [route.image(k) for k in range(len(route.keys))]
+        sizes = {img.shape for img in images}
+        if len(sizes) != 1:
+            found = sorted(s[::-1] for s in sizes)
+            raise ValueError(f'route {folder}: the key images differ in size ({found}): a route is '
+                             'taught with one camera')
+        native = images[0].shape
+        problem = None if self.camera is None else \
+            self.camera.size_problem(native[::-1], f'route {folder} key image')
+        if problem:
+            raise ValueError(problem)
+        trackers = []
+        for k, img in enumerate(images):
+            gray = self._processed(img)
+            mask = route.region_mask(k, native)
+            if mask.shape != gray.shape:
+                mask = cv2.resize(mask, (gray.shape[1], gray.shape[0]), interpolation=cv2.INTER_NEAREST)
+            t = Tracker(None, self._tracker.K, self.settings.tracker, self._tracker.lens, self._tracker.level)
+            try:
+                t.set_goal(gray, mask)
+            except ValueError as exc:
+                raise ValueError(f'route {folder}: key {k} ({route.keys[k].image}): {exc}') from None
+            trackers.append(t)
+        self.route = RouteRepeat(route, trackers, follow, reverse, start)
+        self._apply_intrinsics()
+        self.goal_native = images[0]
+        self.goal_origin, self.goal_error, self.goal_calibration = f'route {folder}', '', None
 
     def load_goal_file(self, path: str) -> None:
         """Read a goal image file (and its calibration file, if beside it); ValueError naming the file.
@@ -477,17 +508,28 @@ class TrackerPipeline:
                                       f'{goal.shape[1]}x{goal.shape[0]}', gray, captured, header)
         gray = self._processed(gray, native)
         goal = self.tracker.goal_image
+        route = None
         try:
-            result = self.tracker.process(gray)
+            if self.route is None:
+                result = self.tracker.process(gray)
+            else:
+                route = self.route.process(gray, _stamp_s(header))
+                result = route.result
+                goal = self.tracker.goal_image  # the key that took the frame (a start may pick one)
         except Exception as exc:  # noqa: BLE001 (no image may stop the node)
             return self._drop('processing', f'{type(exc).__name__}: {exc}', gray, captured, header)
+        out = FrameOutcome(result, None, gray, goal, captured, header, route)
+        if result is None:  # the route is stopped or paused: nothing was tracked
+            return out
         self.frames += 1
-        if result.H is not None:
+        if out.H is not None:
             self.frames_tracking += 1
         self.last_result = result
-        return FrameOutcome(result, None, gray, goal, captured, header)
+        return out
 
     def _capture(self, gray: np.ndarray) -> tuple[bool, str]:
+        if self.route is not None:
+            return False, 'goal_source is route: the goals are the route keys (route_folder)'
         reason = self.set_goal(gray, 'capture_goal')
         if reason:
             self.goal_error = f'captured goal image refused: {reason}'
@@ -520,16 +562,26 @@ class TrackerPipeline:
             message = stale
         elif self.camera_error:
             level, message = 'warn', self.camera_error
+        elif self.route is not None and self.route.state in ('idle', 'paused', 'searching'):
+            # Nothing is tracked against a key now: say why (a search tracks every key, with no result).
+            level = 'warn' if self.route.state == 'searching' else 'ok'
+            message = {'idle': 'route stopped: call route/start', 'paused': 'route paused: call route/start',
+                       'searching': 'route: no key of the route tracked yet'}[self.route.state]
+            result = None
         elif result is None or result.state == 'no_goal':
             level = 'warn'
             message = 'no goal image' + (f' ({self.goal_error})' if self.goal_error else '')
         elif result.state == 'tracking':
             level, message = 'ok', 'tracking'
+            if self.route is not None:
+                passed, total = self.route.progress
+                message = f'tracking route key {self.route.follower.key} ({passed} of {total} passed)'
         else:
             level, message = 'warn', f'lost: {result.gate}: {result.reason}'
         none = result is None
+        idle = 'no_goal' if self.route is None else f'route_{self.route.state}'
         kv = {
-            'state': 'no_goal' if none else result.state,
+            'state': idle if none else result.state,
             'gate': '' if none else (result.gate or ''),
             'reason': '' if none else result.reason,
             'path': 'none' if none else result.path,
@@ -559,7 +611,25 @@ class TrackerPipeline:
             'lens': 'pinhole' if self.camera is None else self.camera.lens.describe(),
             'camera_error': self.camera_error,
         })
+        if self.route is not None:
+            kv.update(self.route.fields())
         return Status(level, message, {k: str(v) for k, v in kv.items()})
+
+
+def _stamp_s(header) -> float:
+    """The image's stamp in seconds (the route's lost timeout runs on the images' clock)."""
+    stamp = getattr(header, 'stamp', None)
+    if stamp is None:
+        return 0.0
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def _rebuilt(t: Tracker, config) -> Tracker:
+    """A tracker like t (goal, region features, lens, level) with another TrackerConfig."""
+    new = Tracker(None, t.K, config, t.lens, t.level)
+    if t.has_goal:
+        new.set_goal(t.goal_image, t.goal_region)
+    return new
 
 
 def _calibration_key(msg, rectified: bool) -> tuple | None:

@@ -162,6 +162,7 @@ class Tracker:
         self._norm = cv2.NORM_L2 if self.params.detector == 'sift' else cv2.NORM_HAMMING
         self._matcher = cv2.BFMatcher(self._norm, crossCheck=True)
         self._goal: np.ndarray | None = None
+        self._goal_region: np.ndarray | None = None
         self._goal_pts = NO_POINTS
         self._goal_des: np.ndarray | None = None
         self._goal_corners = NO_POINTS
@@ -180,12 +181,13 @@ class Tracker:
             return cv2.SIFT_create(nfeatures=n)
         return cv2.AKAZE_create()
 
-    def _keypoints(self, gray: np.ndarray, goal: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
-        """Keypoint positions (N, 2) and descriptors (N, D) of one image."""
+    def _keypoints(self, gray: np.ndarray, goal: bool = False, mask: np.ndarray | None = None
+                   ) -> tuple[np.ndarray, np.ndarray | None]:
+        """Keypoint positions (N, 2) and descriptors (N, D) of one image (only inside mask, if given)."""
         detector = self._goal_detector if goal else self._detector
         if self.params.detector == 'akaze':
             n = self.params.goal_features if goal else self.params.n_features
-            kps = detector.detect(gray, None)
+            kps = detector.detect(gray, mask)
             if len(kps) > n:
                 # AKAZE has no cap; keep the strongest (ties broken by position: deterministic).
                 kps = sorted(kps, key=lambda kp: (-kp.response, kp.pt))[:n]
@@ -194,15 +196,15 @@ class Tracker:
             kps, des = detector.compute(gray, kps)
         else:
             # One call: detect() then compute() would build the scale pyramid twice.
-            kps, des = detector.detectAndCompute(gray, None)
+            kps, des = detector.detectAndCompute(gray, mask)
         if des is None or not kps:
             return NO_POINTS, None
         return cv2.KeyPoint_convert(kps).astype(np.float64).reshape(-1, 2), des
 
-    def _corners(self, gray: np.ndarray) -> np.ndarray:
-        """Sub-pixel Shi-Tomasi corners (N, 2) of the goal image."""
+    def _corners(self, gray: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """Sub-pixel Shi-Tomasi corners (N, 2) of the goal image (only inside mask, if given)."""
         c = cv2.goodFeaturesToTrack(gray, maxCorners=self.params.goal_corners, qualityLevel=0.01,
-                                    minDistance=8, blockSize=7)
+                                    minDistance=8, blockSize=7, mask=mask)
         if c is None:
             return NO_POINTS
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 0.01)
@@ -220,26 +222,42 @@ class Tracker:
         return self._goal
 
     @property
+    def goal_region(self) -> np.ndarray | None:
+        """The goal's region mask (set_goal), or None: the whole image."""
+        return self._goal_region
+
+    @property
     def n_goal_features(self) -> tuple[int, int]:
         """Keypoints and corners of the goal image."""
         return int(self._goal_pts.shape[0]), int(self._goal_corners.shape[0])
 
-    def set_goal(self, goal_gray) -> tuple[int, int]:
+    def set_goal(self, goal_gray, region: np.ndarray | None = None) -> tuple[int, int]:
         """Make an 8-bit grayscale image (H, W) the goal; returns its keypoints and corners.
 
+        region: a uint8 mask (H, W), nonzero where the goal's plane is: only features inside it
+        are goal features (a route key at a corner sees two walls, and the robust fit would
+        follow whichever has more inliers; docs/route.md). None: the whole image.
+
         Raises:
-            ValueError: naming the reason, if the image is not (H, W) uint8 or has fewer than
-                min_goal_features keypoints or corners; the previous goal, if any, is kept.
+            ValueError: naming the reason, if the image is not (H, W) uint8, the region is not
+                a mask of its size, or it has fewer than min_goal_features keypoints or corners
+                (inside the region); the previous goal, if any, is kept.
         """
         g = check_gray(goal_gray, 'goal image')
-        pts, des = self._keypoints(g, goal=True)
-        corners = self._corners(g)
+        if region is not None:
+            region = np.asarray(region)
+            if region.shape != g.shape or region.dtype != np.uint8:
+                raise ValueError(f'goal region must be a uint8 mask of the goal image size {g.shape[1]}x'
+                                 f'{g.shape[0]}, got {region.dtype} {region.shape}')
+        pts, des = self._keypoints(g, goal=True, mask=region)
+        corners = self._corners(g, region)
         need = self.params.min_goal_features
         for what, n in ((f'{self.params.detector} keypoints', pts.shape[0]), ('corners', corners.shape[0])):
             if n < need:
                 raise ValueError(f'goal image has {n} {what}, fewer than min_goal_features = {need} '
                                  f'(too little texture, or a blurred or dark image)')
         self._goal, self._goal_pts, self._goal_des, self._goal_corners = g.copy(), pts, des, corners
+        self._goal_region = None if region is None else region.copy()
         self._blurred = {}
         self.reset()
         return pts.shape[0], corners.shape[0]

@@ -8,6 +8,9 @@ Subscribes `homography` (std_msgs/Float64MultiArray, 3x3 row-major, see msgs/hom
 With n_source estimate it also publishes `plane_normal` (geometry_msgs/Vector3Stamped, the
 estimated unit normal in the goal camera's level optical frame, with every valid homography once
 a fit exists) and, with use_odom, subscribes `odom` (nav_msgs/Odometry) to estimate d.
+A homography tagged with a route key (tracker_node with goal_source route; docs/route.md) drives
+the law with that key's n and d instead of the parameters', and only the route's last key can
+set goal_reached: the controller needs no route file, the plane travels with each H.
 
 A managed (lifecycle) node: configure validates the parameters and creates every publisher
 (cmd_vel, goal_reached, goal_pose_estimate, plane_marker and plane_normal as lifecycle
@@ -38,7 +41,7 @@ from visualization_msgs.msg import Marker
 from dhc_ros.behavior.supervisor import CommandSupervisor, Update
 from dhc_ros.core.control import Command
 from dhc_ros.core.goal_estimate import estimate_goal
-from dhc_ros.msgs.homography_msg import msg_to_homography
+from dhc_ros.msgs.homography_msg import msg_to_homography, msg_to_route_tag
 from dhc_ros.msgs.odometry import odometry_pose
 from dhc_ros.msgs.stamps import set_stamp
 from dhc_ros.msgs.visual import goal_pose_msg, plane_marker_msg
@@ -247,10 +250,11 @@ class ControllerNode(LifecycleNode):
         now = self._now()
         try:
             h = msg_to_homography(msg)
+            tag = msg_to_route_tag(msg)
         except ValueError as exc:
             update = self._sup.on_invalid(str(exc))
         else:
-            update = self._sup.on_homography(h, now)
+            update = self._sup.on_homography(h, now, route=tag)
             if update.dropped is None:
                 self._show_goal(h, now)
         self._apply(update, now)
@@ -349,6 +353,8 @@ class ControllerNode(LifecycleNode):
                        'saturated': str(sup.last_cmd.saturated)})
         fields.update({f'dropped[{k}]': v for k, v in sup.drop_reasons.items()})
         fields.update(estimate_fields(sup))
+        if sup.route is not None:
+            fields.update({'route_key': sup.route.key, 'route_final': str(sup.route.final).lower()})
         st.values = [KeyValue(key=k, value=str(v)) for k, v in fields.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()

@@ -135,6 +135,8 @@ class TrackerNode(LifecycleNode):
             pipeline = TrackerPipeline(s)
             if s.goal_source == 'file':
                 pipeline.load_goal_file(s.goal_image_file)
+            elif s.goal_source == 'route':
+                pipeline.load_route(s.route_folder, s.follow, s.route_reverse, s.route_autostart)
         except (ValueError, OSError) as exc:
             self._params.cleanup()
             self.configure_error = exc
@@ -150,6 +152,13 @@ class TrackerNode(LifecycleNode):
                 'a homography from intrinsics that are not the camera\'s drives the base wrong')
         if s.goal_source == 'file':
             self._log_goal()
+        elif s.goal_source == 'route':
+            route = pipeline.route
+            begin = 'starts with the first image' if s.route_autostart else 'waits for route/start'
+            self.get_logger().info(
+                f'route {s.route_folder}: {len(route.route.keys)} keys, '
+                f'{"reversed (homing)" if route.reverse else "forwards"}, switch at ||H - I|| < '
+                f'{s.route_switch_tolerance:g}; {begin}')
         self._last_image_time = None  # monotonic time of the last image, processed or not
         self._last_status_time = None  # of the last image that was processed
         self._last_status = None  # (level, state, monotonic time) of the last tracker/status sent
@@ -195,6 +204,10 @@ class TrackerNode(LifecycleNode):
                                                        raw=True)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)
         self.create_service(Trigger, 'capture_goal', self._on_capture_goal)
+        if s.goal_source == 'route':
+            self._route_pub = self.create_publisher(DiagnosticArray, 'route/status', 10)
+            for name in ('start', 'pause', 'stop'):
+                self.create_service(Trigger, f'route/{name}', self._route_service(name))
         self._timer = self.create_timer(1.0, self._on_timer)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -419,7 +432,9 @@ class TrackerNode(LifecycleNode):
                                    throttle_duration_sec=self.pipeline.settings.warn_period)
             return out
         if out.H is not None:
-            self._h_pub.publish(homography_to_msg(out.H))
+            self._h_pub.publish(homography_to_msg(out.H, out.route_tag))
+        if out.route is not None and out.route.events:
+            self._route_events(out.route.events, ros_header(out.header))
         elapsed = (time.perf_counter() - t0) * 1e3
         header = ros_header(out.header)
         self._publish_status(header, out.result, elapsed)
@@ -428,6 +443,42 @@ class TrackerNode(LifecycleNode):
             canvas = draw_debug(out.goal, out.gray, out.result, self.pipeline.settings.debug_max_lines)
             self._debug_pub.publish(image_to_msg(canvas, 'bgr8', header.stamp, header.frame_id))
         return out
+
+    # -- the route ----------------------------------------------------------------------
+    def _route_service(self, name: str):
+        def call(request, response):
+            with self._lock:
+                if not self.active:
+                    response.success, response.message = False, (
+                        f'tracker_node is inactive (lifecycle): route/{name} needs it active')
+                else:
+                    response.success, response.message = getattr(self.pipeline.route, name)()
+            if response.success:
+                self._route_events((f'route/{name}: {response.message}',),
+                                   Header(stamp=self.get_clock().now().to_msg()))
+            else:
+                self.get_logger().warn(f'route/{name} refused: {response.message}')
+            return response
+        return call
+
+    def _route_events(self, events, header) -> None:
+        """Log what changed on the route and publish route/status at once."""
+        for event in events:
+            self.get_logger().info(f'route: {event}')
+        self._publish_route_status(header, events[-1])
+
+    def _publish_route_status(self, header, message: str = '') -> None:
+        route = self.pipeline.route
+        state = route.state
+        level = DiagnosticStatus.WARN if state in ('lost', 'searching') else DiagnosticStatus.OK
+        passed, total = route.progress
+        message = message or f'{state}: key {route.follower.key} ({passed} of {total} passed)'
+        st = DiagnosticStatus(name=f'{TABLE.node}: route', hardware_id=header.frame_id or 'camera',
+                              level=level, message=message)
+        st.values = [KeyValue(key=k, value=v) for k, v in route.fields().items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header = header
+        self._route_pub.publish(arr)
 
     # -- status -------------------------------------------------------------------------
     def _publish_status(self, header, result, processing_ms: float, stale: str = '') -> None:
@@ -451,7 +502,18 @@ class TrackerNode(LifecycleNode):
         return last is None or last[:2] != (level, state) or time.monotonic() - last[2] >= 1.0
 
     def _on_timer(self) -> None:
-        """Say so in the status when no image was processed for 1 s (none came, all dropped, inactive)."""
+        """Say so in the status when no image was processed for 1 s (none came, all dropped, inactive).
+
+        Repeating a route, route/status once a second too (and the lost timeout without frames).
+        """
+        if self.pipeline.route is not None:
+            header = Header(stamp=self.get_clock().now().to_msg())
+            with self._lock:
+                events = self.pipeline.route.on_tick(stamp_ns(header.stamp) * 1e-9)
+                if events:
+                    self._route_events(events, header)
+                else:
+                    self._publish_route_status(header)
         now = time.monotonic()
         last = self._last_status_time
         if not self.active:

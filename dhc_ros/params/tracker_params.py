@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.robust_fit import FIT_METHODS, FitConfig
+from dhc_ros.core.route_follower import FollowConfig
 from dhc_ros.core.scenario import CAMERAS
 from dhc_ros.core.tracker_config import DETECTORS, MATCHERS, TrackerConfig
 from dhc_ros.params.common import CAMERA_MOUNT
@@ -18,9 +19,9 @@ from dhc_ros.params.table import Param, ParamTable
 
 __all__ = ['GOAL_SOURCES', 'IMAGE_TRANSPORTS', 'TABLE', 'TrackerSettings']
 
-GOAL_SOURCES = ('topic', 'file', 'capture')
+GOAL_SOURCES = ('topic', 'file', 'capture', 'route')
 IMAGE_TRANSPORTS = ('raw', 'compressed')
-_T, _F = TrackerConfig(), FitConfig()
+_T, _F, _R = TrackerConfig(), FitConfig(), FollowConfig()
 _CAM = CAMERAS['tum_freiburg1']
 _MANY = 100_000
 
@@ -28,6 +29,12 @@ _MANY = 100_000
 def _goal_file_rule(p) -> str | None:
     if p['goal_source'] == 'file' and not p['goal_image_file']:
         return 'goal_source is file but goal_image_file is empty'
+    return None
+
+
+def _route_rule(p) -> str | None:
+    if p['goal_source'] == 'route' and not p['route_folder']:
+        return 'goal_source is route but route_folder is empty'
     return None
 
 
@@ -54,13 +61,26 @@ TABLE = ParamTable('tracker_node', (
           'brings it up', read_only=True),
     # the goal image
     Param('goal_source', 'topic', 'where the goal image comes from: topic (camera/goal_image, latched), '
-          'file (goal_image_file, read at start) or capture (the capture_goal service only, which works '
-          'with every source)', choices=GOAL_SOURCES, read_only=True),
+          'file (goal_image_file, read at start), capture (the capture_goal service only, which works '
+          'with every other source) or route (the keys of route_folder, repeated one after the other)',
+          choices=GOAL_SOURCES, read_only=True),
     Param('goal_image_file', '', 'goal image file (any format OpenCV reads), for goal_source file',
           read_only=True),
     Param('goal_save_file', '', 'after each successful capture_goal, save the goal image there (PNG, '
           'native size) with its calibration beside it (same name, .yaml); goal_source file with '
           "goal_image_file set to it loads both ('': do not save)"),
+    # repeating a route (goal_source route; docs/route.md)
+    Param('route_folder', '', 'the route to repeat (a folder with route.yaml), for goal_source route',
+          read_only=True),
+    Param('route_reverse', False, 'repeat the keys last to first (homing: the base drives back through the '
+          'taught poses, the camera facing as taught)', read_only=True),
+    Param('route_autostart', True, 'start the repeat with the first image (from the nearest trackable key); '
+          'false: wait for the route/start service', read_only=True),
+    Param('route_switch_tolerance', _R.switch_tolerance, 'an intermediate key counts as passed when '
+          '||H - I||_F against it falls below this (larger: corners cut more; smaller: slower near each '
+          'key)', 1e-3, 10.0, read_only=True),
+    Param('route_lost_timeout', _R.lost_timeout, 'route state lost after this long without a valid '
+          'homography against the current key (s)', 1e-3, 3600.0, read_only=True),
     Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)',
           1e-3, 3600.0),
     # camera
@@ -138,7 +158,7 @@ TABLE = ParamTable('tracker_node', (
     Param('max_condition', _T.max_condition, 'gate: largest condition number of H', 1.0, 1e9),
     Param('max_planar_residual', _T.max_planar_residual, "gate: largest distance of H's middle row from "
           '[0, 1, 0] (planar motion, Eq. 7)', 1e-9, 100.0),
-), rules=(_goal_file_rule, _goal_save_rule, _intrinsics_rule))
+), rules=(_goal_file_rule, _route_rule, _goal_save_rule, _intrinsics_rule))
 
 # ROS parameter name -> TrackerConfig field (the fit's fields carry a fit_ prefix).
 TRACKER_FIELDS = tuple(f for f in TrackerConfig.__dataclass_fields__ if f != 'fit')
@@ -164,6 +184,16 @@ class TrackerSettings:
     goal_save_file: str = ''
     autostart: bool = True
     status_every_frame: bool = True
+    route_folder: str = ''
+    route_reverse: bool = False
+    route_autostart: bool = True
+    route_switch_tolerance: float = _R.switch_tolerance
+    route_lost_timeout: float = _R.lost_timeout
+
+    @property
+    def follow(self) -> FollowConfig:
+        """How the route's keys take over from each other (goal_source route)."""
+        return FollowConfig(self.route_switch_tolerance, self.route_lost_timeout)
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> TrackerSettings:
@@ -178,4 +208,7 @@ class TrackerSettings:
                    p['rectified'], CameraMount.from_sequence(p['camera_mount']),
                    image_transport=p['image_transport'], process_width=p['process_width'],
                    goal_save_file=p['goal_save_file'], autostart=p['autostart'],
-                   status_every_frame=p['status_every_frame'])
+                   status_every_frame=p['status_every_frame'],
+                   route_folder=p['route_folder'], route_reverse=p['route_reverse'],
+                   route_autostart=p['route_autostart'], route_switch_tolerance=p['route_switch_tolerance'],
+                   route_lost_timeout=p['route_lost_timeout'])

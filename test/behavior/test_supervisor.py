@@ -919,3 +919,48 @@ def test_the_first_command_after_an_estop_steps_by_the_time_since_the_estop_zero
     sup.set_enabled(True)
     first = sup.on_homography(H_FAR, t + 10 * MS).command  # 10 ms after the e-stop's zero
     np.testing.assert_allclose(np.abs(twist(first)), [0.01, 0.01, 0.02], atol=1e-12)
+
+
+# -- routes: the plane travels with each homography (docs/route.md) --------------------------
+def _tag(key, final, pose):
+    from dhc_ros.core.homography import plane_in_camera
+    from dhc_ros.msgs.homography_msg import RouteTag
+
+    n, d = plane_in_camera(SC.plane, pose)
+    return RouteTag(key, final, tuple(float(v) for v in n), float(d))
+
+
+def test_a_route_tagged_h_drives_the_law_with_its_keys_plane_not_the_parameters():
+    key_pose = (0.5, 1.5, 0.1)
+    tag = _tag(2, False, key_pose)
+    h = euclidean_homography(key_pose, (0.0, 1.0, 0.3), SC.plane)
+    sup = CommandSupervisor(ControllerSettings.from_parameters(PARAMS))
+    sup.on_homography(h, 0, route=tag)
+    keyed = dataclasses.replace(sup.settings.law, n=tag.n, d=tag.d)
+    assert sup.law_cmd == direct_command(h, keyed)
+    assert sup.law_cmd != direct_command(h, sup.settings.law)  # the parameters' n would differ
+    assert sup.route == tag and sup.scale_known()
+    sup.on_homography(h, S // 30)  # an untagged H: the parameters again
+    assert sup.law_cmd == direct_command(h, sup.settings.law) and sup.route is None
+
+
+def test_only_the_last_key_of_a_route_can_reach_the_goal():
+    sup = CommandSupervisor(ControllerSettings.from_parameters(PARAMS))
+    mid, last = _tag(1, False, SC.goal), _tag(2, True, SC.goal)
+    for i in range(10):  # at an intermediate key: passed, never reached
+        up = sup.on_homography(np.eye(3), i * S // 30, route=mid)
+        assert up.goal_reached is False and sup.state != 'goal_reached'
+    ups = [sup.on_homography(np.eye(3), (10 + i) * S // 30, route=last) for i in range(3)]
+    # The streak starts again with the last key: goal_consecutive (3) of its own homographies.
+    assert [u.goal_reached for u in ups] == [False, False, True]
+
+
+def test_a_key_plane_the_law_cannot_use_drops_the_homography_naming_the_key():
+    from dhc_ros.msgs.homography_msg import RouteTag
+
+    sup = CommandSupervisor(ControllerSettings.from_parameters(dict(PARAMS, policy='I')))
+    # n1 = 0: solution I divides by n1 cos(alpha) + n3 sin(alpha) = 0 (Eq. 10 with alpha_s = 0).
+    tag = RouteTag(4, False, (0.0, 0.0, 1.0), 2.0)
+    up = sup.on_homography(H, 0, route=tag)
+    assert up.command is None and 'route key 4' in up.dropped and 'policy' in up.dropped
+    assert sup.counts['dropped'] == 1 and sup.timed_out  # nothing reached the law

@@ -1,4 +1,4 @@
-"""behavior.route_follower: keys take over without a stop, and an H drives the law only with its own key."""
+"""core.route_follower: keys take over without a stop, and an H drives the law only with its own key."""
 
 import dataclasses
 import math
@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from dhc_ros.behavior.route_follower import FollowConfig, RouteFollower
 from dhc_ros.core.control import ControllerConfig, direct_command
 from dhc_ros.core.homography import Plane, camera_rotation, euclidean_homography, plane_in_camera, wrap_angle
+from dhc_ros.core.route_follower import FollowConfig, RouteFollower
 from dhc_ros.core.vehicle import integrate_twist
 
 # An L-shaped route of 11 keys: 5 m along x, a quarter turn at the corner, 5 m along y. Each

@@ -19,6 +19,7 @@ COMMANDS = {
     'bag': ('dhc_ros.cli.bag_command', 'rosbag2 tools: record, play, process offline, info'),
     'link-profile': ('dhc_ros.cli.link_command',
                      'DDS only over the robot-companion link: Fast DDS profile, firewall'),
+    'route': ('dhc_ros.cli.route_command', 'teach a route in the simulator, check a route folder'),
 }
 
 

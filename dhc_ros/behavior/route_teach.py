@@ -1,0 +1,322 @@
+"""Teaching a route: which frames of a drive become the route's keys (issue 26).
+
+ROS-free, like the route follower: a teach (the offline sim teach `dhc route teach` today, a
+teach node on a robot later) feeds RouteTeacher every camera frame with the base's odometry
+pose and the plane it proposes for that frame (n, d and the plane's image region), and the
+teacher decides which frames become keys. It knows nothing of where the frames and planes
+come from.
+
+The criterion. Each frame is tracked against the last key with the same Tracker (and the
+same TrackerConfig) a repeat uses, the goal features restricted to the key's region. The
+frame becomes the next key when, against the last key:
+
+* ||H - I||_F >= key_error: the view has moved on by about what a repeat should servo
+  across per key (TeachConfig explains the default);
+* the tracker's inliers fall below min_inlier_fraction of its inliers on the first frame
+  tracked after the key: the key's plane is leaving the view, or being seen too obliquely,
+  so the tracking a repeat would rely on is degrading;
+* the odometry since the key exceeds key_distance (m) or key_angle (rad): upper bounds on the
+  spacing, for a far wall whose ||H - I|| grows slowly while the base drives a long way.
+
+A frame that cannot be tracked against the last key at all must not simply become a key: the
+repeat has to track every key from the neighbourhood of the previous one, which this frame
+shows is not possible. So the last frame that was still tracked becomes the key instead (the
+teacher keeps the previous frame for this), and the frame is tracked again against it. Only if
+that fails too (the view jumped between two frames) does the frame itself become a key, and
+the step is counted in `gaps`: a repeat cannot hand over across it. The first frame is always
+a key and `finish()` makes the last one a key.
+
+A frame without a proposed plane (None) is tracked but never made a key (a key needs n and
+d); a proposed key whose region has too few features for a goal (Tracker.set_goal) is not
+made either, and the next frame is tried.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from dhc_ros.behavior.route import Route, RouteKey, write_route
+from dhc_ros.core.feature_tracker import Tracker
+from dhc_ros.core.homography import wrap_angle
+from dhc_ros.core.tracker_config import TrackerConfig
+
+__all__ = ['KEY_REASONS', 'TeachConfig', 'TeachStep', 'RouteTeacher', 'key_image_name']
+
+# Why a frame became a key (TeachStep.reason).
+KEY_REASONS = ('first', 'key_error', 'inliers', 'distance', 'angle', 'fallback', 'gap', 'last')
+# How far from unit length a proposed normal may be (the route format's own tolerance is 1e-3).
+_UNIT_TOLERANCE = 1e-3
+
+
+def key_image_name(index: int) -> str:
+    """The file name of key `index`'s image in a taught route folder: key_000.png, ..."""
+    return f'key_{index:03d}.png'
+
+
+@dataclass(frozen=True)
+class TeachConfig:
+    """When the frame being taught becomes the next key (see the module docstring).
+
+    Attributes:
+        key_error: ||H - I||_F against the last key at or above which the frame becomes a key.
+            The repeat (core/route_follower.py) counts a key as passed when ||H - I||_F
+            against it falls below switch_tolerance (0.25). Keys must be farther apart than
+            that: a base at or near key k (a repeat started at a key, resumed after a stop,
+            homing) must not count key k + 1 as passed already, or keys are skipped without
+            ever being servoed to. Not much farther: the follower takes key k + 1 over while
+            the base is still about switch_tolerance short of key k, so a repeat tracks each
+            key from about switch_tolerance + spacing away, while the teach only checked it
+            over the spacing. A key is the first frame at or above key_error, so 0.3 spaces
+            keys about 0.3-0.35 apart (up to one frame's motion beyond it).
+        min_inlier_fraction: the frame becomes a key when the tracker's inliers against the
+            last key fall below this fraction of its inliers on the first frame tracked after
+            that key (tracking quality: the key's plane leaving the view).
+        key_distance: odometry distance (m) from the last key at or above which the frame
+            becomes a key: an upper bound for far walls, where ||H - I||_F ~ distance / d grows
+            slowly. It spaces keys closer than key_error only where the wall is farther than
+            key_distance / key_error (about 6.7 m).
+        key_angle: odometry yaw (rad) from the last key at or above which the frame becomes a
+            key. A turn in place gives ||H - I||_F = 2 sqrt(2) sin(angle / 2), so key_error
+            alone keys a turn about every 0.21 rad; this bounds turns combined with motion.
+    """
+
+    key_error: float = 0.3
+    min_inlier_fraction: float = 0.5
+    key_distance: float = 2.0
+    key_angle: float = 0.35
+
+    def __post_init__(self):
+        for name, ok, rule in (
+                ('key_error', self.key_error > 0, '> 0'),
+                ('min_inlier_fraction', 0 <= self.min_inlier_fraction < 1, 'in [0, 1)'),
+                ('key_distance', self.key_distance > 0, '> 0 (m)'),
+                ('key_angle', 0 < self.key_angle <= math.pi, 'in (0, pi] (rad)')):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+                    or not ok:
+                raise ValueError(f'TeachConfig.{name} must be {rule}, got {value!r}')
+
+
+@dataclass(frozen=True)
+class TeachStep:
+    """What the teacher made of one frame.
+
+    Attributes:
+        key: the frame became a key.
+        reason: why it did (one of KEY_REASONS; 'fallback' when only the previous frame
+            became one), or why a due key was not made ('' when nothing was due).
+        fallback: the previous frame was made a key first (this frame was not tracked
+            against the key before it).
+        tracked: the frame was tracked against the last key (the new one after a fallback).
+        error: ||H - I||_F of that tracking (None when not tracked).
+        n_inliers: the tracker's inliers of that tracking (0 when not tracked).
+    """
+
+    key: bool
+    reason: str = ''
+    fallback: bool = False
+    tracked: bool = False
+    error: float | None = None
+    n_inliers: int = 0
+
+
+@dataclass
+class _Frame:
+    gray: np.ndarray
+    pose: tuple[float, float, float]
+    plane: tuple[tuple[float, float, float], float, tuple[tuple[float, float], ...] | None] | None
+
+
+class RouteTeacher:
+    """Chooses a route's keys from the frames of one drive (see the module docstring).
+
+    Args:
+        K: intrinsics (3, 3) of the images fed in.
+        tracker_config: the tracker's configuration: the one the repeat will track with.
+        cfg: the key criterion.
+        lens: the camera's distortion, as Tracker takes it (None: pinhole).
+        level: CameraMount.level_rotation() of a tilted camera, so that H is the level
+            camera's, as the repeat's tracker publishes it (None: a level camera).
+    """
+
+    def __init__(self, K, tracker_config: TrackerConfig | None = None,  # noqa: N803
+                 cfg: TeachConfig = TeachConfig(), lens=None, level: np.ndarray | None = None):
+        if not isinstance(cfg, TeachConfig):
+            raise ValueError(f'cfg must be a TeachConfig, got {type(cfg).__name__}')
+        self.cfg = cfg
+        self.tracker = Tracker(None, K, tracker_config, lens=lens, level=level)
+        self._keys: list[RouteKey] = []
+        self._images: list[np.ndarray] = []
+        self._reasons: list[str] = []
+        self._ref_inliers: int | None = None
+        self._prev: _Frame | None = None  # the last frame tracked against the last key (or the key)
+        self._prev_is_key = False
+        self._last: _Frame | None = None  # the last frame seen
+        self._last_is_key = False
+        self.frames = 0
+        self.gaps = 0
+        self.refused = 0  # due keys that could not be made (no plane, too few features)
+
+    # -- input -----------------------------------------------------------------------------
+
+    @staticmethod
+    def _checked(gray, pose, plane) -> _Frame:
+        img = np.asarray(gray)
+        if img.ndim != 2 or img.dtype != np.uint8:
+            raise ValueError(f'a frame is a grey uint8 image (H, W), got {img.dtype} {img.shape}')
+        p = tuple(float(v) for v in np.asarray(pose, dtype=float).reshape(-1))
+        if len(p) != 3 or not all(math.isfinite(v) for v in p):
+            raise ValueError(f'pose must be a finite (x, y, yaw), got {pose!r}')
+        if plane is None:
+            return _Frame(img, p, None)
+        n, d, region = plane
+        n = np.asarray(n, dtype=float).reshape(-1)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or abs(np.linalg.norm(n) - 1.0) > _UNIT_TOLERANCE:
+            raise ValueError(f'plane n must be a finite unit normal (3,), got {plane[0]!r}')
+        if n[2] <= 0:
+            raise ValueError(f'plane n must point toward the plane (n3 > 0), got n3 = {n[2]:g}')
+        if isinstance(d, bool) or not isinstance(d, (int, float, np.floating)) or not (
+                math.isfinite(d) and d > 0):
+            raise ValueError(f'plane d must be a distance in m > 0, got {d!r}')
+        if region is not None:
+            pts = np.asarray(region, dtype=float)
+            if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3 or not np.all(np.isfinite(pts)):
+                raise ValueError(f'plane region must be a polygon of at least 3 [u, v] points, '
+                                 f'got {region!r}')
+            region = tuple((float(u), float(v)) for u, v in pts)
+        return _Frame(img, p, (tuple(float(v) for v in n / np.linalg.norm(n)), float(d), region))
+
+    # -- keys ------------------------------------------------------------------------------
+
+    def _make_key(self, frame: _Frame, reason: str) -> str | None:
+        """Make `frame` the next key; None, or why it cannot be one (the last key stays)."""
+        if frame.plane is None:
+            return 'no plane proposed for the frame'
+        n, d, region = frame.plane
+        mask = None
+        if region is not None:
+            mask = np.zeros(frame.gray.shape, np.uint8)
+            cv2.fillPoly(mask, [np.round(np.asarray(region)).astype(np.int32)], 255)
+        try:
+            self.tracker.set_goal(frame.gray, mask)
+        except ValueError as exc:
+            return str(exc)
+        # The key image against itself places the tracks that the next frame follows on, as
+        # a repeat's tracker has them near the key. Its inliers are not the reference of
+        # min_inlier_fraction: a detection anchors up to anchor_corners points but tracking
+        # keeps at most max_tracks, so the first tracked frame after the key sets it.
+        self.tracker.process(frame.gray)
+        self._ref_inliers = None
+        self._keys.append(RouteKey(key_image_name(len(self._keys)), frame.pose, n, d, region))
+        self._images.append(frame.gray.copy())
+        self._reasons.append(reason)
+        self._prev, self._prev_is_key = frame, True
+        return None
+
+    def _due(self, error: float, n_inliers: int, pose) -> str:
+        """Why the frame should become the next key ('' if it should not)."""
+        cfg, key = self.cfg, self._keys[-1].pose
+        if error >= cfg.key_error:
+            return 'key_error'
+        if self._ref_inliers is None:
+            self._ref_inliers = n_inliers
+        elif n_inliers < cfg.min_inlier_fraction * self._ref_inliers:
+            return 'inliers'
+        if math.hypot(pose[0] - key[0], pose[1] - key[1]) >= cfg.key_distance:
+            return 'distance'
+        if abs(wrap_angle(pose[2] - key[2])) >= cfg.key_angle:
+            return 'angle'
+        return ''
+
+    def _track(self, gray: np.ndarray) -> tuple[float | None, int]:
+        r = self.tracker.process(gray)
+        if r.H is None:
+            return None, 0
+        return float(np.linalg.norm(r.H - np.eye(3))), int(r.n_inliers)
+
+    def on_frame(self, gray, pose, plane) -> TeachStep:
+        """Take one frame of the drive; whether it (or the previous frame) became a key, and why.
+
+        Args:
+            gray: the camera image, grey uint8 (H, W), native size.
+            pose: the base's odometry pose (x, y, yaw), m and rad.
+            plane: (n, d, region) proposed for this frame: the unit normal (3,) in the camera's
+                level optical frame pointing toward the plane (n3 > 0), the distance d > 0 (m)
+                and the plane's image polygon [[u, v], ...] (None: the whole image); or None
+                when there is no plane to propose (the frame then cannot become a key).
+
+        Raises:
+            ValueError: a bad image, pose or plane (named); the first frame cannot be a key.
+        """
+        frame = self._checked(gray, pose, plane)
+        self.frames += 1
+        self._last, self._last_is_key = frame, False
+        if not self._keys:
+            problem = self._make_key(frame, 'first')
+            if problem is not None:
+                raise ValueError(f'the first frame must be a key but cannot be one: {problem}')
+            self._last_is_key = True
+            return TeachStep(True, 'first', tracked=True, error=0.0)
+        error, inliers = self._track(frame.gray)
+        fallback = False
+        if error is None:
+            if not self._prev_is_key and self._make_key(self._prev, 'fallback') is None:
+                fallback = True
+                error, inliers = self._track(frame.gray)
+            if error is None:
+                problem = self._make_key(frame, 'gap')
+                if problem is not None:
+                    self.refused += 1
+                    return TeachStep(False, f'not tracked, and not a key: {problem}', fallback)
+                self.gaps += 1
+                self._last_is_key = True
+                return TeachStep(True, 'gap', fallback)
+        reason = self._due(error, inliers, frame.pose)
+        if reason:
+            problem = self._make_key(frame, reason)
+            if problem is None:
+                self._last_is_key = True
+                return TeachStep(True, reason, fallback, True, error, inliers)
+            self.refused += 1
+            reason = f'{reason} due, but not a key: {problem}'
+        self._prev, self._prev_is_key = frame, False
+        return TeachStep(False, reason or ('fallback' if fallback else ''), fallback, True, error, inliers)
+
+    def finish(self) -> bool:
+        """Make the last frame a key (the route's goal) if it is not one; whether it became one.
+
+        Raises:
+            ValueError: no frame was taught, or the last frame cannot be a key (named).
+        """
+        if self._last is None:
+            raise ValueError('no frame was taught')
+        if self._last_is_key:
+            return False
+        problem = self._make_key(self._last, 'last')
+        if problem is not None:
+            raise ValueError(f'the last frame must be a key but cannot be one: {problem}')
+        self._last_is_key = True
+        return True
+
+    # -- output ----------------------------------------------------------------------------
+
+    def keys(self) -> list[tuple[RouteKey, np.ndarray]]:
+        """The keys so far, in driving order, each with its image (grey, native size)."""
+        return list(zip(self._keys, self._images, strict=True))
+
+    @property
+    def reasons(self) -> list[str]:
+        """Why each key was made (KEY_REASONS), in key order."""
+        return list(self._reasons)
+
+    def write(self, folder: str | os.PathLike, frame_id: str = 'odom') -> Route:
+        """Write the keys as a new route folder (behavior/route.write_route: atomic); the loaded Route."""
+        if not self._keys:
+            raise ValueError('no keys to write: no frame was taught')
+        return write_route(folder, list(self._keys),
+                           {k.image: img for k, img in zip(self._keys, self._images, strict=True)}, frame_id)

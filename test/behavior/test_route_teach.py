@@ -1,0 +1,137 @@
+"""behavior.route_teach: which frames of a drive become keys, and the route they make."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dhc_ros.behavior.route import load_route
+from dhc_ros.behavior.route_teach import RouteTeacher, TeachConfig
+from dhc_ros.core.camera_mount import rot_z
+from dhc_ros.core.homography import Plane, euclidean_homography
+from dhc_ros.core.render import TexturedRect, WorldRenderer, load_texture
+from dhc_ros.core.scenario import paper_scenario
+from dhc_ros.core.tracker_config import TrackerConfig
+
+CAMERA = paper_scenario().camera
+WALL_X = 6.0
+# One wall, the plane x = 6 facing the camera at the origin, wider and taller than the view from 6 m.
+WALL = TexturedRect('wall', (WALL_X, 0.0, 0.0), rot_z(math.pi), (9.0, 7.0), load_texture('motorcycle_left'))
+OTHER = TexturedRect('other', (WALL_X, 0.0, 0.0), rot_z(math.pi), (9.0, 7.0), load_texture('astronaut'))
+PLANE = Plane((1.0, 0.0, 0.0), WALL_X)
+
+
+@pytest.fixture(scope='module')
+def renderer():
+    return WorldRenderer([WALL], CAMERA)
+
+
+def wall_plane(pose):
+    """The wall's plane seen from pose: n along the optical axis, d to the wall, the whole image."""
+    return (0.0, 0.0, 1.0), WALL_X - pose[0], None
+
+
+def approach(renderer, teacher, xs):
+    steps = []
+    for x in xs:
+        pose = (float(x), 0.0, 0.0)
+        steps.append(teacher.on_frame(renderer.render(pose, mono=True), pose, wall_plane(pose)))
+    return steps
+
+
+def ideal_keys(xs, key_error):
+    """The key positions of the criterion on the true homography, for the approach along xs."""
+    keys = [xs[0]]
+    for x in xs[1:]:
+        if np.linalg.norm(euclidean_homography((keys[-1], 0.0, 0.0), (x, 0.0, 0.0), PLANE) - np.eye(3)) \
+                >= key_error:
+            keys.append(x)
+    return keys
+
+
+@pytest.mark.parametrize('key_error', [0.3, 0.15])
+def test_a_straight_approach_gives_keys_about_key_error_apart_first_and_last_frames_included(
+        renderer, tmp_path, key_error):
+    teacher = RouteTeacher(CAMERA.K, TrackerConfig(), TeachConfig(key_error=key_error, key_distance=100.0))
+    xs = np.arange(0.0, 3.8 + 1e-9, 0.04)  # from 6 m to 2.2 m from the wall
+    steps = approach(renderer, teacher, xs)
+    assert teacher.finish()
+    keys = [k for k, _ in teacher.keys()]
+    assert keys[0].pose == (0.0, 0.0, 0.0) and steps[0].key and steps[0].reason == 'first'
+    assert keys[-1].pose == pytest.approx((3.8, 0.0, 0.0)) and teacher.reasons[-1] == 'last'
+    assert teacher.reasons[1:-1] == ['key_error'] * (len(keys) - 2)
+    assert abs(len(keys) - (len(ideal_keys(xs, key_error)) + 1)) <= 1  # + 1: the last frame
+    # The true ||H - I||_F between consecutive keys (the last, forced, one excepted): key_error,
+    # plus at most one frame's motion (0.04 m / d <= 0.02) and the tracker's error.
+    for a, b in zip(keys[:-2], keys[1:-1], strict=True):
+        spacing = np.linalg.norm(euclidean_homography(a.pose, b.pose, PLANE) - np.eye(3))
+        assert key_error - 0.02 <= spacing <= key_error + 0.02 + 0.02, (a.pose, b.pose, spacing)
+    for k in keys:
+        assert k.n == (0.0, 0.0, 1.0) and k.d == pytest.approx(WALL_X - k.pose[0])
+    # Written as a route: the key images at native size, in order.
+    route = teacher.write(tmp_path / 'route')
+    assert load_route(tmp_path / 'route').keys == route.keys
+    assert [k.image for k in route.keys] == [f'key_{i:03d}.png' for i in range(len(keys))]
+    for i, (_, img) in enumerate(teacher.keys()):
+        np.testing.assert_array_equal(route.image(i), img)
+        assert img.shape == (CAMERA.height, CAMERA.width)
+
+
+def test_the_distance_bound_caps_the_spacing_where_the_image_changes_slowly(renderer):
+    capped = RouteTeacher(CAMERA.K, TrackerConfig(), TeachConfig(key_error=0.3, key_distance=0.5))
+    approach(renderer, capped, np.arange(0.0, 2.0 + 1e-9, 0.04))
+    xs = [k.pose[0] for k, _ in capped.keys()]
+    # The first frame at or beyond 0.5 m of odometry (frames 0.04 m apart), 0.52/6 < key_error.
+    np.testing.assert_allclose(np.diff(xs[:4]), 0.52)
+    assert capped.reasons[1:4] == ['distance'] * 3
+
+
+@pytest.mark.parametrize('field, value', [
+    ('key_error', 0.0), ('key_error', float('nan')), ('min_inlier_fraction', 1.0),
+    ('min_inlier_fraction', -0.1), ('key_distance', -1.0), ('key_angle', 0.0), ('key_angle', 4.0),
+    ('key_distance', True),
+])
+def test_a_bad_config_value_is_refused_naming_the_field_and_value(field, value):
+    with pytest.raises(ValueError, match=rf'TeachConfig\.{field} must be .*got {value!r}'):
+        TeachConfig(**{field: value})
+
+
+def test_a_bad_plane_is_refused_naming_what_is_wrong(renderer):
+    teacher = RouteTeacher(CAMERA.K, TrackerConfig())
+    img = renderer.render((0.0, 0.0, 0.0), mono=True)
+    with pytest.raises(ValueError, match='n3 > 0'):
+        teacher.on_frame(img, (0.0, 0.0, 0.0), ((0.0, 0.0, -1.0), 6.0, None))
+    with pytest.raises(ValueError, match='d must be'):
+        teacher.on_frame(img, (0.0, 0.0, 0.0), ((0.0, 0.0, 1.0), 0.0, None))
+    with pytest.raises(ValueError, match='first frame must be a key'):
+        teacher.on_frame(img, (0.0, 0.0, 0.0), None)
+
+
+def test_an_untracked_frame_makes_the_last_tracked_frame_the_key(renderer):
+    teacher = RouteTeacher(CAMERA.K, TrackerConfig(), TeachConfig(key_distance=100.0))
+    approach(renderer, teacher, [0.0, 0.05, 0.10, 0.15])
+    before = teacher.frames
+    assert len(teacher.keys()) == 1
+    # A dark frame (a dropped exposure): not tracked against key 0, so the frame before it,
+    # which still was, becomes the key; the dark frame itself cannot be one.
+    step = teacher.on_frame(np.full((CAMERA.height, CAMERA.width), 3, np.uint8), (0.2, 0.0, 0.0),
+                            ((0.0, 0.0, 1.0), 5.8, None))
+    assert step.fallback and not step.key and not step.tracked
+    assert teacher.frames == before + 1 and teacher.refused == 1 and teacher.gaps == 0
+    key, img = teacher.keys()[-1]
+    assert len(teacher.keys()) == 2 and key.pose == (0.15, 0.0, 0.0) and teacher.reasons[-1] == 'fallback'
+    np.testing.assert_array_equal(img, renderer.render((0.15, 0.0, 0.0), mono=True))
+    # The drive goes on, tracked against the fallback key.
+    step = approach(renderer, teacher, [0.25])[0]
+    assert step.tracked and not step.key and step.error < 0.05
+
+
+def test_a_view_that_jumps_is_a_gap_key_after_the_fallback(renderer):
+    teacher = RouteTeacher(CAMERA.K, TrackerConfig(), TeachConfig(key_distance=100.0))
+    approach(renderer, teacher, [0.0, 0.05, 0.10])
+    other = WorldRenderer([OTHER], CAMERA).render((0.15, 0.0, 0.0), mono=True)  # another photo
+    step = teacher.on_frame(other, (0.15, 0.0, 0.0), wall_plane((0.15, 0.0, 0.0)))
+    assert step.fallback and step.key and step.reason == 'gap' and teacher.gaps == 1
+    assert [k.pose[0] for k, _ in teacher.keys()] == pytest.approx([0.0, 0.10, 0.15])
+    assert teacher.reasons == ['first', 'fallback', 'gap']
+    assert not teacher.finish()  # the last frame is a key already

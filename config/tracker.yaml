@@ -29,6 +29,7 @@
     route_reverse: false      # true: the keys last to first (homing)
     route_autostart: true     # false: wait for the route/start service
     route_switch_tolerance: 0.25  # ||H - I||_F against an intermediate key below which it is passed
+    route_switch_distance: 0.5    # m: and d ||H - I||_F below this (d: the key's plane distance)
     route_lost_timeout: 0.5   # s without a valid H against the current key: route state lost
     # --- camera -------------------------------------------------------------------------
     # The lens comes from camera/camera_info (K and D: raw, distorted images are fine;

@@ -146,7 +146,7 @@ class RouteRepeat:
         if result.H is None:
             self.follower.on_tick(t)
             return RouteFrame(result, withheld='', events=self._state_events(events, t))
-        step = self.follower.on_homography(key, result.H, t)
+        step = self.follower.on_homography(key, result.H, t, self.route.keys[key].d)
         if not step.use:
             return RouteFrame(result, withheld=step.reason, events=self._state_events(events, t))
         if step.switched_to is not None:

@@ -7,13 +7,20 @@ so an H of one key is never combined with another key's plane, whatever the orde
 key switch and the homographies cross.
 
 The switch: an intermediate key is passed when ||H - I||_F against it falls below
-`switch_tolerance` (the base is then close to where the key was taken); the next key takes
-over at once, with no stop in between (the law's command toward the next key is simply the
-next command). The last key is the goal: nothing switches, the supervisor's own goal test
-(goal_tolerance, goal_consecutive) says when it is reached. `reverse` visits the keys last to
+`switch_tolerance` and, when the key's d is known, d ||H - I||_F falls below `switch_distance`
+(the base is then close to where the key was taken); the next key takes over at once, with
+no stop in between (the law's command toward the next key is simply the next command). The
+last key is the goal: nothing switches, the supervisor's own goal test (goal_tolerance,
+goal_consecutive) says when it is reached. `reverse` visits the keys last to
 first (homing). No valid H against the current key for `lost_timeout` makes the state `lost`
 (the supervisor's timeout has already ramped the base down); the next valid H against that
 key resumes.
+
+Why the distance: H - I = (R - I) + t n^T / d, so without rotation ||H - I||_F = |t| / d. A key
+that sees a far wall (d = 8 m) has ||H - I|| = 0.25 two metres before it: switching there cuts
+the corner by metres and hands over to the next key from where its view is far from the
+taught one. d ||H - I||_F bounds |t| from above when the rotation is small (and overstates it
+otherwise), so the key is passed within about switch_distance of its pose.
 """
 
 from __future__ import annotations
@@ -36,16 +43,21 @@ class FollowConfig:
             passed (larger: the path cuts corners more; smaller: the base slows near each key).
         lost_timeout: seconds without a valid homography against the current key before the
             state is `lost`.
+        switch_distance: m; with the key's d known, also d ||H - I||_F (about the distance to
+            the key's pose) must fall below this.
     """
 
     switch_tolerance: float = 0.25
     lost_timeout: float = 0.5
+    switch_distance: float = 0.5
 
     def __post_init__(self):
         if not (np.isfinite(self.switch_tolerance) and self.switch_tolerance > 0):
             raise ValueError(f'switch_tolerance must be > 0, got {self.switch_tolerance!r}')
         if not (np.isfinite(self.lost_timeout) and self.lost_timeout > 0):
             raise ValueError(f'lost_timeout must be > 0 s, got {self.lost_timeout!r}')
+        if not (np.isfinite(self.switch_distance) and self.switch_distance > 0):
+            raise ValueError(f'switch_distance must be > 0 m, got {self.switch_distance!r}')
 
 
 @dataclass(frozen=True)
@@ -112,8 +124,11 @@ class RouteFollower:
         tracked = {k: e for k, e in errors.items() if np.isfinite(e)}
         return min(tracked, key=tracked.get) if tracked else None
 
-    def on_homography(self, key: int, h, t: float) -> FollowStep:
-        """A valid homography against `key` at time t (s): may it drive the law; does the key switch."""
+    def on_homography(self, key: int, h, t: float, d: float | None = None) -> FollowStep:
+        """A valid homography against `key` at time t (s): may it drive the law; does the key switch.
+
+        d: the key's plane distance (m), for the switch_distance test; None: ||H - I|| alone.
+        """
         if self.state in ('idle', 'paused', 'arrived'):
             return FollowStep(False, key, reason=f'route {self.state}')
         if key != self.key:
@@ -123,7 +138,7 @@ class RouteFollower:
         if self.is_last:
             return FollowStep(True, key, final=True)
         error = float(np.linalg.norm(np.asarray(h, dtype=float) - np.eye(3)))
-        if error < self.cfg.switch_tolerance:
+        if error < self.cfg.switch_tolerance and (d is None or d * error < self.cfg.switch_distance):
             self.position += 1
             self.switches.append((t, key, self.key))
             return FollowStep(True, key, switched_to=self.key)

@@ -158,7 +158,7 @@ class TrackerNode(LifecycleNode):
             self.get_logger().info(
                 f'route {s.route_folder}: {len(route.route.keys)} keys, '
                 f'{"reversed (homing)" if route.reverse else "forwards"}, switch at ||H - I|| < '
-                f'{s.route_switch_tolerance:g}; {begin}')
+                f'{s.route_switch_tolerance:g} and d ||H - I|| < {s.route_switch_distance:g} m; {begin}')
         self._last_image_time = None  # monotonic time of the last image, processed or not
         self._last_status_time = None  # of the last image that was processed
         self._last_status = None  # (level, state, monotonic time) of the last tracker/status sent

@@ -79,6 +79,9 @@ TABLE = ParamTable('tracker_node', (
     Param('route_switch_tolerance', _R.switch_tolerance, 'an intermediate key counts as passed when '
           '||H - I||_F against it falls below this (larger: corners cut more; smaller: slower near each '
           'key)', 1e-3, 10.0, read_only=True),
+    Param('route_switch_distance', _R.switch_distance, 'and d ||H - I||_F (about the distance to the '
+          "key's pose, m; d is the key's) below this: a key that sees a far wall is passed near it, not "
+          'metres before', 1e-3, 100.0, read_only=True),
     Param('route_lost_timeout', _R.lost_timeout, 'route state lost after this long without a valid '
           'homography against the current key (s)', 1e-3, 3600.0, read_only=True),
     Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)',
@@ -189,11 +192,13 @@ class TrackerSettings:
     route_autostart: bool = True
     route_switch_tolerance: float = _R.switch_tolerance
     route_lost_timeout: float = _R.lost_timeout
+    route_switch_distance: float = _R.switch_distance
 
     @property
     def follow(self) -> FollowConfig:
         """How the route's keys take over from each other (goal_source route)."""
-        return FollowConfig(self.route_switch_tolerance, self.route_lost_timeout)
+        return FollowConfig(self.route_switch_tolerance, self.route_lost_timeout,
+                            self.route_switch_distance)
 
     @classmethod
     def from_parameters(cls, p: Mapping) -> TrackerSettings:
@@ -211,4 +216,5 @@ class TrackerSettings:
                    status_every_frame=p['status_every_frame'],
                    route_folder=p['route_folder'], route_reverse=p['route_reverse'],
                    route_autostart=p['route_autostart'], route_switch_tolerance=p['route_switch_tolerance'],
-                   route_lost_timeout=p['route_lost_timeout'])
+                   route_lost_timeout=p['route_lost_timeout'],
+                   route_switch_distance=p['route_switch_distance'])

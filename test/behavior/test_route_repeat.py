@@ -50,7 +50,7 @@ def key(k: int, pose, region=None) -> RouteKey:
 def route_dir(tmp_path_factory):
     folder = tmp_path_factory.mktemp('routes') / 'approach'
     keys = [key(k, p) for k, p in enumerate(KEYS)]
-    write_route(folder, keys, {k.image: gray(p) for k, p in zip(keys, KEYS)})
+    write_route(folder, keys, {k.image: gray(p) for k, p in zip(keys, KEYS, strict=False)})
     return str(folder)
 
 
@@ -92,20 +92,20 @@ def test_keys_hand_over_in_order_and_every_h_is_against_its_own_key(route_dir, r
     order = [3, 2, 1, 0] if reverse else [0, 1, 2, 3]
     pipe = pipeline(route_dir, reverse)
     poses = []
-    for a, b in zip(order, order[1:]):
+    for a, b in zip(order, order[1:], strict=False):
         poses += path(KEYS[a], KEYS[b], 12)[:-1]
     poses += [KEYS[order[-1]]] * 3
     outs = drive(pipe, poses)
-    tags = [(o.route_tag, p) for o, p in zip(outs, poses) if o.route_tag is not None]
+    tags = [(o.route_tag, p) for o, p in zip(outs, poses, strict=True) if o.route_tag is not None]
     assert len(tags) == len(poses)  # every frame tracked and published
     used = [t.key for t, _ in tags]
     assert used[0] == order[0] and used[-1] == order[-1]
     # Never back, never a key skipped.
-    assert all(order.index(b) - order.index(a) in (0, 1) for a, b in zip(used, used[1:]))
+    assert all(order.index(b) - order.index(a) in (0, 1) for a, b in zip(used, used[1:], strict=False))
     assert set(used) == set(order)
     # The final flag only on the last key of the order; each H is against the key it is tagged with.
     assert all(t.final == (t.key == order[-1]) for t, _ in tags)
-    for (t, p), o in zip(tags, outs):
+    for (t, p), o in zip(tags, outs, strict=True):
         np.testing.assert_allclose(o.H, euclidean_homography(KEYS[t.key], p, SC.plane), atol=0.02)
     assert len(pipe.route.follower.switches) == 3
 
@@ -152,7 +152,7 @@ def test_the_goal_features_of_a_key_lie_inside_its_region(tmp_path):
     h, w = SC.camera.height, SC.camera.width
     left = ((0.0, 0.0), (w / 2, 0.0), (w / 2, h - 1.0), (0.0, h - 1.0))
     keys = [key(0, KEYS[0], left), key(1, KEYS[1])]
-    write_route(tmp_path / 'r', keys, {k.image: gray(p) for k, p in zip(keys, KEYS)})
+    write_route(tmp_path / 'r', keys, {k.image: gray(p) for k, p in zip(keys, KEYS, strict=False)})
     pipe = pipeline(str(tmp_path / 'r'))
     corners = pipe.route.trackers[0]._goal_corners
     # Found inside the mask; the sub-pixel refinement may move a corner by a few pixels.

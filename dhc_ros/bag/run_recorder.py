@@ -43,11 +43,12 @@ class RunRecorder:
     """
 
     def __init__(self, context, executor, path: str | os.PathLike, image_rate: float = 2.0,
-                 namespaces: Sequence[str] = ('',)):
+                 namespaces: Sequence[str] = ('',), extra_topics: Sequence[str] = ()):
+        """extra_topics: more topics of each namespace, recorded in full (e.g. /route/status)."""
         self.path = Path(path)
         self._writer = BagWriter(self.path, 'mcap')
         self.armed = False
-        self._topics = [ns + t for ns in namespaces for t in RUN_TOPICS]
+        self._topics = [ns + t for ns in namespaces for t in (*RUN_TOPICS, *extra_topics)]
         self._latched = {ns + t for ns in namespaces for t in LATCHED_TOPICS}
         self._recorder = Recorder(_ArmedWriter(self._writer, self), self._topics, context=context,
                                   node_name='dhc_demo_recorder')

@@ -103,6 +103,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-bag', action='store_true', help='do not record an MCAP bag')
     parser.add_argument('--law-only', action='store_true',
                         help='close the loop on analytic homographies (no images, no DDS)')
+    parser.add_argument('--route', action='store_true',
+                        help='teach the L-shaped route of config/worlds/l_route.yaml in the simulator, then '
+                             'repeat it forwards and home again through the three nodes (docs/route.md); '
+                             '--start moves the forwards start (default: 0.15 m, -0.1 m, 0.05 rad off the '
+                             'first key)')
     parser.add_argument('--robots', type=positive_int, default=1, metavar='N',
                         help='N robots under /robot1../robotN on one DDS domain, each with its own three '
                              'nodes and its own start and goal along the wall (docs/fleets.md; default 1: '
@@ -113,15 +118,25 @@ def run(args: argparse.Namespace) -> int:
     """Run the demo; exit status 0 only if the goal was reached (by every robot)."""
     robots = getattr(args, 'robots', 1)
     if robots > 1:
-        given = {'--law-only': args.law_only, '--start': args.start is not None}
+        given = {'--law-only': args.law_only, '--start': args.start is not None,
+                 '--route': getattr(args, 'route', False)}
         refused = [flag for flag, on in given.items() if on]
         if refused:
             why = {'--law-only': 'has no nodes to put under namespaces',
+                   '--route': 'repeats one route with one robot',
                    '--start': "sets one start; the fleet layout places every robot's start and goal"}
             print('dhc demo: --robots > 1 cannot go with ' + '; '.join(f'{f} ({why[f]})' for f in refused),
                   file=sys.stderr)
             return 2
         return _run_fleet(args)
+    if getattr(args, 'route', False):
+        if args.law_only or args.texture:
+            print('dhc demo: --route cannot go with --law-only (the repeat needs the nodes) or --texture '
+                  '(the world has its own photos)', file=sys.stderr)
+            return 2
+        from dhc_ros.cli.route_demo import run_route_demo
+
+        return run_route_demo(args, _loop_options, run_dir)
     if args.law_only:
         if args.realistic_base:
             print('dhc demo: --realistic-base needs sim_node; --law-only has no base to slow down',

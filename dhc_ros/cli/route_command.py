@@ -61,12 +61,13 @@ def run(args: argparse.Namespace) -> int:
 
 
 def teach_world(out: str | Path, world_file: str, speed: float, turn_rate: float, rate: float,
-                cfg) -> dict:
+                cfg, sim_overrides: dict | None = None) -> dict:
     """Teach the route of a world file in the simulator and write it to `out`; the summary.
 
     cfg is a behavior/route_teach.TeachConfig. The camera is sim_node's for that world at its
     default parameters (a Simulator with the world's rectangles: the same WorldRenderer, camera,
-    mount and background), the tracker tracker_node's at its defaults.
+    mount and background), or with sim_overrides (e.g. `dhc demo --route --realistic`'s
+    camera), the tracker tracker_node's at its defaults.
     """
     from dhc_ros.behavior.route_teach import RouteTeacher
     from dhc_ros.core.route_geometry import dominant_plane, drive_route
@@ -82,7 +83,8 @@ def teach_world(out: str | Path, world_file: str, speed: float, turn_rate: float
     if len(world.route) < 2:
         raise ValueError(f'{world.source}: has no route to teach (a `route:` of at least two poses)')
     s = sim_params.SimSettings.from_parameters(
-        sim_params.TABLE.resolve({'world_file': world_file, 'start_pose': list(world.route[0])}))
+        sim_params.TABLE.resolve({**(sim_overrides or {}), 'world_file': world_file,
+                                  'start_pose': list(world.route[0])}))
     sim = Simulator(s.scenario, None, s.sim, background=s.background, mount=s.mount, lens=s.lens,
                     scene=world.textured_rects())
     tracker = tracker_params.TrackerSettings.from_parameters(tracker_params.TABLE.defaults()).tracker

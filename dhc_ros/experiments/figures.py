@@ -11,7 +11,7 @@ import os
 
 import numpy as np
 
-__all__ = ['draw_fig5', 'new_figure', 'save_whole', 'write_run_figure']
+__all__ = ['draw_fig5', 'new_figure', 'save_whole', 'write_route_figure', 'write_run_figure']
 
 
 def new_figure(size: tuple[float, float]):
@@ -81,4 +81,32 @@ def write_run_figure(path: str | os.PathLike, runs: dict[str, np.ndarray], goal,
     draw_fig5(ax_xy, ax_psi, {k: (r[:, 0], r[:, 1:4]) for k, r in runs.items()}, start, goal, wall)
     if title:
         fig.suptitle(title)
+    save_whole(fig, path)
+
+
+def write_route_figure(path: str | os.PathLike, keys, runs: dict[str, np.ndarray], walls,
+                       title: str = '') -> None:
+    """Write the PNG of a taught route and its repeats (`dhc demo --route`, `dhc experiments route`).
+
+    Args:
+        path: output PNG file, written whole or not at all.
+        keys: the route's key poses (N, 3), in route order: the taught path joins them.
+        runs: label -> array (K, 3) of the repeated ground-truth poses (x, y, psi).
+        walls: ((x0, y0), (x1, y1)) of each wall on the ground.
+        title: figure title.
+    """
+    keys = np.asarray(keys, dtype=float).reshape(-1, 3)
+    fig = new_figure((7, 7))
+    ax = fig.subplots()
+    for k, ((x0, y0), (x1, y1)) in enumerate(walls):
+        ax.plot([x0, x1], [y0, y1], color='0.3', lw=4, label='walls' if k == 0 else None)
+    ax.plot(keys[:, 0], keys[:, 1], color='k', lw=1, ls='--', label='taught path')
+    ax.quiver(keys[:, 0], keys[:, 1], np.cos(keys[:, 2]), np.sin(keys[:, 2]), color='k', width=0.004,
+              scale=25, label=f'{len(keys)} keys (camera heading)')
+    for label, poses in runs.items():
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        ax.plot(poses[:, 0], poses[:, 1], lw=1.5, label=label)
+    ax.set(xlabel='x_W [m]', ylabel='y_W [m]', aspect='equal', title=title)
+    ax.legend(loc='best', fontsize=8)
+    ax.grid(alpha=0.3)
     save_whole(fig, path)

@@ -465,9 +465,10 @@ class TrackerNode(LifecycleNode):
         """Log what changed on the route and publish route/status at once."""
         for event in events:
             self.get_logger().info(f'route: {event}')
-        self._publish_route_status(header, events[-1])
+        self._publish_route_status(header, ' | '.join(events), event=True)
 
-    def _publish_route_status(self, header, message: str = '') -> None:
+    def _publish_route_status(self, header, message: str = '', event: bool = False) -> None:
+        """route/status: the state, key and progress; `event` the events it was published for ('': 1 Hz)."""
         route = self.pipeline.route
         state = route.state
         level = DiagnosticStatus.WARN if state in ('lost', 'searching') else DiagnosticStatus.OK
@@ -475,7 +476,8 @@ class TrackerNode(LifecycleNode):
         message = message or f'{state}: key {route.follower.key} ({passed} of {total} passed)'
         st = DiagnosticStatus(name=f'{TABLE.node}: route', hardware_id=header.frame_id or 'camera',
                               level=level, message=message)
-        st.values = [KeyValue(key=k, value=v) for k, v in route.fields().items()]
+        fields = {**route.fields(), 'event': message if event else ''}
+        st.values = [KeyValue(key=k, value=v) for k, v in fields.items()]
         arr = DiagnosticArray(status=[st])
         arr.header = header
         self._route_pub.publish(arr)

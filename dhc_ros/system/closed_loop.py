@@ -54,6 +54,7 @@ class LoopOptions:
     tracker: dict = field(default_factory=dict)
     controller: dict = field(default_factory=dict)
     namespace: str = ''  # the robot's ROS namespace ('/robot1'); '' = the root, no remapping
+    record_topics: tuple[str, ...] = ()  # recorded in the bag besides RUN_TOPICS (e.g. /route/status)
 
 
 def drain_executor(executor, max_seconds: float = 2.0) -> bool:
@@ -274,7 +275,8 @@ class ClosedLoop:
                 from dhc_ros.bag.run_recorder import RunRecorder
 
                 self.recorder = RunRecorder(self.context, self.executor, self._bag_path,
-                                            namespaces=(self.namespace,))
+                                            namespaces=(self.namespace,),
+                                            extra_topics=self.opts.record_topics)
             for name in NODES:
                 self.start(name)
         except BaseException:

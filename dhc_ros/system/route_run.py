@@ -27,7 +27,7 @@ __all__ = ['GOAL_DISTANCE', 'ROUTE_STATUS', 'RouteRun', 'path_deviation', 'route
 
 # m: the distance from the last key at which the controller's goal test may pass (its
 # goal_tolerance is set to GOAL_DISTANCE / d of that key, unless set otherwise).
-GOAL_DISTANCE = 0.01
+GOAL_DISTANCE = 0.015
 ROUTE_STATUS = '/route/status'
 
 

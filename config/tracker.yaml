@@ -19,6 +19,7 @@
                               #       if it is missing, unreadable or has too few features)
                               # capture: only the capture_goal service (which works with every other source)
                               # route: the keys of route_folder, one after the other (below)
+                              # teach: teach a new route into route_folder while a joystick drives
     goal_image_file: ''       # any image file OpenCV reads, for goal_source: file
     goal_save_file: ''        # a .png: each successful capture_goal saves the goal there (native size)
                               # with its calibration in the .yaml beside it; goal_source: file with
@@ -31,6 +32,15 @@
     route_switch_tolerance: 0.25  # ||H - I||_F against an intermediate key below which it is passed
     route_switch_distance: 0.5    # m: and d ||H - I||_F below this (d: the key's plane distance)
     route_lost_timeout: 0.5   # s without a valid H against the current key: route state lost
+    # --- teaching a route on a robot (goal_source: teach; docs/route.md) --------------------
+    teach_key_error: 0.3      # a new key at ||H - I||_F >= this against the last one
+    teach_min_inlier_fraction: 0.5  # or when the inliers fall below this fraction
+    teach_key_distance: 2.0   # m of odometry, at most, between keys
+    teach_key_angle: 0.35     # rad of odometry yaw, at most, between keys
+    teach_plane: parameters   # parameters: teach_n, teach_d; estimate: the online estimate where trustworthy
+    teach_n: [0.0, 0.0, 1.0]  # the keys' plane normal (level optical frame, toward the plane)
+    teach_d: 0.0              # m to that plane: required for teach
+    teach_max_odom_age: 0.5   # s: a frame needs an odometry pose this recent
     # --- camera -------------------------------------------------------------------------
     # The lens comes from camera/camera_info (K and D: raw, distorted images are fine;
     # plumb_bob, rational_polynomial and equidistant; any other model is refused in the status

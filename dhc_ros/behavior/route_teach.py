@@ -45,7 +45,8 @@ from dhc_ros.core.feature_tracker import Tracker
 from dhc_ros.core.homography import wrap_angle
 from dhc_ros.core.tracker_config import TrackerConfig
 
-__all__ = ['KEY_REASONS', 'TeachConfig', 'TeachStep', 'RouteTeacher', 'key_image_name']
+__all__ = ['KEY_REASONS', 'KeyPlanes', 'RouteTeacher', 'TeachConfig', 'TeachSession', 'TeachStep',
+           'key_image_name']
 
 # Why a frame became a key (TeachStep.reason).
 KEY_REASONS = ('first', 'key_error', 'inliers', 'distance', 'angle', 'fallback', 'gap', 'last')
@@ -115,6 +116,8 @@ class TeachStep:
         tracked: the frame was tracked against the last key (the new one after a fallback).
         error: ||H - I||_F of that tracking (None when not tracked).
         n_inliers: the tracker's inliers of that tracking (0 when not tracked).
+        h: that tracking's H (None when not tracked), against key `against`.
+        against: the index of the key the frame was tracked against (None when not tracked).
     """
 
     key: bool
@@ -123,6 +126,8 @@ class TeachStep:
     tracked: bool = False
     error: float | None = None
     n_inliers: int = 0
+    h: np.ndarray | None = None
+    against: int | None = None
 
 
 @dataclass
@@ -161,6 +166,7 @@ class RouteTeacher:
         self.frames = 0
         self.gaps = 0
         self.refused = 0  # due keys that could not be made (no plane, too few features)
+        self._h: np.ndarray | None = None  # the H of the last tracking
 
     # -- input -----------------------------------------------------------------------------
 
@@ -235,9 +241,16 @@ class RouteTeacher:
 
     def _track(self, gray: np.ndarray) -> tuple[float | None, int]:
         r = self.tracker.process(gray)
+        self._h = r.H
         if r.H is None:
             return None, 0
         return float(np.linalg.norm(r.H - np.eye(3))), int(r.n_inliers)
+
+    def set_plane(self, index: int, n, d: float) -> None:
+        """Replace key `index`'s n and d (e.g. by an estimate from the motion after it; KeyPlanes)."""
+        key = self._keys[index]
+        self._keys[index] = RouteKey(key.image, key.pose, tuple(float(v) for v in n), float(d), key.region,
+                                     key.calibration)
 
     def on_frame(self, gray, pose, plane) -> TeachStep:
         """Take one frame of the drive; whether it (or the previous frame) became a key, and why.
@@ -263,11 +276,13 @@ class RouteTeacher:
             self._last_is_key = True
             return TeachStep(True, 'first', tracked=True, error=0.0)
         error, inliers = self._track(frame.gray)
+        against = len(self._keys) - 1
         fallback = False
         if error is None:
             if not self._prev_is_key and self._make_key(self._prev, 'fallback') is None:
                 fallback = True
                 error, inliers = self._track(frame.gray)
+                against = len(self._keys) - 1
             if error is None:
                 problem = self._make_key(frame, 'gap')
                 if problem is not None:
@@ -276,16 +291,18 @@ class RouteTeacher:
                 self.gaps += 1
                 self._last_is_key = True
                 return TeachStep(True, 'gap', fallback)
+        h = self._h
         reason = self._due(error, inliers, frame.pose)
         if reason:
             problem = self._make_key(frame, reason)
             if problem is None:
                 self._last_is_key = True
-                return TeachStep(True, reason, fallback, True, error, inliers)
+                return TeachStep(True, reason, fallback, True, error, inliers, h, against)
             self.refused += 1
             reason = f'{reason} due, but not a key: {problem}'
         self._prev, self._prev_is_key = frame, False
-        return TeachStep(False, reason or ('fallback' if fallback else ''), fallback, True, error, inliers)
+        return TeachStep(False, reason or ('fallback' if fallback else ''), fallback, True, error, inliers,
+                         h, against)
 
     def finish(self) -> bool:
         """Make the last frame a key (the route's goal) if it is not one; whether it became one.
@@ -320,3 +337,151 @@ class RouteTeacher:
             raise ValueError('no keys to write: no frame was taught')
         return write_route(folder, list(self._keys),
                            {k.image: img for k, img in zip(self._keys, self._images, strict=True)}, frame_id)
+
+
+class KeyPlanes:
+    """Each key's plane on a real robot: a given plane, or the online estimate over the motion after it.
+
+    Without ground truth a key's n and d come from `fallback` (the plane a user measured, e.g.
+    a wall ahead at a known distance) or, with `estimate`, from a NormalEstimator (the
+    controller's, core/normal_estimate.py: the same object, docs/normal-estimation.md) fed with
+    the homographies of the frames tracked against that key and the odometry poses of those
+    frames. When the next key is made the estimate of the previous one, if trustworthy,
+    replaces its plane (d only if its d is trustworthy). The estimate needs translation that is
+    not along the normal (driving straight at a wall gives none, a sideways or oblique drive
+    does): where it never becomes trustworthy the key keeps the fallback, and `sources` says
+    so.
+    """
+
+    def __init__(self, fallback: tuple, estimate: bool = False, estimator_config=None):
+        from dhc_ros.core.normal_estimate import EstimatorConfig
+
+        n, d = fallback
+        n = np.asarray(n, dtype=float).reshape(-1)
+        if n.shape != (3,) or not np.all(np.isfinite(n)) or np.linalg.norm(n) == 0 or n[2] <= 0:
+            raise ValueError(f'the teach plane n must be a finite 3-vector with n3 > 0, got {fallback[0]!r}')
+        if not (math.isfinite(d) and d > 0):
+            raise ValueError(f'the teach plane d must be > 0 m, got {d!r}')
+        self.fallback = (tuple(float(v) for v in n / np.linalg.norm(n)), float(d))
+        self.estimate = bool(estimate)
+        self._config = estimator_config or EstimatorConfig()
+        self._estimator = None
+        self._key: int | None = None
+        self.sources: list[str] = []  # per key: 'parameters' or 'estimate' (n and d), 'estimate n'
+
+    def plane(self, region=None) -> tuple:
+        """The plane to propose for a frame (RouteTeacher.on_frame): the fallback, with a region."""
+        return self.fallback[0], self.fallback[1], region
+
+    def on_step(self, teacher: RouteTeacher, step: TeachStep, t_ns: int, odom) -> list[str]:
+        """After each on_frame: settle the plane of every key that got a successor, feed the estimator.
+
+        Returns notes for the log, one per key whose plane was settled.
+        """
+        from dhc_ros.core.normal_estimate import NormalEstimator
+
+        notes = []
+        last = len(teacher.keys()) - 1
+        while self._key is None or self._key < last:  # a step can make two keys (a fallback)
+            if self._key is not None:
+                notes.append(self._settle(teacher, self._key))
+            self._key = 0 if self._key is None else self._key + 1
+            self.sources.append('parameters')
+            self._estimator = NormalEstimator(self._config) if self.estimate else None
+        if self._estimator is not None and step.h is not None and step.against == self._key:
+            self._estimator.update(step.h, t_ns, odom)
+        return notes
+
+    def finish(self, teacher: RouteTeacher) -> str:
+        """Settle the last key's plane (before writing)."""
+        return '' if self._key is None else self._settle(teacher, self._key)
+
+    def _settle(self, teacher: RouteTeacher, index: int) -> str:
+        est = None if self._estimator is None else self._estimator.estimate
+        if est is None or not est.trustworthy:
+            why = '' if est is None else f' (estimate not trustworthy: {est.reason})'
+            n, d = self.fallback
+            return f'key {index}: plane n {n}, d {d:g} m from the parameters{why}'
+        d = est.d if est.d_trustworthy else self.fallback[1]
+        teacher.set_plane(index, est.n, d)
+        self.sources[index] = 'estimate' if est.d_trustworthy else 'estimate n'
+        return (f'key {index}: plane estimated from {est.frames} frames: n ({est.n[0]:.3f}, {est.n[1]:.3f}, '
+                f'{est.n[2]:.3f}) +- {est.n_std_deg:.1f} deg, d {d:.3f} m '
+                f'({"estimated" if est.d_trustworthy else "from the parameters"})')
+
+
+class TeachSession:
+    """A teach on a robot: camera frames and odometry in, a route folder out (tracker_node, teach).
+
+    The operator drives the route (a joystick); each frame with a recent odometry pose goes to a
+    RouteTeacher, with the plane KeyPlanes proposes; `finish()` makes the last frame a key,
+    settles the planes and writes the folder (write_route: atomically, never over an existing
+    folder). Frames without odometry younger than `max_odom_age` are not taught (a key's pose
+    would be wrong).
+
+    Args:
+        folder: the route folder to write (must not exist yet: checked now and at finish).
+        cfg: the key criterion.
+        planes: where each key's n and d come from.
+        frame_id: the odometry frame (route.yaml's frame_id).
+        max_odom_age: s between a frame and the odometry pose used for it.
+    """
+
+    def __init__(self, folder: str | os.PathLike, cfg: TeachConfig, planes: KeyPlanes,
+                 frame_id: str = 'odom', max_odom_age: float = 0.5):
+        if os.path.exists(folder):
+            raise ValueError(f'{folder}: exists already; a route is taught into a new folder')
+        self.folder, self.cfg, self.planes, self.frame_id = str(folder), cfg, planes, frame_id
+        self.max_odom_age = float(max_odom_age)
+        self.teacher: RouteTeacher | None = None
+        self._odom: tuple[float, tuple[float, float, float]] | None = None
+        self.state = 'teaching'  # then 'written', or 'failed'
+        self.skipped_no_odom = 0
+
+    def on_odometry(self, pose, t: float) -> None:
+        self._odom = (float(t), tuple(float(v) for v in pose))
+
+    def on_frame(self, gray: np.ndarray, t: float, make_teacher) -> tuple[str, ...]:
+        """One frame at time t (s): the events (a key taught, a plane settled).
+
+        make_teacher() builds the RouteTeacher at the first frame (the camera is known by then).
+        """
+        if self.state != 'teaching':
+            return ()
+        if self._odom is None or abs(t - self._odom[0]) > self.max_odom_age:
+            self.skipped_no_odom += 1
+            return ()
+        if self.teacher is None:
+            self.teacher = make_teacher()
+        before = len(self.teacher.keys())
+        step = self.teacher.on_frame(gray, self._odom[1], self.planes.plane())
+        events = list(self.planes.on_step(self.teacher, step, int(t * 1e9), self._odom[1]))
+        for k in range(before, len(self.teacher.keys())):
+            key = self.teacher.keys()[k][0]
+            why = self.teacher.reasons[k]
+            events.append(f'key {k} taught ({why}) at pose ({key.pose[0]:.3f}, {key.pose[1]:.3f}, '
+                          f'{key.pose[2]:.3f})')
+        return tuple(events)
+
+    def finish(self) -> tuple[bool, str]:
+        """Make the last frame a key, settle the planes, write the folder: (success, message)."""
+        if self.state != 'teaching':
+            return False, f'the teach is {self.state} already'
+        if self.teacher is None:
+            return False, 'nothing taught yet: no frame with odometry came'
+        try:
+            self.teacher.finish()
+            self.planes.on_step(self.teacher, TeachStep(False), 0, None)
+            self.planes.finish(self.teacher)
+            route = self.teacher.write(self.folder, self.frame_id)
+        except (ValueError, OSError) as exc:
+            return False, f'route not written: {exc}'
+        self.state = 'written'
+        sources = ', '.join(f'{k}: {s}' for k, s in enumerate(self.planes.sources))
+        return True, f'wrote {self.folder}: {len(route.keys)} keys (planes {sources})'
+
+    def fields(self) -> dict[str, str]:
+        """The teach's status fields (route/status, tracker/status)."""
+        keys = 0 if self.teacher is None else len(self.teacher.keys())
+        return {'teach_state': self.state, 'teach_keys': str(keys), 'teach_folder': self.folder,
+                'teach_frames_without_odometry': str(self.skipped_no_odom)}

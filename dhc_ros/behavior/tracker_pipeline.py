@@ -36,7 +36,8 @@ import numpy as np
 
 from dhc_ros.behavior.goal_files import GoalCalibration, goal_sidecar_path
 from dhc_ros.behavior.route import load_route
-from dhc_ros.behavior.route_repeat import RouteRepeat
+from dhc_ros.behavior.route_repeat import RouteFrame, RouteRepeat
+from dhc_ros.behavior.route_teach import KeyPlanes, RouteTeacher, TeachConfig, TeachSession
 from dhc_ros.core.feature_tracker import Tracker
 from dhc_ros.core.homography import intrinsics_matrix
 from dhc_ros.core.image_scale import downscale, process_size, scale_intrinsics
@@ -47,7 +48,6 @@ from dhc_ros.msgs.cdr import image_from_cdr
 from dhc_ros.msgs.images import ImageError, image_msg_to_gray, image_msg_to_gray_for_width
 
 if TYPE_CHECKING:
-    from dhc_ros.behavior.route_repeat import RouteFrame
     from dhc_ros.msgs.homography_msg import RouteTag
     from dhc_ros.params.tracker_params import TrackerSettings
 
@@ -192,6 +192,7 @@ class TrackerPipeline:
         self._tracker = Tracker(None, self._parameter_k(settings), settings.tracker,
                                 level=_level(settings))
         self.route: RouteRepeat | None = None
+        self.teach: TeachSession | None = None
         self.goal_origin = 'none'
         self.goal_error = ''
         self.dropped = dict.fromkeys(DROP_KINDS, 0)
@@ -367,6 +368,27 @@ class TrackerPipeline:
         self.goal_native = images[0]
         self.goal_origin, self.goal_error, self.goal_calibration = f'route {folder}', '', None
 
+    def start_teach(self, folder: str, teach: dict) -> None:
+        """Teach a new route into `folder` from the frames and on_odometry (TrackerSettings.teach).
+
+        Frames are taught at their native size with the camera's own lens (the keys are what a
+        repeat with this camera compares its images with); no homography is published.
+        """
+        planes = KeyPlanes((teach['n'], teach['d']), teach['plane'] == 'estimate')
+        self.teach = TeachSession(folder, TeachConfig(**teach['config']), planes,
+                                  max_odom_age=teach['max_odom_age'])
+        self.goal_origin = f'teach into {folder}'
+
+    def _make_teacher(self) -> RouteTeacher:
+        lens = None if self.camera is None else self.camera.lens
+        return RouteTeacher(self._native_k(), self.settings.tracker, self.teach.cfg, lens=lens,
+                            level=_level(self.settings))
+
+    def on_odometry(self, pose, t: float) -> None:
+        """The base's odometry pose (x, y, yaw) at t (s): what a key taught now records."""
+        if self.teach is not None:
+            self.teach.on_odometry(pose, t)
+
     def load_goal_file(self, path: str) -> None:
         """Read a goal image file (and its calibration file, if beside it); ValueError naming the file.
 
@@ -489,7 +511,8 @@ class TrackerPipeline:
         try:
             # A capture keeps the native image (the goal is stored at native size); otherwise a
             # JPEG is decoded no larger than the processing needs (libjpeg's scaled decoding).
-            gray, native = image_msg_to_gray_for_width(msg, 0 if capture else self.settings.process_width)
+            gray, native = image_msg_to_gray_for_width(
+                msg, 0 if capture or self.teach is not None else self.settings.process_width)
         except ImageError as exc:
             return self._drop(exc.kind, str(exc), header=header)
         if self.camera_error:
@@ -502,6 +525,14 @@ class TrackerPipeline:
         captured = self._capture(gray) if capture else None
         if not self.has_intrinsics:
             return self._drop('camera_info', NO_CAMERA_INFO, gray, captured, header)
+        if self.teach is not None:
+            try:
+                events = self.teach.on_frame(gray, _stamp_s(header), self._make_teacher)
+            except Exception as exc:  # noqa: BLE001 (no image may stop the node)
+                return self._drop('processing', f'{type(exc).__name__}: {exc}', gray, captured, header)
+            self.frames += 1
+            taught = RouteFrame(None, withheld='teaching: no homography is published', events=events)
+            return FrameOutcome(None, None, gray, None, captured, header, taught)
         goal = self.goal_native if self.tracker.has_goal else None
         if goal is not None and native != goal.shape[::-1]:
             return self._drop('size', f'image is {native[0]}x{native[1]} but the goal image is '
@@ -528,6 +559,8 @@ class TrackerPipeline:
         return out
 
     def _capture(self, gray: np.ndarray) -> tuple[bool, str]:
+        if self.teach is not None:
+            return False, 'goal_source is teach: the keys are taught from the frames, not captured'
         if self.route is not None:
             return False, 'goal_source is route: the goals are the route keys (route_folder)'
         reason = self.set_goal(gray, 'capture_goal')
@@ -562,6 +595,11 @@ class TrackerPipeline:
             message = stale
         elif self.camera_error:
             level, message = 'warn', self.camera_error
+        elif self.teach is not None:
+            level = 'ok' if self.teach.state != 'failed' else 'warn'
+            message = f'teaching into {self.teach.folder}: {self.teach.fields()["teach_keys"]} keys' \
+                if self.teach.state == 'teaching' else f'teach {self.teach.state}: {self.teach.folder}'
+            result = None
         elif self.route is not None and self.route.state in ('idle', 'paused', 'searching'):
             # Nothing is tracked against a key now: say why (a search tracks every key, with no result).
             level = 'warn' if self.route.state == 'searching' else 'ok'
@@ -579,7 +617,8 @@ class TrackerPipeline:
         else:
             level, message = 'warn', f'lost: {result.gate}: {result.reason}'
         none = result is None
-        idle = 'no_goal' if self.route is None else f'route_{self.route.state}'
+        idle = 'teaching' if self.teach is not None else (
+            'no_goal' if self.route is None else f'route_{self.route.state}')
         kv = {
             'state': idle if none else result.state,
             'gate': '' if none else (result.gate or ''),
@@ -613,6 +652,8 @@ class TrackerPipeline:
         })
         if self.route is not None:
             kv.update(self.route.fields())
+        if self.teach is not None:
+            kv.update(self.teach.fields())
         return Status(level, message, {k: str(v) for k, v in kv.items()})
 
 

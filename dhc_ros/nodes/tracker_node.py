@@ -53,6 +53,7 @@ import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import Odometry
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
@@ -64,6 +65,7 @@ from dhc_ros.core.debug_draw import draw_debug
 from dhc_ros.core.tracker_config import set_opencv_threads
 from dhc_ros.msgs.homography_msg import homography_to_msg
 from dhc_ros.msgs.images import image_to_msg
+from dhc_ros.msgs.odometry import odometry_pose
 from dhc_ros.msgs.stamps import set_stamp, stamp_ns
 from dhc_ros.nodes.diagnostics import DiagnosticsPublisher
 from dhc_ros.nodes.qos import LATCHED
@@ -137,6 +139,8 @@ class TrackerNode(LifecycleNode):
                 pipeline.load_goal_file(s.goal_image_file)
             elif s.goal_source == 'route':
                 pipeline.load_route(s.route_folder, s.follow, s.route_reverse, s.route_autostart)
+            elif s.goal_source == 'teach':
+                pipeline.start_teach(s.route_folder, s.teach)
         except (ValueError, OSError) as exc:
             self._params.cleanup()
             self.configure_error = exc
@@ -152,6 +156,13 @@ class TrackerNode(LifecycleNode):
                 'a homography from intrinsics that are not the camera\'s drives the base wrong')
         if s.goal_source == 'file':
             self._log_goal()
+        elif s.goal_source == 'teach':
+            t = s.teach
+            self.get_logger().info(
+                f'teaching a route into {s.route_folder}: drive it, then call route/finish; keys at '
+                f'||H - I|| >= {t["config"]["key_error"]:g}, every {t["config"]["key_distance"]:g} m or '
+                f'{t["config"]["key_angle"]:g} rad at most; planes from {t["plane"]} (n {list(t["n"])}, '
+                f'd {t["d"]:g} m); no homography is published')
         elif s.goal_source == 'route':
             route = pipeline.route
             begin = 'starts with the first image' if s.route_autostart else 'waits for route/start'
@@ -204,10 +215,14 @@ class TrackerNode(LifecycleNode):
                                                        raw=True)
         self.create_subscription(Image, 'camera/goal_image', self._on_goal_image, LATCHED)
         self.create_service(Trigger, 'capture_goal', self._on_capture_goal)
-        if s.goal_source == 'route':
+        if s.goal_source in ('route', 'teach'):
             self._route_pub = self.create_publisher(DiagnosticArray, 'route/status', 10)
+        if s.goal_source == 'route':
             for name in ('start', 'pause', 'stop'):
                 self.create_service(Trigger, f'route/{name}', self._route_service(name))
+        if s.goal_source == 'teach':
+            self.create_subscription(Odometry, 'odom', self._on_odom, 10)
+            self.create_service(Trigger, 'route/finish', self._on_finish_teach)
         self._timer = self.create_timer(1.0, self._on_timer)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -255,6 +270,7 @@ class TrackerNode(LifecycleNode):
 
     def _release(self) -> None:
         self._stop_worker()
+        self._finish_pending_teach('cleaned up')
         self._interfaces.destroy()
         self._params.cleanup()
         with self._lock:
@@ -279,6 +295,7 @@ class TrackerNode(LifecycleNode):
     def destroy_node(self):
         """Stop the frame worker (after the frame it is processing), then destroy the node."""
         self._stop_worker()
+        self._finish_pending_teach('stopped')
         return super().destroy_node()
 
     def _on_settings(self, _old: TrackerSettings, new: TrackerSettings) -> None:
@@ -439,7 +456,8 @@ class TrackerNode(LifecycleNode):
         header = ros_header(out.header)
         self._publish_status(header, out.result, elapsed)
         self._last_status_time = time.monotonic()
-        if self._debug_pub.get_subscription_count() > 0:
+        # Nothing tracked (a teach, a stopped or paused route): no matches to draw.
+        if out.result is not None and self._debug_pub.get_subscription_count() > 0:
             canvas = draw_debug(out.goal, out.gray, out.result, self.pipeline.settings.debug_max_lines)
             self._debug_pub.publish(image_to_msg(canvas, 'bgr8', header.stamp, header.frame_id))
         return out
@@ -469,18 +487,57 @@ class TrackerNode(LifecycleNode):
 
     def _publish_route_status(self, header, message: str = '', event: bool = False) -> None:
         """route/status: the state, key and progress; `event` the events it was published for ('': 1 Hz)."""
-        route = self.pipeline.route
-        state = route.state
-        level = DiagnosticStatus.WARN if state in ('lost', 'searching') else DiagnosticStatus.OK
-        passed, total = route.progress
-        message = message or f'{state}: key {route.follower.key} ({passed} of {total} passed)'
+        route, teach = self.pipeline.route, self.pipeline.teach
+        if teach is not None:
+            fields = teach.fields()
+            level = DiagnosticStatus.WARN if teach.state == 'failed' else DiagnosticStatus.OK
+            message = message or f'teach {teach.state}: {fields["teach_keys"]} keys'
+        else:
+            state = route.state
+            level = DiagnosticStatus.WARN if state in ('lost', 'searching') else DiagnosticStatus.OK
+            passed, total = route.progress
+            message = message or f'{state}: key {route.follower.key} ({passed} of {total} passed)'
+            fields = route.fields()
         st = DiagnosticStatus(name=f'{TABLE.node}: route', hardware_id=header.frame_id or 'camera',
                               level=level, message=message)
-        fields = {**route.fields(), 'event': message if event else ''}
+        fields = {**fields, 'event': message if event else ''}
         st.values = [KeyValue(key=k, value=v) for k, v in fields.items()]
         arr = DiagnosticArray(status=[st])
         arr.header = header
         self._route_pub.publish(arr)
+
+    def _on_odom(self, msg: Odometry) -> None:
+        try:
+            pose = odometry_pose(msg)
+        except ValueError as exc:
+            self.get_logger().warn(f'ignored odometry: {exc}', throttle_duration_sec=2.0)
+            return
+        with self._lock:
+            self.pipeline.on_odometry(pose, stamp_ns(msg.header.stamp) * 1e-9)
+
+    def _on_finish_teach(self, request, response):
+        """Trigger: the last frame becomes a key and the route folder is written."""
+        with self._lock:
+            response.success, response.message = self.pipeline.teach.finish()
+        if response.success:
+            self._route_events((f'route/finish: {response.message}',),
+                               Header(stamp=self.get_clock().now().to_msg()))
+        else:
+            self.get_logger().warn(f'route/finish refused: {response.message}')
+        return response
+
+    def _finish_pending_teach(self, why: str) -> None:
+        """A teach with keys that nobody finished is written anyway (the drive is not lost)."""
+        teach = None if self.pipeline is None else self.pipeline.teach
+        if teach is None or teach.state != 'teaching' or teach.teacher is None:
+            return
+        with self._lock:
+            ok, message = teach.finish()
+        log = self.get_logger()
+        if ok:
+            log.warn(f'{why} before route/finish: {message}')
+        else:
+            log.error(f'{why} before route/finish: {message}')
 
     # -- status -------------------------------------------------------------------------
     def _publish_status(self, header, result, processing_ms: float, stale: str = '') -> None:
@@ -508,10 +565,11 @@ class TrackerNode(LifecycleNode):
 
         Repeating a route, route/status once a second too (and the lost timeout without frames).
         """
-        if self.pipeline.route is not None:
+        if self.pipeline.route is not None or self.pipeline.teach is not None:
             header = Header(stamp=self.get_clock().now().to_msg())
             with self._lock:
-                events = self.pipeline.route.on_tick(stamp_ns(header.stamp) * 1e-9)
+                route = self.pipeline.route
+                events = route.on_tick(stamp_ns(header.stamp) * 1e-9) if route is not None else ()
                 if events:
                     self._route_events(events, header)
                 else:

@@ -17,9 +17,13 @@ from dhc_ros.core.tracker_config import DETECTORS, MATCHERS, TrackerConfig
 from dhc_ros.params.common import CAMERA_MOUNT
 from dhc_ros.params.table import Param, ParamTable
 
-__all__ = ['GOAL_SOURCES', 'IMAGE_TRANSPORTS', 'TABLE', 'TrackerSettings']
+__all__ = ['GOAL_SOURCES', 'IMAGE_TRANSPORTS', 'TABLE', 'TEACH_DEFAULTS', 'TEACH_PLANES', 'TrackerSettings']
 
-GOAL_SOURCES = ('topic', 'file', 'capture', 'route')
+GOAL_SOURCES = ('topic', 'file', 'capture', 'route', 'teach')
+TEACH_PLANES = ('parameters', 'estimate')
+# behavior/route_teach.TeachConfig's defaults, spelled out: params sits below behavior (a test
+# checks that they agree).
+TEACH_DEFAULTS = {'key_error': 0.3, 'min_inlier_fraction': 0.5, 'key_distance': 2.0, 'key_angle': 0.35}
 IMAGE_TRANSPORTS = ('raw', 'compressed')
 _T, _F, _R = TrackerConfig(), FitConfig(), FollowConfig()
 _CAM = CAMERAS['tum_freiburg1']
@@ -33,8 +37,14 @@ def _goal_file_rule(p) -> str | None:
 
 
 def _route_rule(p) -> str | None:
-    if p['goal_source'] == 'route' and not p['route_folder']:
-        return 'goal_source is route but route_folder is empty'
+    if p['goal_source'] in ('route', 'teach') and not p['route_folder']:
+        return f'goal_source is {p["goal_source"]} but route_folder is empty'
+    if p['goal_source'] == 'teach':
+        n = p['teach_n']
+        if not n[2] > 0:
+            return f'teach_n must point toward the plane ahead (teach_n[2] > 0), got {list(n)}'
+        if not p['teach_d'] > 0:
+            return 'goal_source is teach but teach_d is 0: set the distance (m) to the plane the keys see'
     return None
 
 
@@ -70,8 +80,8 @@ TABLE = ParamTable('tracker_node', (
           'native size) with its calibration beside it (same name, .yaml); goal_source file with '
           "goal_image_file set to it loads both ('': do not save)"),
     # repeating a route (goal_source route; docs/route.md)
-    Param('route_folder', '', 'the route to repeat (a folder with route.yaml), for goal_source route',
-          read_only=True),
+    Param('route_folder', '', 'the route to repeat (a folder with route.yaml), for goal_source route; the '
+          'new folder to teach into, for goal_source teach', read_only=True),
     Param('route_reverse', False, 'repeat the keys last to first (homing: the base drives back through the '
           'taught poses, the camera facing as taught)', read_only=True),
     Param('route_autostart', True, 'start the repeat with the first image (from the nearest trackable key); '
@@ -84,6 +94,24 @@ TABLE = ParamTable('tracker_node', (
           'metres before', 1e-3, 100.0, read_only=True),
     Param('route_lost_timeout', _R.lost_timeout, 'route state lost after this long without a valid '
           'homography against the current key (s)', 1e-3, 3600.0, read_only=True),
+    # teaching a route on a robot (goal_source teach; docs/route.md)
+    Param('teach_key_error', TEACH_DEFAULTS['key_error'], 'teach: a frame becomes a key when ||H - I||_F '
+          'against the last key reaches this', 1e-3, 10.0, read_only=True),
+    Param('teach_min_inlier_fraction', TEACH_DEFAULTS['min_inlier_fraction'], 'teach: or when the inliers '
+          'fall below this fraction of those just after the last key', 1e-3, 1.0, read_only=True),
+    Param('teach_key_distance', TEACH_DEFAULTS['key_distance'], 'teach: or after this much odometry travel '
+          '(m)', 1e-3, 1000.0, read_only=True),
+    Param('teach_key_angle', TEACH_DEFAULTS['key_angle'], 'teach: or after this much odometry yaw (rad)',
+          1e-3, 6.3, read_only=True),
+    Param('teach_plane', 'parameters', "teach: each key's n and d: parameters (teach_n, teach_d) or estimate "
+          '(the online normal estimate over the motion after the key where it becomes trustworthy, '
+          'teach_n and teach_d elsewhere)', choices=TEACH_PLANES, read_only=True),
+    Param('teach_n', (0.0, 0.0, 1.0), "teach: the keys' plane normal (level optical frame, toward the "
+          'plane); the estimate\'s fallback', length=3, read_only=True),
+    Param('teach_d', 0.0, 'teach: the distance (m) from the camera to that plane (required for teach)',
+          0.0, 1000.0, read_only=True),
+    Param('teach_max_odom_age', 0.5, 'teach: a frame is taught only with an odometry pose this recent (s)',
+          1e-3, 10.0, read_only=True),
     Param('capture_timeout', 2.0, 'capture_goal fails if no camera image comes within this (s)',
           1e-3, 3600.0),
     # camera
@@ -193,6 +221,7 @@ class TrackerSettings:
     route_switch_tolerance: float = _R.switch_tolerance
     route_lost_timeout: float = _R.lost_timeout
     route_switch_distance: float = _R.switch_distance
+    teach: dict | None = None  # goal_source teach: TeachConfig fields, plane, n, d, max_odom_age
 
     @property
     def follow(self) -> FollowConfig:
@@ -217,4 +246,8 @@ class TrackerSettings:
                    route_folder=p['route_folder'], route_reverse=p['route_reverse'],
                    route_autostart=p['route_autostart'], route_switch_tolerance=p['route_switch_tolerance'],
                    route_lost_timeout=p['route_lost_timeout'],
-                   route_switch_distance=p['route_switch_distance'])
+                   route_switch_distance=p['route_switch_distance'],
+                   teach=None if p['goal_source'] != 'teach' else {
+                       'config': {k: p['teach_' + k] for k in TEACH_DEFAULTS},
+                       'plane': p['teach_plane'], 'n': tuple(float(v) for v in p['teach_n']),
+                       'd': float(p['teach_d']), 'max_odom_age': p['teach_max_odom_age']})

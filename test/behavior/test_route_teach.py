@@ -135,3 +135,96 @@ def test_a_view_that_jumps_is_a_gap_key_after_the_fallback(renderer):
     assert [k.pose[0] for k, _ in teacher.keys()] == pytest.approx([0.0, 0.10, 0.15])
     assert teacher.reasons == ['first', 'fallback', 'gap']
     assert not teacher.finish()  # the last frame is a key already
+
+
+# -- teaching on a robot: TeachSession and KeyPlanes ------------------------------------------
+def _session(tmp_path, estimate=False, **kw):
+    from dhc_ros.behavior.route_teach import KeyPlanes, TeachSession
+
+    planes = KeyPlanes(((0.0, 0.0, 1.0), 5.0), estimate)
+    return TeachSession(tmp_path / 'taught', TeachConfig(), planes, **kw)
+
+
+def _teacher(renderer):
+    return lambda: RouteTeacher(CAMERA.K, TrackerConfig(), TeachConfig())
+
+
+def test_a_teach_session_writes_the_route_of_a_drive_with_its_odometry_poses(tmp_path, renderer):
+    session = _session(tmp_path)
+    events = []
+    for i, x in enumerate(np.linspace(0.0, 3.0, 31)):
+        t = i * 0.1
+        session.on_odometry((x, 0.0, 0.0), t)
+        events += session.on_frame(renderer.render((x, 0.0, 0.0), mono=True), t, _teacher(renderer))
+    assert any('key 1 taught' in e for e in events)
+    ok, message = session.finish()
+    assert ok and 'wrote' in message and session.state == 'written'
+    route = load_route(tmp_path / 'taught')
+    assert route.keys[0].pose == (0.0, 0.0, 0.0) and route.keys[-1].pose == (3.0, 0.0, 0.0)
+    assert all(k.n == (0.0, 0.0, 1.0) and k.d == 5.0 for k in route.keys)  # the parameters' plane
+    assert not session.finish()[0]  # written once
+
+
+def test_a_frame_without_recent_odometry_is_not_taught(tmp_path, renderer):
+    session = _session(tmp_path, max_odom_age=0.2)
+    img = renderer.render((0.0, 0.0, 0.0), mono=True)
+    assert session.on_frame(img, 0.0, _teacher(renderer)) == () and session.teacher is None
+    session.on_odometry((0.0, 0.0, 0.0), 0.0)
+    session.on_frame(img, 0.5, _teacher(renderer))  # the pose is 0.5 s old
+    assert session.teacher is None and session.skipped_no_odom == 2
+    assert session.finish() == (False, 'nothing taught yet: no frame with odometry came')
+    assert not (tmp_path / 'taught').exists()
+
+
+def test_a_teach_never_writes_over_an_existing_folder(tmp_path):
+    (tmp_path / 'taught').mkdir()
+    with pytest.raises(ValueError, match='exists already'):
+        _session(tmp_path)
+
+
+def test_the_estimate_gives_a_key_its_own_plane_where_the_motion_shows_it(tmp_path):
+    # The paper's wall seen from the paper's path, which is oblique to the wall's normal: the
+    # parallax the estimate needs (driving straight at a wall gives none).
+    from dhc_ros.core.homography import plane_in_camera
+    from dhc_ros.core.render import PlaneRenderer
+
+    sc = paper_scenario()
+    renderer = PlaneRenderer(sc, load_texture('motorcycle_left'))
+    session = _session(tmp_path, estimate=True)
+    a, b = np.array(sc.start), np.array(sc.goal)
+    poses = [a + (b - a) * s for s in np.linspace(0, 1, 121)]
+    for i, pose in enumerate(poses):
+        t = i / 10.0
+        session.on_odometry(tuple(pose), t)
+        img = np.asarray(renderer.render(pose).mean(axis=2), dtype=np.uint8)
+        session.on_frame(img, t, _teacher(renderer))
+    ok, message = session.finish()
+    assert ok, message
+    route = load_route(tmp_path / 'taught')
+    sources = session.planes.sources
+    assert 'estimate' in sources or 'estimate n' in sources, sources
+    for k, (key, source) in enumerate(zip(route.keys, sources, strict=True)):
+        n_true, d_true = plane_in_camera(sc.plane, key.pose)
+        if source.startswith('estimate'):
+            assert math.degrees(math.acos(min(1.0, float(np.dot(key.n, n_true))))) < 3.0, (k, key.n, n_true)
+        if source == 'estimate':
+            assert key.d == pytest.approx(d_true, rel=0.05)
+        else:
+            assert key.d == 5.0  # the parameters' d where d was not estimated
+
+
+def test_key_planes_refuse_a_plane_that_faces_away():
+    from dhc_ros.behavior.route_teach import KeyPlanes
+
+    with pytest.raises(ValueError, match='n3 > 0'):
+        KeyPlanes(((0.0, 0.0, -1.0), 2.0))
+    with pytest.raises(ValueError, match='d must be > 0'):
+        KeyPlanes(((0.0, 0.0, 1.0), 0.0))
+
+
+def test_the_tracker_parameters_spell_out_the_teach_defaults():
+    import dataclasses
+
+    from dhc_ros.params.tracker_params import TEACH_DEFAULTS
+
+    assert TEACH_DEFAULTS == {f.name: f.default for f in dataclasses.fields(TeachConfig)}

@@ -45,11 +45,17 @@ from dhc_ros.core.feature_tracker import Tracker
 from dhc_ros.core.homography import wrap_angle
 from dhc_ros.core.tracker_config import TrackerConfig
 
-__all__ = ['KEY_REASONS', 'KeyPlanes', 'RouteTeacher', 'TeachConfig', 'TeachSession', 'TeachStep',
-           'key_image_name']
+__all__ = ['INLIER_REGION', 'KEY_REASONS', 'KeyPlanes', 'RouteTeacher', 'TeachConfig', 'TeachSession',
+           'TeachStep', 'key_image_name']
 
 # Why a frame became a key (TeachStep.reason).
 KEY_REASONS = ('first', 'key_error', 'inliers', 'distance', 'angle', 'fallback', 'gap', 'last')
+# A plane's region given as INLIER_REGION: the convex hull of the frame's inliers against the
+# last key (the robust fit follows the plane with the most inliers: its features lie there), for
+# a teach without ground truth. The first key, or a hull of fewer than MIN_HULL_FRACTION of the
+# image, gets the whole image.
+INLIER_REGION = 'inliers'
+MIN_HULL_FRACTION = 0.05
 # How far from unit length a proposed normal may be (the route format's own tolerance is 1e-3).
 _UNIT_TOLERANCE = 1e-3
 
@@ -134,7 +140,8 @@ class TeachStep:
 class _Frame:
     gray: np.ndarray
     pose: tuple[float, float, float]
-    plane: tuple[tuple[float, float, float], float, tuple[tuple[float, float], ...] | None] | None
+    plane: tuple[tuple[float, float, float], float, tuple[tuple[float, float], ...] | str | None] | None
+    inliers: np.ndarray | None = None  # the inlier points (N, 2) of its tracking against the last key
 
 
 class RouteTeacher:
@@ -167,6 +174,7 @@ class RouteTeacher:
         self.gaps = 0
         self.refused = 0  # due keys that could not be made (no plane, too few features)
         self._h: np.ndarray | None = None  # the H of the last tracking
+        self._inliers: np.ndarray | None = None  # and its inlier points in the image
 
     # -- input -----------------------------------------------------------------------------
 
@@ -189,7 +197,7 @@ class RouteTeacher:
         if isinstance(d, bool) or not isinstance(d, (int, float, np.floating)) or not (
                 math.isfinite(d) and d > 0):
             raise ValueError(f'plane d must be a distance in m > 0, got {d!r}')
-        if region is not None:
+        if region is not None and not (isinstance(region, str) and region == INLIER_REGION):
             pts = np.asarray(region, dtype=float)
             if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 3 or not np.all(np.isfinite(pts)):
                 raise ValueError(f'plane region must be a polygon of at least 3 [u, v] points, '
@@ -204,6 +212,8 @@ class RouteTeacher:
         if frame.plane is None:
             return 'no plane proposed for the frame'
         n, d, region = frame.plane
+        if isinstance(region, str):
+            region = _hull_region(frame.inliers, frame.gray.shape)
         mask = None
         if region is not None:
             mask = np.zeros(frame.gray.shape, np.uint8)
@@ -242,6 +252,7 @@ class RouteTeacher:
     def _track(self, gray: np.ndarray) -> tuple[float | None, int]:
         r = self.tracker.process(gray)
         self._h = r.H
+        self._inliers = None if r.H is None else r.pts_cur
         if r.H is None:
             return None, 0
         return float(np.linalg.norm(r.H - np.eye(3))), int(r.n_inliers)
@@ -260,7 +271,8 @@ class RouteTeacher:
             pose: the base's odometry pose (x, y, yaw), m and rad.
             plane: (n, d, region) proposed for this frame: the unit normal (3,) in the camera's
                 level optical frame pointing toward the plane (n3 > 0), the distance d > 0 (m)
-                and the plane's image polygon [[u, v], ...] (None: the whole image); or None
+                and the plane's image polygon [[u, v], ...] (None: the whole image;
+                INLIER_REGION: the hull of the frame's inliers against the last key); or None
                 when there is no plane to propose (the frame then cannot become a key).
 
         Raises:
@@ -276,12 +288,14 @@ class RouteTeacher:
             self._last_is_key = True
             return TeachStep(True, 'first', tracked=True, error=0.0)
         error, inliers = self._track(frame.gray)
+        frame.inliers = self._inliers
         against = len(self._keys) - 1
         fallback = False
         if error is None:
             if not self._prev_is_key and self._make_key(self._prev, 'fallback') is None:
                 fallback = True
                 error, inliers = self._track(frame.gray)
+                frame.inliers = self._inliers
                 against = len(self._keys) - 1
             if error is None:
                 problem = self._make_key(frame, 'gap')
@@ -369,9 +383,9 @@ class KeyPlanes:
         self._key: int | None = None
         self.sources: list[str] = []  # per key: 'parameters' or 'estimate' (n and d), 'estimate n'
 
-    def plane(self, region=None) -> tuple:
-        """The plane to propose for a frame (RouteTeacher.on_frame): the fallback, with a region."""
-        return self.fallback[0], self.fallback[1], region
+    def plane(self) -> tuple:
+        """The plane to propose for a frame (RouteTeacher.on_frame): the fallback n, d, INLIER_REGION."""
+        return self.fallback[0], self.fallback[1], INLIER_REGION
 
     def on_step(self, teacher: RouteTeacher, step: TeachStep, t_ns: int, odom) -> list[str]:
         """After each on_frame: settle the plane of every key that got a successor, feed the estimator.
@@ -485,3 +499,16 @@ class TeachSession:
         keys = 0 if self.teacher is None else len(self.teacher.keys())
         return {'teach_state': self.state, 'teach_keys': str(keys), 'teach_folder': self.folder,
                 'teach_frames_without_odometry': str(self.skipped_no_odom)}
+
+
+def _hull_region(points, shape: tuple[int, int]) -> tuple[tuple[float, float], ...] | None:
+    """The convex hull (clipped to the image) of a frame's inlier points, or None (the whole image)."""
+    if points is None or len(points) < 3:
+        return None
+    h, w = shape
+    pts = np.clip(np.asarray(points, dtype=np.float64).reshape(-1, 2), 0.0, [w - 1.0, h - 1.0])
+    pts = pts.astype(np.float32)  # convexHull takes float32 or int32 points
+    hull = cv2.convexHull(pts).reshape(-1, 2)
+    if len(hull) < 3 or cv2.contourArea(hull) < MIN_HULL_FRACTION * w * h:
+        return None
+    return tuple((float(u), float(v)) for u, v in hull)

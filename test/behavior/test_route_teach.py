@@ -2,6 +2,7 @@
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -228,3 +229,29 @@ def test_the_tracker_parameters_spell_out_the_teach_defaults():
     from dhc_ros.params.tracker_params import TEACH_DEFAULTS
 
     assert TEACH_DEFAULTS == {f.name: f.default for f in dataclasses.fields(TeachConfig)}
+
+
+def test_the_inlier_region_of_a_key_is_the_plane_the_fit_followed(tmp_path):
+    # Two walls side by side, at 6 m and 9 m: the tracked features of the nearer, larger one
+    # win the fit, and a key's region (the hull of its inliers) stays on it.
+    from dhc_ros.behavior.route_teach import INLIER_REGION
+
+    face = rot_z(math.pi)
+    near = TexturedRect('near', (WALL_X, 1.5, 0.0), face, (6.0, 7.0), load_texture('motorcycle_left'))
+    far = TexturedRect('far', (WALL_X + 3.0, -3.0, 0.0), face, (6.0, 7.0), load_texture('astronaut'))
+    r = WorldRenderer([near, far], CAMERA)
+    teacher = RouteTeacher(CAMERA.K, TrackerConfig(), TeachConfig(key_error=0.15))
+    for x in np.linspace(0.0, 2.0, 21):
+        pose = (float(x), 0.0, 0.0)
+        teacher.on_frame(r.render(pose, mono=True), pose, ((0.0, 0.0, 1.0), WALL_X - x, INLIER_REGION))
+    teacher.finish()
+    keys = [k for k, _ in teacher.keys()]
+    assert keys[0].region is None  # the first key has no tracking to take a hull from
+    later = [k for k in keys[1:] if k.region is not None]
+    assert later, [k.region for k in keys]
+    for key in later:
+        labels = r.labels(key.pose)
+        mask = np.zeros(labels.shape, np.uint8)
+        cv2.fillPoly(mask, [np.round(np.asarray(key.region)).astype(np.int32)], 1)
+        on_near = (labels[mask > 0] == 0).mean()
+        assert on_near > 0.9, on_near

@@ -15,6 +15,7 @@ complete or not at all).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import shutil
@@ -132,6 +133,9 @@ def _key(folder: Path, doc) -> RouteKey:
         if (cal.width, cal.height) != (img.shape[1], img.shape[0]):
             raise ValueError(f'calibration {calibration!r} is for a {cal.width}x{cal.height} image but '
                              f'{image!r} is {img.shape[1]}x{img.shape[0]}')
+        if cal.sha256 and cal.sha256 != hashlib.sha256((folder / image).read_bytes()).hexdigest():
+            raise ValueError(f'calibration {calibration!r} was written for another image than {image!r} '
+                             '(SHA-256 differs)')
     return RouteKey(image, pose, tuple(float(v) for v in n / norm), float(d), region, calibration)
 
 
@@ -189,8 +193,9 @@ def write_route(folder: str | os.PathLike, keys: list[RouteKey], images: dict[st
     """Write a route folder atomically (and check it by loading it back); the loaded Route.
 
     images: file name -> image array for every key's `image` (written with cv2.imwrite: PNG is
-    lossless). extra_files: file name -> bytes (e.g. the calibration sidecars). The folder must
-    not exist yet: nothing is overwritten, and a failure leaves no folder behind.
+    lossless), or its encoded bytes (written as they are: what a calibration's SHA-256 is of).
+    extra_files: file name -> bytes (e.g. the calibration sidecars). The folder must not exist
+    yet: nothing is overwritten, and a failure leaves no folder behind.
     """
     import yaml
 
@@ -204,7 +209,9 @@ def write_route(folder: str | os.PathLike, keys: list[RouteKey], images: dict[st
     tmp = Path(tempfile.mkdtemp(prefix=f'.{folder.name}.', dir=folder.parent))
     try:
         for name, img in images.items():
-            if not cv2.imwrite(str(tmp / name), img):
+            if isinstance(img, bytes):
+                (tmp / name).write_bytes(img)
+            elif not cv2.imwrite(str(tmp / name), img):
                 raise ValueError(f'{name}: cannot be written as an image')
         for name, data in (extra_files or {}).items():
             (tmp / name).write_bytes(data)

@@ -33,6 +33,7 @@ made either, and the next frame is tried.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from dhc_ros.behavior.goal_files import calibration_text, goal_sidecar_path
 from dhc_ros.behavior.route import Route, RouteKey, write_route
 from dhc_ros.core.feature_tracker import Tracker
 from dhc_ros.core.homography import wrap_angle
@@ -345,12 +347,28 @@ class RouteTeacher:
         """Why each key was made (KEY_REASONS), in key order."""
         return list(self._reasons)
 
-    def write(self, folder: str | os.PathLike, frame_id: str = 'odom') -> Route:
-        """Write the keys as a new route folder (behavior/route.write_route: atomic); the loaded Route."""
+    def write(self, folder: str | os.PathLike, frame_id: str = 'odom', camera: tuple | None = None) -> Route:
+        """Write the keys as a new route folder (behavior/route.write_route: atomic); the loaded Route.
+
+        camera: (K, lens, source) of the images (K at their size, lens None or a core.lens.Lens,
+        source 'camera_info' or 'parameters'): each key gets its calibration sidecar
+        (key_000.yaml beside key_000.png, the goal files' format); None: no sidecars.
+        """
         if not self._keys:
             raise ValueError('no keys to write: no frame was taught')
-        return write_route(folder, list(self._keys),
-                           {k.image: img for k, img in zip(self._keys, self._images, strict=True)}, frame_id)
+        keys, images, extra = list(self._keys), {}, {}
+        for i, (key, img) in enumerate(zip(self._keys, self._images, strict=True)):
+            ok, png = cv2.imencode('.png', img)
+            if not ok:
+                raise ValueError(f'key {i} cannot be encoded as PNG')
+            images[key.image] = png.tobytes()
+            if camera is not None:
+                k, lens, source = camera
+                sidecar = goal_sidecar_path(key.image)
+                extra[sidecar] = calibration_text(key.image, images[key.image], k, img.shape[1], img.shape[0],
+                                                  source, lens).encode()
+                keys[i] = dataclasses.replace(key, calibration=sidecar)
+        return write_route(folder, keys, images, frame_id, extra)
 
 
 class KeyPlanes:
@@ -477,8 +495,11 @@ class TeachSession:
                           f'{key.pose[2]:.3f})')
         return tuple(events)
 
-    def finish(self) -> tuple[bool, str]:
-        """Make the last frame a key, settle the planes, write the folder: (success, message)."""
+    def finish(self, camera: tuple | None = None) -> tuple[bool, str]:
+        """Make the last frame a key, settle the planes, write the folder: (success, message).
+
+        camera: (K, lens, source) for the keys' calibration sidecars (RouteTeacher.write).
+        """
         if self.state != 'teaching':
             return False, f'the teach is {self.state} already'
         if self.teacher is None:
@@ -487,7 +508,7 @@ class TeachSession:
             self.teacher.finish()
             self.planes.on_step(self.teacher, TeachStep(False), 0, None)
             self.planes.finish(self.teacher)
-            route = self.teacher.write(self.folder, self.frame_id)
+            route = self.teacher.write(self.folder, self.frame_id, camera)
         except (ValueError, OSError) as exc:
             return False, f'route not written: {exc}'
         self.state = 'written'

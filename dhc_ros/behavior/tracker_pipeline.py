@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 import cv2
 import numpy as np
 
-from dhc_ros.behavior.goal_files import GoalCalibration, goal_sidecar_path
+from dhc_ros.behavior.goal_files import GoalCalibration, calibration_text, goal_sidecar_path
 from dhc_ros.behavior.route import load_route
 from dhc_ros.behavior.route_repeat import RouteFrame, RouteRepeat
 from dhc_ros.behavior.route_teach import KeyPlanes, RouteTeacher, TeachConfig, TeachSession
@@ -379,6 +379,11 @@ class TrackerPipeline:
                                   max_odom_age=teach['max_odom_age'])
         self.goal_origin = f'teach into {folder}'
 
+    def finish_teach(self) -> tuple[bool, str]:
+        """End the teach: the route folder written, each key with its calibration sidecar."""
+        lens = None if self.camera is None else self.camera.lens
+        return self.teach.finish((self._native_k(), lens, self._intrinsics_source()))
+
     def _make_teacher(self) -> RouteTeacher:
         lens = None if self.camera is None else self.camera.lens
         return RouteTeacher(self._native_k(), self.settings.tracker, self.teach.cfg, lens=lens,
@@ -442,8 +447,6 @@ class TrackerPipeline:
         ever half-written; the calibration records the image's SHA-256, so a pair left
         mismatched by a crash between the two renames is refused when loaded.
         """
-        import yaml
-
         if self.goal_native is None:
             raise ValueError('there is no goal image to save')
         ok, png = cv2.imencode('.png', self.goal_native)
@@ -453,23 +456,9 @@ class TrackerPipeline:
             raise ValueError('no calibration to save with the goal: no camera_info has arrived '
                              '(and the intrinsics parameter is not set)')
         data = png.tobytes()
-        k = self._native_k()
         h, w = self.goal_native.shape
-        doc = {
-            'image': os.path.basename(path),
-            'image_sha256': hashlib.sha256(data).hexdigest(),
-            'image_width': int(w),
-            'image_height': int(h),
-            'intrinsics': self._intrinsics_source(),
-            'camera_matrix': {'rows': 3, 'cols': 3, 'data': [float(v) for v in k.reshape(-1)]},
-        }
-        if self.camera is not None and not self.camera.lens.is_pinhole:
-            lens = self.camera.lens
-            d = [float(v) for v in np.asarray(lens.D, dtype=float).reshape(-1)]
-            doc['distortion_model'] = lens.model
-            doc['distortion_coefficients'] = {'rows': 1, 'cols': len(d), 'data': d}
-        text = ('# dhc_ros goal calibration: the camera that took the goal image beside this file\n'
-                + yaml.safe_dump(doc, sort_keys=False))
+        text = calibration_text(path, data, self._native_k(), w, h, self._intrinsics_source(),
+                                None if self.camera is None else self.camera.lens)
         _atomic_write(path, data)
         _atomic_write(goal_sidecar_path(path), text.encode())
 

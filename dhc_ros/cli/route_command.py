@@ -96,7 +96,8 @@ def teach_world(out: str | Path, world_file: str, speed: float, turn_rate: float
         teacher.on_frame(sim.render(pose, mono=True), pose, None if view is None else view.plane)
     teacher.finish()
     seconds = time.perf_counter() - t0
-    route = teacher.write(out, s.odom_frame)
+    # The sidecars record sim_node's camera_info for these keys (K at native size, its lens).
+    route = teacher.write(out, s.odom_frame, (s.scenario.camera.K, s.lens, 'camera_info'))
     length = sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(world.route))
     turned = sum(abs(math.remainder(b[2] - a[2], math.tau)) for a, b in itertools.pairwise(world.route))
     n_keys = len(route.keys)

@@ -518,7 +518,7 @@ class TrackerNode(LifecycleNode):
     def _on_finish_teach(self, request, response):
         """Trigger: the last frame becomes a key and the route folder is written."""
         with self._lock:
-            response.success, response.message = self.pipeline.teach.finish()
+            response.success, response.message = self.pipeline.finish_teach()
         if response.success:
             self._route_events((f'route/finish: {response.message}',),
                                Header(stamp=self.get_clock().now().to_msg()))
@@ -532,7 +532,7 @@ class TrackerNode(LifecycleNode):
         if teach is None or teach.state != 'teaching' or teach.teacher is None:
             return
         with self._lock:
-            ok, message = teach.finish()
+            ok, message = self.pipeline.finish_teach()
         log = self.get_logger()
         if ok:
             log.warn(f'{why} before route/finish: {message}')

@@ -89,6 +89,16 @@ def test_a_calibration_of_another_size_is_refused(tmp_path):
         load_route(folder)
 
 
+def test_a_calibration_written_for_another_image_is_refused(tmp_path):
+    import hashlib
+
+    folder = hand_written(tmp_path)
+    digest = hashlib.sha256(b'another image').hexdigest()
+    (folder / 'k0.yaml').write_text(SIDE + f'image_sha256: {digest}\n')
+    with pytest.raises(ValueError, match="calibration 'k0.yaml' was written for another image than 'k0.png'"):
+        load_route(folder)
+
+
 @pytest.mark.parametrize('text, words', [
     (None, 'cannot be read'), ('[1, 2', 'not YAML'), ('- a\n', 'must be a mapping'),
     ('format: other/1\nkeys: []\n', "format must be 'dhc_ros.route/1'"),

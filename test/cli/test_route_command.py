@@ -88,3 +88,17 @@ def test_teach_reports_a_bad_world_and_a_bad_parameter(tmp_path, capsys):
     assert main(['route', 'teach', str(tmp_path / 'r2'), '--key-error', '0']) == 2
     assert 'key_error' in capsys.readouterr().err
     assert not (tmp_path / 'r1').exists() and not (tmp_path / 'r2').exists()
+
+
+def test_each_taught_key_has_the_sim_cameras_calibration_beside_it(taught):
+    from dhc_ros.behavior.goal_files import GoalCalibration
+    from dhc_ros.core.scenario import paper_scenario
+
+    out, _ = taught
+    route = load_route(out)  # the sidecars' SHA-256 are checked against their images here
+    cam = paper_scenario().camera
+    for k in route.keys:
+        assert k.calibration == k.image.replace('.png', '.yaml')
+        cal = GoalCalibration.load(str(out / k.calibration))
+        assert (cal.width, cal.height) == (cam.width, cam.height) and cal.intrinsics == 'camera_info'
+        assert cal.K.reshape(-1).tolist() == pytest.approx(cam.K.reshape(-1).tolist())

@@ -60,6 +60,7 @@ def test_a_drive_with_the_joystick_is_taught_and_written_by_route_finish(tmp_pat
     dist = [math.hypot(k.pose[0] - START[0], k.pose[1] - START[1]) for k in route.keys]
     assert all(b > a for a, b in zip(dist, dist[1:], strict=False)) and dist[-1] > 2.0
     np.testing.assert_allclose(route.keys[1].n, N, atol=1e-9)
+    assert all(k.calibration for k in route.keys)  # each key with the camera_info it was taken with
     assert route.keys[1].d == 5.0
     # The last key is the last frame, where the drive ended (finish makes it a key).
     assert np.hypot(*(np.asarray(route.keys[-1].pose[:2]) - end[:2])) < 0.2

@@ -471,13 +471,17 @@ class TrackerNode(LifecycleNode):
                         f'tracker_node is inactive (lifecycle): route/{name} needs it active')
                 else:
                     response.success, response.message = getattr(self.pipeline.route, name)()
-            if response.success:
-                self._route_events((f'route/{name}: {response.message}',),
-                                   Header(stamp=self.get_clock().now().to_msg()))
-            else:
-                self.get_logger().warn(f'route/{name} refused: {response.message}')
-            return response
+            return self._route_answer(name, response)
         return call
+
+    def _route_answer(self, name: str, response):
+        """A route service's answer: an event on route/status when it did something, else a warning."""
+        if response.success:
+            self._route_events((f'route/{name}: {response.message}',),
+                               Header(stamp=self.get_clock().now().to_msg()))
+        else:
+            self.get_logger().warn(f'route/{name} refused: {response.message}')
+        return response
 
     def _route_events(self, events, header) -> None:
         """Log what changed on the route and publish route/status at once."""
@@ -519,12 +523,7 @@ class TrackerNode(LifecycleNode):
         """Trigger: the last frame becomes a key and the route folder is written."""
         with self._lock:
             response.success, response.message = self.pipeline.finish_teach()
-        if response.success:
-            self._route_events((f'route/finish: {response.message}',),
-                               Header(stamp=self.get_clock().now().to_msg()))
-        else:
-            self.get_logger().warn(f'route/finish refused: {response.message}')
-        return response
+        return self._route_answer('finish', response)
 
     def _finish_pending_teach(self, why: str) -> None:
         """A teach with keys that nobody finished is written anyway (the drive is not lost)."""

@@ -1,4 +1,5 @@
-"""tracker_node with goal_source teach: a joystick drives sim_node, the keys become a route folder."""
+"""tracker_node with a route: teach (a joystick drives sim_node, the keys become a route folder)
+and the repeat's services over DDS."""
 
 import math
 
@@ -84,3 +85,59 @@ def test_a_teach_without_the_plane_distance_is_refused_naming_it(tmp_path):
     finally:
         h.close()
     assert not (tmp_path / 'taught').exists()
+
+
+# -- repeating: the route services over DDS ---------------------------------------------------------
+def test_the_route_services_pause_resume_and_stop_a_repeat(tmp_path):
+    import cv2
+
+    from dhc_ros.behavior.route import RouteKey, write_route
+    from dhc_ros.core.homography import plane_in_camera
+    from dhc_ros.core.render import DEFAULT_TEXTURE, PlaneRenderer, load_texture
+    from dhc_ros.core.scenario import paper_scenario
+
+    sc = paper_scenario()
+    renderer = PlaneRenderer(sc, load_texture(DEFAULT_TEXTURE))
+    poses = [(0.0, 0.0, 0.27), (1.0, 1.0, 0.14), tuple(sc.goal)]
+    keys, images = [], {}
+    for i, pose in enumerate(poses):
+        n, d = plane_in_camera(sc.plane, pose)
+        keys.append(RouteKey(f'k{i}.png', pose, tuple(float(v) for v in n), float(d)))
+        images[keys[-1].image] = cv2.cvtColor(renderer.render(pose), cv2.COLOR_BGR2GRAY)
+    write_route(tmp_path / 'r', keys, images)
+    h = Harness()
+    try:
+        # The base stands still before key 0 (no controller): the tracker follows key 0.
+        before = Parameter('start_pose', value=[-0.8, -0.8, 0.35])
+        h.add(SimNode(context=h.context, parameter_overrides=[before]))
+        h.add(TrackerNode(context=h.context, parameter_overrides=[
+            Parameter('goal_source', value='route'), Parameter('route_folder', value=str(tmp_path / 'r'))]))
+        peer = h.node('operator')
+        got, events = [], []
+        peer.create_subscription(Float64MultiArray, 'homography', got.append, 10)
+        peer.create_subscription(DiagnosticArray, 'route/status',
+                                 lambda m: events.append(status_fields(m).get('event', '')), 10)
+        clients = {n: peer.create_client(Trigger, f'route/{n}') for n in ('start', 'pause', 'stop')}
+
+        def call(name):
+            assert h.spin_until(clients[name].service_is_ready, 5.0)
+            future = clients[name].call_async(Trigger.Request())
+            assert h.spin_until(future.done, 5.0)
+            return future.result()
+
+        assert h.spin_until(lambda: len(got) >= 3, 10.0)
+        assert int(got[-1].data[0]) == 0 and got[-1].layout.data_offset == 6  # tagged with key 0
+        assert call('pause').success
+        h.spin_for(0.3)
+        paused = len(got)
+        h.spin_for(1.0)
+        assert len(got) == paused  # no homography while paused: a controller would ramp down
+        answer = call('start')
+        assert answer.success and 'resumed at key 0' in answer.message
+        assert h.spin_until(lambda: len(got) > paused + 3, 5.0)
+        assert call('stop').success
+        again = call('stop')
+        assert not again.success and 'already stopped' in again.message
+        assert any('route/pause' in e for e in events) and any('route/stop' in e for e in events)
+    finally:
+        h.close()

@@ -11,9 +11,12 @@ of a switch (docs/route.md).
 
 Start: the nearest trackable key. On the first frame after a start every key's tracker sees
 the frame and the key with the smallest ||H - I||_F among those tracked becomes the current one
-(no key tracked: the same search on the next frame). Pause withholds every H (the controller's
-timeout ramps the base down within its limits); start resumes. Stop forgets the position: the
-next start searches again.
+(no key tracked: the same search on the next frame). Lost for RESEARCH_AFTER seconds (the view
+blocked, the base pushed), the same search runs again, at most once per RESEARCH_AFTER, and the
+repeat goes on from the nearest key it finds: the current key alone might still be tracked
+from far away (keys that see one wall) and pull the base back along the route. Pause
+withholds every H (the controller's timeout ramps the base down within its limits); start
+resumes. Stop forgets the position: the next start searches again.
 """
 
 from __future__ import annotations
@@ -29,7 +32,10 @@ from dhc_ros.core.route_follower import FollowConfig, RouteFollower
 from dhc_ros.core.tracker_gates import TrackResult
 from dhc_ros.msgs.homography_msg import RouteTag
 
-__all__ = ['RouteFrame', 'RouteRepeat']
+__all__ = ['RESEARCH_AFTER', 'RouteFrame', 'RouteRepeat']
+
+# s lost before (and between) searches of every key for the nearest one.
+RESEARCH_AFTER = 1.0
 
 
 @dataclass(frozen=True)
@@ -74,6 +80,8 @@ class RouteRepeat:
         last = self.follower.order[-1]
         self._tags[last] = RouteTag(last, True, route.keys[last].n, route.keys[last].d)
         self._last_state = self.state
+        self._lost_since: float | None = None
+        self._last_search: float | None = None
 
     # -- state ---------------------------------------------------------------------------
     @property
@@ -140,6 +148,16 @@ class RouteRepeat:
         elif self.follower.state in ('idle', 'paused'):
             return RouteFrame(None, withheld=f'route {self.follower.state}',
                               events=self._state_events(events, t))
+        elif self._search_due(t):
+            self._last_search = t
+            found = self._search(gray)
+            if found is None:
+                return RouteFrame(None, withheld='lost: no key of the route is tracked in this image',
+                                  events=self._state_events(events, t))
+            key, result = found
+            self.follower.start(key, t)
+            events.append(f'found again at key {key} (the nearest tracked key, ||H - I|| = '
+                          f'{_error(result.H):.3f})')
         else:
             result = self.tracker.process(gray)
         key = self.follower.key
@@ -163,6 +181,12 @@ class RouteRepeat:
         self.follower.on_tick(t)
         return self._state_events([], t)
 
+    def _search_due(self, t: float) -> bool:
+        """Lost for RESEARCH_AFTER, and no search within the last RESEARCH_AFTER."""
+        if self.follower.state != 'lost' or self._lost_since is None or t - self._lost_since < RESEARCH_AFTER:
+            return False
+        return self._last_search is None or t - self._last_search >= RESEARCH_AFTER
+
     def _search(self, gray: np.ndarray) -> tuple[int, TrackResult] | None:
         results = {}
         for k in self.follower.order:
@@ -176,6 +200,7 @@ class RouteRepeat:
         state = self.state
         if state != self._last_state:
             if state == 'lost':
+                self._lost_since = t
                 events.append(f'key {self.follower.key} lost: no valid homography against it for '
                               f'{self.follower.cfg.lost_timeout:g} s')
             elif self._last_state == 'lost' and state == 'following':

@@ -58,6 +58,9 @@ if TYPE_CHECKING:
 
 __all__ = ['DEACTIVATE_MAX_HOLD', 'STATES', 'STOP_STATES', 'CommandSupervisor', 'Update']
 
+# Route planes whose law configuration is kept (a route has a few dozen keys; a publisher
+# sending ever new planes must not grow the cache without bound).
+_ROUTE_LAWS_KEPT = 1024
 # s: the longest zero hold of a deactivation (zero_hold < 0 holds for ever, which a lifecycle
 # transition cannot).
 DEACTIVATE_MAX_HOLD = 1.0
@@ -293,6 +296,8 @@ class CommandSupervisor:
         cfg = self._route_laws.get(key)
         if cfg is None:
             cfg = dataclasses.replace(self.settings.law, n=tag.n, d=tag.d)
+            if len(self._route_laws) >= _ROUTE_LAWS_KEPT:  # planes come from messages: bounded
+                self._route_laws.clear()
             self._route_laws[key] = cfg
         return cfg
 

@@ -184,3 +184,22 @@ def test_the_camera_must_be_the_keys_one(route_dir):
     pipe.set_camera(CameraIntrinsics.from_matrix(cam.K, 320, 240))
     with pytest.raises(ValueError, match='key image is 640x480 but camera_info says 320x240'):
         pipe.load_route(route_dir, FollowConfig())
+
+
+def test_lost_long_enough_the_repeat_goes_on_from_the_nearest_key(route_dir):
+    from dhc_ros.behavior.route_repeat import RESEARCH_AFTER
+
+    near_two = KEYS[2] + [-0.6, -0.5, 0.03]
+    blank = frame(BEFORE, 0.1)
+    blank.data = bytes(len(blank.data))  # the view blocked
+    for wait, key in ((RESEARCH_AFTER / 2, 0), (RESEARCH_AFTER, 2)):
+        pipe = pipeline(route_dir)
+        assert drive(pipe, [BEFORE])[0].route_tag.key == 0
+        pipe.on_image(blank)
+        pipe.route.on_tick(0.7)
+        assert pipe.route.state == 'lost'
+        out = drive(pipe, [near_two], t0=0.7 + wait)[0]
+        # Soon after, only the current key is tried (it sees the same wall: tracked again, key 0);
+        # lost for RESEARCH_AFTER, every key is, and the nearest goes on.
+        assert out.route_tag.key == key and pipe.route.state == 'following'
+        assert any('found again at key 2' in e for e in out.route.events) == (key == 2), out.route.events

@@ -18,7 +18,7 @@ from dhc_ros.cli.args import positive_int
 # a test checks it).
 NAMES = ('normal-error', 'boundary', 'alpha', 'compete')
 # Experiments run by name only, not by `all` (their own module; see docs/experiments.md).
-EXTRA = ('normal-estimate', 'convergence')
+EXTRA = ('normal-estimate', 'convergence', 'route')
 # robust_fit.FIT_METHODS' keys, spelled out so that `dhc --help` does not import OpenCV.
 FIT_METHOD_NAMES = ('magsac', 'ransac', 'usac_fast')
 FIG5_LEVEL = 'nu_f=[-0.75,0.75]'
@@ -92,8 +92,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                        help='run on a Dask cluster: the scheduler\'s address (tcp://host:8786) or '
                             'local:N (a local cluster of N worker processes); same results as --jobs '
                             '(see docs/experiments.md)')
-    parser.add_argument('--out', default=os.path.join('runs', 'experiments'),
-                        help='output directory, replaced as a whole (default runs/experiments)')
+    # No default here: route writes a new folder under runs/ (like `dhc demo`), the others
+    # replace runs/experiments (run() fills it in).
+    parser.add_argument('--out', default=None,
+                        help='output directory, replaced as a whole (default runs/experiments); route: '
+                             'the parent of a new run folder (default runs/)')
     parser.add_argument('--dt', type=_positive_float, default=None,
                         help='control period in seconds (default 0.2, see docs/experiments.md)')
     parser.add_argument('--fit-method', choices=FIT_METHOD_NAMES, default=None,
@@ -112,6 +115,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='error of d: the laws use f_d d, f_d uniform in [LOW, HIGH] once per run '
                              '(default: exact d)')
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
+    route = parser.add_argument_group('route (docs/route.md)',
+                                      'repeats of the taught l_route through the three nodes')
+    route.add_argument('--repeats', type=positive_int, default=20,
+                       help='repeats, alternately forwards and homing (default 20: 10 each)')
+    route.add_argument('--max-offset-m', type=float, default=0.3, metavar='M',
+                       help="start offset from the first key's pose (homing: the last key's): uniform in a "
+                            'disc of this radius (default 0.3)')
+    route.add_argument('--max-offset-deg', type=float, default=10.0, metavar='DEG',
+                       help='start yaw offset: uniform in [-DEG, DEG] (default 10)')
+    route.add_argument('--ideal', action='store_true',
+                       help='the ideal camera and base (default: the realistic ones, `dhc demo --realistic`)')
+    route.add_argument('--t-max', type=float, default=120.0, metavar='S',
+                       help='time limit of each repeat in seconds (default 120)')
 
 
 def _settings_doc() -> dict:
@@ -202,8 +218,12 @@ def run(args: argparse.Namespace) -> int:
     """
     import signal
 
+    if args.out is None:
+        args.out = 'runs' if args.name == 'route' else os.path.join('runs', 'experiments')
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
+        if args.name == 'route':
+            return _route(args)
         if args.name == 'normal-estimate':
             from dhc_ros.experiments import normal_sweep
             with open_workers(args) as workers:
@@ -215,6 +235,24 @@ def run(args: argparse.Namespace) -> int:
         return _run(args)
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _route(args: argparse.Namespace) -> int:
+    """`dhc experiments route` (system/route_experiment.py) with the demo's options, folder and teach."""
+    from dhc_ros.cli import demo
+    from dhc_ros.cli.route_command import teach_world
+    from dhc_ros.cli.route_demo import _walls
+    from dhc_ros.system import route_experiment
+
+    def loop_options(start):
+        # The demo's LoopOptions for `dhc demo [--realistic] --t-max S`, from a Namespace its
+        # parser builds (parsed once the runner has checked --t-max).
+        parser = argparse.ArgumentParser()
+        demo.add_arguments(parser)
+        flags = ['--t-max', repr(args.t_max)] + ([] if args.ideal else ['--realistic'])
+        return demo._loop_options(parser.parse_args(flags), start)
+
+    return route_experiment.run(args, loop_options, demo.run_dir, teach_world, _walls)
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -52,7 +52,10 @@ def route_loop_options(route, folder: str | Path, world: str, start, reverse: bo
     last = route.keys[route.order(reverse)[-1]]
     opts.sim.update(world_file=world, start_pose=[float(v) for v in start],
                     goal_pose=[float(v) for v in last.pose])
-    opts.tracker.update(goal_source='route', route_folder=str(folder), route_reverse=bool(reverse))
+    # Started by RouteRun once its monitor hears route/status: the first hand-overs come within a
+    # second of the first image, before DDS discovery would have matched the monitor.
+    opts.tracker.update(goal_source='route', route_folder=str(folder), route_reverse=bool(reverse),
+                        route_autostart=False)
     # At goal_reached the base is about goal_tolerance d from the last key (||H - I|| = |t| / d):
     # with a far wall the default tolerance would stop it centimetres short.
     default = controller_params.TABLE.defaults()['goal_tolerance']
@@ -70,6 +73,8 @@ class RouteRun:
         self.loop = ClosedLoop(opts, log_dir=log_dir, bag_path=bag_path)
         self.route_status: dict[str, str] = {}
         self.events: list[tuple[float, str]] = []  # (monitor time, route/status message on a change)
+        self.started = False
+        self._status_sub = None
 
     def __enter__(self) -> RouteRun:
         from diagnostic_msgs.msg import DiagnosticArray
@@ -83,7 +88,8 @@ class RouteRun:
                 if self.route_status.get('event'):
                     self.events.append((self.loop.monitor.now(), self.route_status['event']))
 
-            self.loop.monitor.create_subscription(DiagnosticArray, 'route/status', on_status, 10)
+            self._status_sub = self.loop.monitor.create_subscription(DiagnosticArray, 'route/status',
+                                                                     on_status, 10)
         except BaseException:
             self.loop.__exit__(None, None, None)
             raise
@@ -110,15 +116,33 @@ class RouteRun:
         finally:
             self.loop.monitor.destroy_client(client)
 
-    def restart(self) -> None:
-        """The base back at the start pose and the repeat from the nearest key again (the record too)."""
-        self.call('stop')
-        self.loop.restart()
+    def start(self, timeout: float = 30.0) -> None:
+        """Start the repeat once route/status is heard (its events then all reach the record).
+
+        The record and the run's clock start here (the base stood still until now: no homography).
+        """
+        if not self.loop.spin_until(lambda: self._status_sub.get_publisher_count() > 0, timeout):
+            raise TimeoutError("tracker_node's route/status is not heard")
+        self.loop.drain()
+        self.loop.clear_record()
         self.events.clear()
         self.call('start')
+        self.started = True
+
+    def restart(self) -> None:
+        """The base back at the start pose and the repeat from the nearest key again (the record too)."""
+        if self.started:
+            self.call('stop')
+        self.loop.reset_vehicle()
+        self.start()
 
     def run(self, on_tick: Callable[[ClosedLoop], None] | None = None) -> bool:
-        """Spin until the last key is reached, the time limit, or a node dying; whether it was reached."""
+        """Start (if not yet), spin until the last key is reached, the time limit or a node dies.
+
+        Returns whether the last key was reached.
+        """
+        if not self.started:
+            self.start()
         return self.loop.run_to_goal(on_tick)
 
     def summary(self, reached: bool) -> dict:

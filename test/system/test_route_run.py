@@ -27,7 +27,8 @@ def test_route_options_repeat_the_route_and_stop_near_a_far_last_key(tmp_path):
     route = _short_route(tmp_path)
     opts = route_loop_options(route, route.folder, _world(tmp_path), (0.1, 0.0, 0.0), reverse=True)
     first = route.keys[0]
-    assert opts.tracker == {'goal_source': 'route', 'route_folder': str(route.folder), 'route_reverse': True}
+    assert opts.tracker == {'goal_source': 'route', 'route_folder': str(route.folder), 'route_reverse': True,
+                            'route_autostart': False}  # RouteRun.start, once route/status is heard
     assert opts.sim['goal_pose'] == list(first.pose) and opts.sim['start_pose'] == [0.1, 0.0, 0.0]
     default = controller_params.TABLE.defaults()['goal_tolerance']
     # The first key sees the wall 8 m away: the goal test must pass within GOAL_DISTANCE of it.
@@ -86,7 +87,10 @@ def test_a_route_is_repeated_forwards_and_home_under_load(tmp_path, cpu_load):
         order = route.order(reverse)
         passed = [int(m.split('key ')[1].split(' ')[0]) for _, e in r['events'] for m in e.split(' | ')
                   if ' passed ' in m]
-        assert passed == order[order.index(passed[0]):-1], r['events']
+        started = [e for _, e in r['events'] if 'started at key' in e]
+        assert len(started) == 1, r['events']  # every event heard, from the start on
+        first = int(started[0].split('started at key ')[1].split(' ')[0])
+        assert passed == order[order.index(first):-1], r['events']
         assert s['dead_processes'] == []
         end = [float(v) for v in run.loop.monitor.rec.poses[-1][1:]]  # homing starts where this ended
 

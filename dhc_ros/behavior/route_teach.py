@@ -37,6 +37,7 @@ import dataclasses
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -48,7 +49,7 @@ from dhc_ros.core.homography import wrap_angle
 from dhc_ros.core.tracker_config import TrackerConfig
 
 __all__ = ['INLIER_REGION', 'KEY_REASONS', 'KeyPlanes', 'RouteTeacher', 'TeachConfig', 'TeachSession',
-           'TeachStep', 'key_image_name']
+           'TeachStep', 'key_image_name', 'teach_world']
 
 # Why a frame became a key (TeachStep.reason).
 KEY_REASONS = ('first', 'key_error', 'inliers', 'distance', 'angle', 'fallback', 'gap', 'last')
@@ -533,3 +534,59 @@ def _hull_region(points, shape: tuple[int, int]) -> tuple[tuple[float, float], .
     if len(hull) < 3 or cv2.contourArea(hull) < MIN_HULL_FRACTION * w * h:
         return None
     return tuple((float(u), float(v)) for u, v in hull)
+
+
+def teach_world(out: str | os.PathLike, world_file: str, speed: float = 0.5, turn_rate: float = 0.5,
+                rate: float = 10.0, cfg: TeachConfig | None = None,
+                sim_overrides: dict | None = None) -> dict:
+    """Teach the route of a world file in the simulator and write it to `out`; the summary.
+
+    `dhc route teach`, `dhc demo --route` and `dhc experiments route` teach with it: the world's
+    route driven at `speed` m/s, turning in place at `turn_rate` rad/s, a frame every 1/`rate` s;
+    each key's plane from the world's ground truth (core/route_geometry.py). cfg: the key
+    criterion (default TeachConfig()). The camera is sim_node's for that world at its
+    default parameters (a Simulator with the world's rectangles: the same WorldRenderer, camera,
+    mount and background), or with sim_overrides (e.g. `dhc demo --route --realistic`'s
+    camera), the tracker tracker_node's at its defaults.
+    """
+    import collections
+    import itertools
+    import time
+
+    from dhc_ros.core.route_geometry import dominant_plane, drive_route
+    from dhc_ros.core.simulator import Simulator
+    from dhc_ros.params import sim_params, tracker_params
+
+    cfg = cfg or TeachConfig()
+    out = Path(out)
+    if out.exists():
+        raise ValueError(f'{out}: exists already; a route is written into a new folder')
+    world = sim_params.load_sim_world(world_file)
+    if world is None:
+        raise ValueError('--world must name a world file or a shipped world')
+    if len(world.route) < 2:
+        raise ValueError(f'{world.source}: has no route to teach (a `route:` of at least two poses)')
+    s = sim_params.SimSettings.from_parameters(
+        sim_params.TABLE.resolve({**(sim_overrides or {}), 'world_file': world_file,
+                                  'start_pose': list(world.route[0])}))
+    sim = Simulator(s.scenario, None, s.sim, background=s.background, mount=s.mount, lens=s.lens,
+                    scene=world.textured_rects())
+    tracker = tracker_params.TrackerSettings.from_parameters(tracker_params.TABLE.defaults()).tracker
+    teacher = RouteTeacher(s.scenario.camera.K, tracker, cfg, lens=s.lens, level=s.mount.level_rotation())
+    poses = drive_route(world.route, speed, turn_rate, rate)
+    t0 = time.perf_counter()
+    for pose in poses:
+        view = dominant_plane(sim.renderer, pose)
+        teacher.on_frame(sim.render(pose, mono=True), pose, None if view is None else view.plane)
+    teacher.finish()
+    seconds = time.perf_counter() - t0
+    # The sidecars record sim_node's camera_info for these keys (K at native size, its lens).
+    route = teacher.write(out, s.odom_frame, (s.scenario.camera.K, s.lens, 'camera_info'))
+    length = sum(math.dist(a[:2], b[:2]) for a, b in itertools.pairwise(world.route))
+    turned = sum(abs(math.remainder(b[2] - a[2], math.tau)) for a, b in itertools.pairwise(world.route))
+    n_keys = len(route.keys)
+    return {'route': str(out), 'world': str(world.source), 'keys': n_keys, 'length_m': round(length, 3),
+            'turn_rad': round(turned, 3), 'keys_per_m': round(n_keys / length, 3) if length > 0 else None,
+            'frames': len(poses), 'seconds': round(seconds, 3), 'gaps': teacher.gaps,
+            'refused': teacher.refused, 'reasons': dict(collections.Counter(teacher.reasons)),
+            'speed': speed, 'turn_rate': turn_rate, 'rate': rate, 'config': dataclasses.asdict(cfg)}

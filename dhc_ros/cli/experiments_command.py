@@ -238,10 +238,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _route(args: argparse.Namespace) -> int:
-    """`dhc experiments route` (system/route_experiment.py) with the demo's options, folder and teach."""
+    """`dhc experiments route` (system/route_experiment.py) with the demo's options and folder."""
     from dhc_ros.cli import demo
-    from dhc_ros.cli.route_command import teach_world
-    from dhc_ros.cli.route_demo import _walls
     from dhc_ros.system import route_experiment
 
     def loop_options(start):
@@ -252,7 +250,7 @@ def _route(args: argparse.Namespace) -> int:
         flags = ['--t-max', repr(args.t_max)] + ([] if args.ideal else ['--realistic'])
         return demo._loop_options(parser.parse_args(flags), start)
 
-    return route_experiment.run(args, loop_options, demo.run_dir, teach_world, _walls)
+    return route_experiment.run(args, loop_options, demo.run_dir)
 
 
 def _run(args: argparse.Namespace) -> int:

@@ -1,6 +1,6 @@
 """`dhc demo --route`: teach the world's route in the simulator, repeat it forwards, then home.
 
-The teach is `dhc route teach`'s (cli/route_command.teach_world) into the run folder; each
+The teach is `dhc route teach`'s (behavior/route_teach.teach_world) into the run folder; each
 repeat is a system/route_run.RouteRun through the three node processes (sim_node in the world,
 tracker_node with goal_source route, controller_node driving with each key's plane). The
 forwards repeat starts at the first key's pose moved by START_OFFSET; the homing one (route
@@ -38,8 +38,7 @@ def run_route_demo(args, loop_options, run_dir) -> int:
     import numpy as np
 
     from dhc_ros.behavior.route import load_route
-    from dhc_ros.behavior.route_teach import TeachConfig
-    from dhc_ros.cli.route_command import teach_world
+    from dhc_ros.behavior.route_teach import teach_world
     from dhc_ros.experiments.figures import write_route_figure
     from dhc_ros.params.presets import REALISTIC
     from dhc_ros.params.sim_params import load_sim_world
@@ -49,7 +48,7 @@ def run_route_demo(args, loop_options, run_dir) -> int:
     out = run_dir(args.out)
     print(f'dhc demo --route: run folder {out}')
     sim_camera = dict(REALISTIC['sim']) if args.realistic else {}
-    teach = teach_world(out / 'route', WORLD, 0.5, 0.5, 10.0, TeachConfig(), sim_camera)
+    teach = teach_world(out / 'route', WORLD, sim_overrides=sim_camera)
     print(f'taught {teach["keys"]} keys over {teach["length_m"]:g} m ({teach["keys_per_m"]} keys/m) '
           f'in {teach["seconds"]:.1f} s')
     route = load_route(out / 'route')
@@ -99,25 +98,12 @@ def run_route_demo(args, loop_options, run_dir) -> int:
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=2)
     keys = np.array([k.pose for k in route.keys])
-    write_route_figure(out / 'route.png', keys, paths, _walls(world),
+    write_route_figure(out / 'route.png', keys, paths, world.walls(),
                        title=f'dhc demo --route: {len(keys)} keys taught, repeated forwards and home')
     print(f'\nrun folder: {out} (route/, summary.json, route.png' + ('' if args.no_bag else ', bag_*/') + ')')
     if interrupted:
         return 130
     return 0 if reached_all and len(summary['repeats']) == 2 else 1
-
-
-def _walls(world) -> list:
-    """The walls' ends on the ground ((x0, y0), (x1, y1)) of a world's vertical rectangles."""
-    out = []
-    for r in world.rectangles:
-        right = r.rotation()[:, 1]  # the rectangle's width axis
-        if abs(right[2]) > 1e-6:
-            continue  # not vertical (a floor): no line on the ground
-        half = 0.5 * r.size[0] * right[:2]
-        c = r.position[:2]
-        out.append(((c[0] - half[0], c[1] - half[1]), (c[0] + half[0], c[1] + half[1])))
-    return out
 
 
 def _print_repeat(name: str, s: dict) -> None:

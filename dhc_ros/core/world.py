@@ -117,6 +117,18 @@ class World:
         """Every rectangle to draw: the walls, then the floor if there is one."""
         return self.rectangles + ((self.floor.rectangle(),) if self.floor is not None else ())
 
+    def walls(self) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+        """The vertical rectangles' ends on the ground, ((x0, y0), (x1, y1)) each (for figures)."""
+        out = []
+        for r in self.rectangles:
+            right = r.rotation()[:, 1]  # the rectangle's width axis
+            if abs(right[2]) > 1e-6:
+                continue  # not vertical: no line on the ground
+            half = 0.5 * r.size[0] * right[:2]
+            (x, y) = r.position[:2]
+            out.append(((float(x - half[0]), float(y - half[1])), (float(x + half[0]), float(y + half[1]))))
+        return out
+
     def textured_rects(self) -> list[TexturedRect]:
         """The rectangles with their textures loaded, for WorldRenderer (each image loaded once)."""
         out = []

@@ -1,6 +1,6 @@
 """`dhc experiments route`: many repeats of the taught l_route, from random starts, from ground truth.
 
-The route is taught once (cli/route_command.teach_world, the camera of the repeats); then each
+The route is taught once (behavior/route_teach.teach_world, the camera of the repeats); then each
 repeat is its own system/route_run.RouteRun (fresh node processes, no bag) from the first key's
 pose (forwards) or the last key's pose (homing: the route reversed), moved by a random offset:
 uniform in a disc of radius max_offset_m and a yaw uniform in [-max_offset_deg, max_offset_deg],
@@ -15,7 +15,7 @@ repeat). The time ratio is a repeat's time over the teach's drive duration, fram
 teach (the poses drive_route made at 0.5 m/s and 0.5 rad/s), not the teach's compute time.
 
 This module is system/ (it starts processes); the cli passes in what lives above it: the demo's
-LoopOptions, its run folder, the teach and the walls of the figure (docs/layout.md).
+LoopOptions and its run folder (docs/layout.md).
 """
 
 from __future__ import annotations
@@ -36,8 +36,6 @@ __all__ = ['DIRECTIONS', 'WORLD', 'aggregate', 'check_options', 'directions', 'k
 
 WORLD = 'l_route'
 DIRECTIONS = ('forwards', 'homing')
-# The teach of `dhc demo --route`: speed (m/s), turn rate (rad/s) and camera frames per second.
-TEACH_SPEED, TEACH_TURN_RATE, TEACH_RATE = 0.5, 0.5, 10.0
 
 
 def check_options(repeats, max_offset_m, max_offset_deg, t_max) -> str | None:
@@ -212,13 +210,12 @@ def _print_repeat(rec: dict) -> None:
         print(f'processes that died: {rec["dead_processes"]}', file=sys.stderr)
 
 
-def run(args, loop_options: Callable, run_dir: Callable, teach: Callable, walls: Callable) -> int:
+def run(args, loop_options: Callable, run_dir: Callable) -> int:
     """The experiment for `dhc experiments route`'s args; the exit status (0: it completed).
 
     loop_options(start) -> LoopOptions of the repeats' camera and base (the demo's, realistic
-    unless args.ideal); run_dir(base) -> a new folder; teach(out, world, speed, turn_rate, rate,
-    cfg, sim_overrides) -> the teach's summary (cli/route_command.teach_world); walls(world) ->
-    the walls' ends on the ground, for the figure.
+    unless args.ideal); run_dir(base) -> a new folder. The teach is `dhc demo --route`'s
+    (teach_world at its defaults).
     """
     problem = check_options(args.repeats, args.max_offset_m, args.max_offset_deg, args.t_max)
     if problem is not None:
@@ -226,7 +223,7 @@ def run(args, loop_options: Callable, run_dir: Callable, teach: Callable, walls:
         return 2
 
     from dhc_ros.behavior.route import load_route
-    from dhc_ros.behavior.route_teach import TeachConfig
+    from dhc_ros.behavior.route_teach import teach_world
     from dhc_ros.experiments.figures import write_route_figure
     from dhc_ros.params.presets import REALISTIC
     from dhc_ros.params.sim_params import load_sim_world
@@ -238,8 +235,8 @@ def run(args, loop_options: Callable, run_dir: Callable, teach: Callable, walls:
     print(f'dhc experiments route: run folder {out}; {args.repeats} repeats, seed {args.seed}, {camera}',
           flush=True)
     # The teach sees the camera of the repeats: the keys' images must look like their views.
-    teach_summary = teach(out / 'route', WORLD, TEACH_SPEED, TEACH_TURN_RATE, TEACH_RATE, TeachConfig(),
-                          {} if args.ideal else dict(REALISTIC['sim']))
+    camera_overrides = {} if args.ideal else dict(REALISTIC['sim'])
+    teach_summary = teach_world(out / 'route', WORLD, sim_overrides=camera_overrides)
     taught_s = teach_summary['frames'] / teach_summary['rate']
     print(f'taught {teach_summary["keys"]} keys over {teach_summary["length_m"]:g} m '
           f'({teach_summary["keys_per_m"]} keys/m); teach drive {taught_s:.1f} s', flush=True)
@@ -288,7 +285,7 @@ def run(args, loop_options: Callable, run_dir: Callable, teach: Callable, walls:
               f'time / teach drive: over {taught_s:.1f} s (teach frames / rate)\n\n')
     (out / 'table.md').write_text(header + table)
     keys = np.array([k.pose for k in route.keys])
-    write_route_figure(out / 'route.png', keys, paths, walls(load_sim_world(WORLD)),
+    write_route_figure(out / 'route.png', keys, paths, load_sim_world(WORLD).walls(),
                        title=f'dhc experiments route: {len(paths)} repeats of {len(keys)} keys')
     print('\n' + table)
     print(f'run folder: {out} (route/, results.json, table.md, route.png, logs/) in '

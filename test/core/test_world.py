@@ -234,3 +234,18 @@ def test_every_pose_on_the_l_route_sees_a_wall_ahead():
     assert max(r.coverage((3.0, 0.0, 0.0)).items(), key=lambda kv: kv[1])[0] == 'corner_far'
     assert max(r.coverage((6.0, 3.0, math.pi / 2)).items(), key=lambda kv: kv[1])[0] == 'route_end'
     assert r.coverage(w.route[-1])['route_end'] > 0.95
+
+
+def test_the_walls_of_a_world_are_its_vertical_rectangles_on_the_ground():
+    from dhc_ros.core.world import world_from_mapping
+
+    world = world_from_mapping({'version': 1, 'rectangles': [
+        {'name': 'ahead', 'position': [8.0, 0.0, 1.0], 'orientation': [0.0, 0.0, 3.141592653589793],
+         'size': [4.0, 4.0], 'image': 'astronaut'},
+        {'name': 'side', 'position': [3.0, -2.0, 1.0], 'orientation': [0.0, 0.0, 1.5707963267948966],
+         'size': [10.0, 4.0], 'image': 'coffee'},
+    ]})
+    (a0, a1), (s0, s1) = world.walls()
+    # A wall facing -x at x = 8 runs along y; one facing +y at y = -2 runs along x.
+    assert sorted([a0, a1]) == [pytest.approx((8.0, -2.0)), pytest.approx((8.0, 2.0))]
+    assert sorted([s0, s1]) == [pytest.approx((-2.0, -2.0)), pytest.approx((8.0, -2.0))]

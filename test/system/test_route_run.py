@@ -9,8 +9,7 @@ import pytest
 import yaml
 
 from dhc_ros.behavior.route import load_route
-from dhc_ros.behavior.route_teach import TeachConfig
-from dhc_ros.cli.route_command import teach_world
+from dhc_ros.behavior.route_teach import teach_world
 from dhc_ros.params import controller_params
 from dhc_ros.params.package_files import config_file
 from dhc_ros.system.route_run import GOAL_DISTANCE, ROUTE_STATUS, RouteRun, path_deviation, route_loop_options
@@ -51,7 +50,7 @@ def _world(tmp_path) -> str:
 def _short_route(tmp_path):
     folder = tmp_path / 'route'
     if not folder.exists():
-        teach_world(folder, _world(tmp_path), 0.5, 0.5, 10.0, TeachConfig())
+        teach_world(folder, _world(tmp_path))
     return load_route(folder)
 
 

@@ -257,6 +257,10 @@ class TrackerPipeline:
         """K at the images' native size: the camera's, or the intrinsics parameter's."""
         return self.camera.K if self.camera is not None else self._parameter_k(self.settings)
 
+    def _native_lens(self) -> Lens | None:
+        """The camera's lens at the images' native size (None: the intrinsics parameter, a pinhole)."""
+        return None if self.camera is None else self.camera.lens
+
     def _apply_intrinsics(self) -> None:
         """The tracker's lens: the camera's (or the intrinsics parameter's), scaled to the processing size."""
         for t in self._all_trackers():
@@ -381,12 +385,10 @@ class TrackerPipeline:
 
     def finish_teach(self) -> tuple[bool, str]:
         """End the teach: the route folder written, each key with its calibration sidecar."""
-        lens = None if self.camera is None else self.camera.lens
-        return self.teach.finish((self._native_k(), lens, self._intrinsics_source()))
+        return self.teach.finish((self._native_k(), self._native_lens(), self._intrinsics_source()))
 
     def _make_teacher(self) -> RouteTeacher:
-        lens = None if self.camera is None else self.camera.lens
-        return RouteTeacher(self._native_k(), self.settings.tracker, self.teach.cfg, lens=lens,
+        return RouteTeacher(self._native_k(), self.settings.tracker, self.teach.cfg, lens=self._native_lens(),
                             level=_level(self.settings))
 
     def on_odometry(self, pose, t: float) -> None:
@@ -458,7 +460,7 @@ class TrackerPipeline:
         data = png.tobytes()
         h, w = self.goal_native.shape
         text = calibration_text(path, data, self._native_k(), w, h, self._intrinsics_source(),
-                                None if self.camera is None else self.camera.lens)
+                                self._native_lens())
         _atomic_write(path, data)
         _atomic_write(goal_sidecar_path(path), text.encode())
 

@@ -31,8 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ['DIRECTIONS', 'WORLD', 'aggregate', 'check_options', 'directions', 'keys_passed',
-           'repeat_record', 'run', 'sample_offsets', 'started_at', 'table_markdown']
+from dhc_ros.system.route_run import keys_passed, started_at
+
+__all__ = ['DIRECTIONS', 'WORLD', 'aggregate', 'check_options', 'directions', 'repeat_record', 'run',
+           'sample_offsets', 'table_markdown']
 
 WORLD = 'l_route'
 DIRECTIONS = ('forwards', 'homing')
@@ -67,25 +69,6 @@ def sample_offsets(n: int, seed: int, max_offset_m: float, max_offset_deg: float
 def directions(n: int) -> list[str]:
     """The direction of each of n repeats: forwards, homing, forwards, ..."""
     return [DIRECTIONS[i % 2] for i in range(n)]
-
-
-def keys_passed(events) -> list[int]:
-    """The keys tracker_node reported passed, in order, from summary['route']['events']."""
-    out = []
-    for _, text in events:
-        for m in text.split(' | '):
-            if m.startswith('key ') and ' passed ' in m:
-                out.append(int(m.split(' ')[1]))
-    return out
-
-
-def started_at(events) -> int | None:
-    """The key tracker_node started the repeat at (the nearest tracked key), from the events."""
-    for _, text in events:
-        for m in text.split(' | '):
-            if m.startswith('started at key '):
-                return int(m.split(' ')[3])
-    return None
 
 
 def repeat_record(index: int, direction: str, offset, start, summary: dict, order: list[int],

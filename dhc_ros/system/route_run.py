@@ -23,7 +23,8 @@ import numpy as np
 from dhc_ros.params import controller_params
 from dhc_ros.system.closed_loop import ClosedLoop, LoopOptions
 
-__all__ = ['GOAL_DISTANCE', 'ROUTE_STATUS', 'RouteRun', 'path_deviation', 'route_loop_options']
+__all__ = ['GOAL_DISTANCE', 'ROUTE_STATUS', 'RouteRun', 'keys_passed', 'path_deviation', 'route_loop_options',
+           'started_at']
 
 # m: the distance from the last key at which the controller's goal test may pass (its
 # goal_tolerance is set to GOAL_DISTANCE / d of that key, unless set otherwise).
@@ -43,6 +44,25 @@ def path_deviation(points, polyline) -> np.ndarray:
     s = np.clip(((p[:, None, :] - a[None]) * ab[None]).sum(axis=2) / length2[None], 0.0, 1.0)
     nearest = a[None] + s[..., None] * ab[None]
     return np.linalg.norm(p[:, None, :] - nearest, axis=2).min(axis=1)
+
+
+def keys_passed(events) -> list[int]:
+    """The keys tracker_node reported passed, in order, from RouteRun.summary()['route']['events']."""
+    out = []
+    for _, text in events:
+        for m in text.split(' | '):
+            if m.startswith('key ') and ' passed ' in m:
+                out.append(int(m.split(' ')[1]))
+    return out
+
+
+def started_at(events) -> int | None:
+    """The key tracker_node started the repeat at (the nearest tracked key), from the events."""
+    for _, text in events:
+        for m in text.split(' | '):
+            if m.startswith('started at key '):
+                return int(m.split(' ')[3])
+    return None
 
 
 def route_loop_options(route, folder: str | Path, world: str, start, reverse: bool = False,

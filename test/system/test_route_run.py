@@ -12,7 +12,15 @@ from dhc_ros.behavior.route import load_route
 from dhc_ros.behavior.route_teach import teach_world
 from dhc_ros.params import controller_params
 from dhc_ros.params.package_files import config_file
-from dhc_ros.system.route_run import GOAL_DISTANCE, ROUTE_STATUS, RouteRun, path_deviation, route_loop_options
+from dhc_ros.system.route_run import (
+    GOAL_DISTANCE,
+    ROUTE_STATUS,
+    RouteRun,
+    keys_passed,
+    path_deviation,
+    route_loop_options,
+    started_at,
+)
 
 
 def test_path_deviation_is_the_distance_to_the_nearest_segment():
@@ -84,12 +92,10 @@ def test_a_route_is_repeated_forwards_and_home_under_load(tmp_path, cpu_load):
         assert r['path_deviation_rms_m'] < 0.10 and r['path_deviation_max_m'] < 0.25, r
         # Every key handed over in the repeat's order, none skipped (the events tracker_node logged).
         order = route.order(reverse)
-        passed = [int(m.split('key ')[1].split(' ')[0]) for _, e in r['events'] for m in e.split(' | ')
-                  if ' passed ' in m]
-        started = [e for _, e in r['events'] if 'started at key' in e]
-        assert len(started) == 1, r['events']  # every event heard, from the start on
-        first = int(started[0].split('started at key ')[1].split(' ')[0])
-        assert passed == order[order.index(first):-1], r['events']
+        passed = keys_passed(r['events'])
+        assert sum('started at key' in e for _, e in r['events']) == 1, r['events']  # heard from the start
+        first = started_at(r['events'])
+        assert first is not None and passed == order[order.index(first):-1], r['events']
         assert s['dead_processes'] == []
         end = [float(v) for v in run.loop.monitor.rec.poses[-1][1:]]  # homing starts where this ended
 

@@ -17,7 +17,7 @@
     goal_source: topic        # topic: camera/goal_image (latched; the simulator publishes it)
                               # file: goal_image_file, read at start (the node exits naming the file
                               #       if it is missing, unreadable or has too few features)
-                              # capture: only the capture_goal service (which works with every other source)
+                              # capture: only the capture_goal service (which also works with topic and file)
                               # route: the keys of route_folder, one after the other (below)
                               # teach: teach a new route into route_folder while a joystick drives
     goal_image_file: ''       # any image file OpenCV reads, for goal_source: file

@@ -71,8 +71,9 @@ TABLE = ParamTable('tracker_node', (
           'brings it up', read_only=True),
     # the goal image
     Param('goal_source', 'topic', 'where the goal image comes from: topic (camera/goal_image, latched), '
-          'file (goal_image_file, read at start), capture (the capture_goal service only, which works '
-          'with every other source) or route (the keys of route_folder, repeated one after the other)',
+          'file (goal_image_file, read at start), capture (the capture_goal service only; it also works '
+          'with topic and file), route (the keys of route_folder, repeated one after the other) or teach '
+          '(teach a new route into route_folder while the base is driven)',
           choices=GOAL_SOURCES, read_only=True),
     Param('goal_image_file', '', 'goal image file (any format OpenCV reads), for goal_source file',
           read_only=True),

@@ -28,11 +28,13 @@
     # How the command closes in on the goal (docs/convergence.md). p: the paper's P law, whose
     # convergence is asymptotic (the last 20 cm take about 5 s). scheduled: the same direct law
     # (entries of H, Theorem 1's signs, the saturation, alpha_s) with its gain raised to
-    # convergence_gain_far outside convergence_vicinity and the P law inside it: about 0.7 x P's
-    # time to goal_reached. convergence_* are read by scheduled only.
+    # convergence_gain_far outside convergence_vicinity and convergence_gain_near inside it: about
+    # 0.66 x P's time to goal_reached, with about 8 x P's command noise at the goal (a third of P's
+    # at gain 20). convergence_* are read by scheduled only.
     convergence_law: p
     convergence_gain_far: 10.0    # 1/s; <= 1 / control period; 1.5 to 2 on a base with lag (10 rings there)
-    convergence_vicinity: 0.008   # in ||H - I||_F, above goal_tolerance: P's gain for the last ~1 s
+    convergence_gain_near: 2.0    # 1/s inside the vicinity; 0: the P law's own gains there (P's noise, slower)
+    convergence_vicinity: 0.008   # in ||H - I||_F, above goal_tolerance: where gain_near takes over
     convergence_same_path: false  # true: the P law's own path, only faster (slower than false)
     # Image-space goal test. Near the goal ||H - I||_F ~ |position error| / d + sqrt(2) |yaw error|:
     # 0.005 at d = 4.24 m is about 2 cm, inside the paper's l_e = 0.05 on (x, y, psi).

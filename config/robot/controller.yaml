@@ -26,6 +26,7 @@
     # base. The node warns at start when gain_far breaks the braking rule.
     # convergence_law: scheduled
     # convergence_gain_far: 1.5
+    # convergence_gain_near: 1.5
     # Jazzy's ros2_controllers bases (mecanum_drive_controller, diff_drive_controller) and nav2
     # take geometry_msgs/TwistStamped.
     use_stamped_cmd_vel: true

@@ -32,7 +32,9 @@ CONVERGENCE_LAW_NAMES = ('p', 'scheduled')
 # convergence_gain_far of the scheduled law on a base with dynamics (--realistic, --realistic-base)
 # unless --gain-far says otherwise: the node's default 10 suits the ideal base and rings on this one
 # (docs/convergence.md, "A real base"; 1.5 kept the overshoot below 2 cm in `dhc demo --realistic`).
+# convergence_gain_near likewise: the node's default 2 overshoots this base by 3-4 cm, 1.5 by 1-1.5 cm.
 REALISTIC_GAIN_FAR = 1.5
+REALISTIC_GAIN_NEAR = 1.5
 
 
 def _pose(text: str) -> tuple[float, float, float]:
@@ -98,6 +100,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--gain-far', type=_positive, default=None, metavar='G',
                         help='convergence_gain_far of the scheduled law (1/s; default 10, or '
                              f'{REALISTIC_GAIN_FAR:g} with --realistic or --realistic-base)')
+    parser.add_argument('--gain-near', type=_non_negative, default=None, metavar='G',
+                        help='convergence_gain_near of the scheduled law (1/s; default 2, or '
+                             f'{REALISTIC_GAIN_NEAR:g} with --realistic or --realistic-base; 0: the P law '
+                             'inside the vicinity)')
     parser.add_argument('--t-max', type=_non_negative, default=120.0, help='time limit in seconds')
     parser.add_argument('--out', default='runs', help='parent folder of the run folder (default runs/)')
     parser.add_argument('--no-bag', action='store_true', help='do not record an MCAP bag')
@@ -200,7 +206,7 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
     summary['exit_codes'] = loop.exit_codes
     summary['interrupted'] = interrupted
     summary['arrival'] = arrival_figures(loop.monitor.rec.poses, loop.t_start, summary['goal'] or sc.goal,
-                                         start)
+                                         start, time_goal=summary['time_s'] if reached else None)
     summary['options'] = {'start': list(start), **_options_summary(args, opts)}
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=2)
@@ -242,6 +248,10 @@ def _loop_options(args: argparse.Namespace, start=None):
         opts.controller['convergence_gain_far'] = args.gain_far
     elif opts.controller.get('convergence_law') == 'scheduled' and (realistic or args.realistic_base):
         opts.controller['convergence_gain_far'] = REALISTIC_GAIN_FAR
+    if getattr(args, 'gain_near', None) is not None:
+        opts.controller['convergence_gain_near'] = args.gain_near
+    elif opts.controller.get('convergence_law') == 'scheduled' and (realistic or args.realistic_base):
+        opts.controller['convergence_gain_near'] = REALISTIC_GAIN_NEAR
     return opts
 
 
@@ -251,7 +261,7 @@ def _options_summary(args: argparse.Namespace, opts) -> dict:
     out = {'texture': args.texture, 'noise_std': opts.sim.get('noise_std', 0.0),
            'drop_probability': args.drop, 'c1': args.c1, 'c2': args.c2, 't_max': args.t_max,
            'convergence_law': getattr(args, 'convergence_law', None) or 'p',
-           'gain_far': getattr(args, 'gain_far', None),
+           'gain_far': getattr(args, 'gain_far', None), 'gain_near': getattr(args, 'gain_near', None),
            'realistic': realistic, 'realistic_base': args.realistic_base}
     if realistic:
         out['overrides'] = {'sim': opts.sim, 'tracker': opts.tracker, 'controller': opts.controller}
@@ -336,10 +346,41 @@ def _run_fleet(args: argparse.Namespace) -> int:
     return 0 if reached else 1
 
 
-def arrival_figures(poses, t_start, goal, start, limits=None) -> dict:
-    """Time to l_e, overshoot and the lower bound on the minimum time, from the recorded poses.
+# The ground truth counts as still while within this of its first pose (m, rad): the motion starts
+# at the last pose before it leaves (a pose's noise-free value: the simulator's odometry).
+STILL_M, STILL_RAD = 1e-3, 1e-3
 
-    poses: (t, x, y, psi) of the ground truth; t_start: the run's start on the same clock.
+
+def motion_start(poses, start) -> float | None:
+    """When the base starts moving, on the poses' clock; None if the first pose is not the start.
+
+    poses: (t, x, y, psi) of the ground truth. The record may begin late (the monitor discovers
+    the simulator's topics after its start): if the base has already left the start pose (1 cm,
+    0.01 rad) by the first pose heard, the start of the motion is unknown.
+    """
+    if not poses:
+        return None
+    t0, x0, y0, psi0 = poses[0][:4]
+    if (math.hypot(x0 - start[0], y0 - start[1]) > 0.01
+            or abs(math.remainder(psi0 - start[2], math.tau)) > 0.01):
+        return None
+    last = t0
+    for t, x, y, psi in (p[:4] for p in poses):
+        if math.hypot(x - x0, y - y0) > STILL_M or abs(math.remainder(psi - psi0, math.tau)) > STILL_RAD:
+            return last
+        last = t
+    return None
+
+
+def arrival_figures(poses, t_start, goal, start, limits=None, time_goal=None) -> dict:
+    """Time to l_e and to the goal, overshoot and the lower bound on the minimum time, from the record.
+
+    poses: (t, x, y, psi) of the ground truth; t_start: the run's start on the same clock (the
+    nodes are started then); time_goal: the run's time to the goal (summary's time_s), from
+    t_start, or None.
+    The lower bound is on the time of the motion, so the times are also given from the motion's
+    start (`motion_start_s`, motion_start): the nodes' start-up (processes, DDS discovery, the
+    tracker's first detection: 1.5-3.5 s here) is not the law's time.
     Overshoot: how far x and y went beyond the goal, away from the start (m, the norm of both).
     lower_bound_s: core.convergence.minimum_time_bound for the default saturation limits.
     """
@@ -350,9 +391,12 @@ def arrival_figures(poses, t_start, goal, start, limits=None) -> dict:
     from dhc_ros.core.vehicle import Limits
 
     limits = limits or Limits()
+    t0 = t_start or 0.0
     out = {'time_to_l_e_s': None, 'overshoot_m': None,
            'lower_bound_s': minimum_time_bound(start, goal, limits),
-           'lower_bound_l_e_s': minimum_time_bound(start, goal, limits, L_E)}
+           'lower_bound_l_e_s': minimum_time_bound(start, goal, limits, L_E),
+           'motion_start_s': None, 'motion_to_l_e_s': None, 'motion_to_goal_s': None,
+           'motion_to_goal_over_bound': None}
     if not poses:
         return out
     a = np.array(poses, dtype=float)
@@ -360,9 +404,17 @@ def arrival_figures(poses, t_start, goal, start, limits=None) -> dict:
     e[:, 2] = (e[:, 2] + math.pi) % (2.0 * math.pi) - math.pi
     inside = np.flatnonzero(np.linalg.norm(e, axis=1) < L_E)
     if inside.size:
-        out['time_to_l_e_s'] = round(float(a[inside[0], 0]) - (t_start or 0.0), 3)
+        out['time_to_l_e_s'] = round(float(a[inside[0], 0]) - t0, 3)
     away = np.sign(np.asarray(goal[:2], dtype=float) - np.asarray(start[:2], dtype=float))
     out['overshoot_m'] = float(np.hypot(*np.maximum(0.0, e[:, :2] * away).max(axis=0)))
+    moved = motion_start(poses, start)
+    if moved is not None:
+        m = out['motion_start_s'] = round(moved - t0, 3)
+        if out['time_to_l_e_s'] is not None:
+            out['motion_to_l_e_s'] = round(out['time_to_l_e_s'] - m, 3)
+        if time_goal is not None:
+            out['motion_to_goal_s'] = round(time_goal - m, 3)
+            out['motion_to_goal_over_bound'] = round(out['motion_to_goal_s'] / out['lower_bound_s'], 4)
     return out
 
 
@@ -380,6 +432,13 @@ def _print_summary(s: dict, out) -> None:
         print(f"convergence_law {s.get('options', {}).get('convergence_law', 'p')}: within l_e after "
               f"{'-' if t_le is None else f'{t_le:.2f} s'}, overshoot {a['overshoot_m'] or 0.0:.3f} m; "
               f"lower bound {a['lower_bound_l_e_s']:.2f} s to l_e, {a['lower_bound_s']:.2f} s to the goal")
+        if a.get('motion_start_s') is not None:
+            def t(key):
+                return '-' if a.get(key) is None else f'{a[key]:.2f} s'
+            ratio = a.get('motion_to_goal_over_bound')
+            print(f"from the start of the motion (at {a['motion_start_s']:.2f} s): within l_e after "
+                  f"{t('motion_to_l_e_s')}, goal after {t('motion_to_goal_s')}"
+                  + ('' if ratio is None else f' ({ratio:.3f} x the bound)'))
     if s['dead_processes']:
         print(f'processes that died: {s["dead_processes"]}', file=sys.stderr)
     if out is None:
@@ -403,8 +462,8 @@ def _run_law_only(args: argparse.Namespace) -> int:
     from dhc_ros.core.convergence import ConvergenceConfig, law_command
 
     name = getattr(args, 'convergence_law', None) or 'p'
-    gain_far = getattr(args, 'gain_far', None)
-    conv = ConvergenceConfig() if gain_far is None else ConvergenceConfig(gain_far=gain_far)
+    given = {'gain_far': getattr(args, 'gain_far', None), 'gain_near': getattr(args, 'gain_near', None)}
+    conv = ConvergenceConfig(**{k: v for k, v in given.items() if v is not None})
     res = run_analytic(sc.goal, start, sc.plane, cfg, dt=dt, t_max=args.t_max,
                        law=lambda h, c: law_command(name, h, c, None, conv))
     print(f'law only (analytic H): goal {sc.goal}, start {tuple(round(v, 3) for v in start)}, '

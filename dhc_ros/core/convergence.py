@@ -1,4 +1,4 @@
-"""A faster direct law: the P law of control.py, with its gain raised outside a vicinity of the goal.
+"""A faster direct law: the P law of control.py, with its gain raised, most outside a vicinity of the goal.
 
 The paper's conclusion: "If the vehicle is controlled by a standard P controller, the
 convergence is asymptotic. A better solution is to use a non-linear controller until the robot
@@ -12,17 +12,19 @@ control.direct_command (vehicle.saturate_twist, ControllerConfig.limits and keep
 
     (vx, vy, wz)_P = law_twist(H) = (-c1 t3c, c1 t1c, c2 w)    e = (t1c, t3c, w): the law's error
     r = sqrt(|n|^2 (t1c^2 + t3c^2) / d^2 + 2 w^2)               (~ ||H - I||_F near the goal)
-    s(r) = 1                                       for r <= vicinity   (the P law itself)
-    s(r) = 1 + (s_max - 1) (1 - vicinity / r)      for r > vicinity,   s_max = gain_far / max(|c1|, |c2|)
-    u = saturate(s(r) (vx, vy, wz)_P)
+    s(r) = s_near                                       for r <= vicinity,  s_near = max(1, gain_near / c)
+    s(r) = s_near + (s_max - s_near) (1 - vicinity / r) for r > vicinity,   s_max = max(s_near, gain_far / c)
+    u = saturate(s(r) (vx, vy, wz)_P)                                       c = max(|c1|, |c2|)
 
-Inside the vicinity the law is the P law, bit for bit: the same linearization at the goal
-(Theorem 1 and condition (17) unchanged) and the same response to the noise of H there.
-Outside, the command grows from P's at r = vicinity with slope gain_far on the loop with the
-larger |c| (per unit of the error) and saturates soon: the vehicle runs at the limits until
-close to the vicinity, then brakes with time constant 1 / gain_far, then creeps in at P's
-rate. s is continuous, s >= 1 and s <= s_max, so the command keeps the sign of the P command on
-every axis (Theorem 1's sign conditions) and is never slower than P's.
+Inside the vicinity the law is the P law times the constant s_near (the P law itself, bit for
+bit, with gain_near 0 or <= c): the P law's linearization at the goal times s_near, so Theorem
+1's sign conditions and condition (17) hold unchanged and every rate there is s_near times P's
+(so is the response to the noise of H). Outside, the command grows from there with slope
+gain_far on the loop with the larger |c| (per unit of the error) and saturates soon: the vehicle
+runs at the limits until close to the vicinity, brakes with time constant 1 / gain_far, and
+closes the vicinity at gain_near's rate. s is continuous, s >= 1 and s <= s_max, so the command
+keeps the sign of the P command on every axis (Theorem 1's sign conditions) and is never slower
+than P's.
 
 With ConvergenceConfig.same_path_as_p the saturation differs: where the P twist fits the
 limits, u = k (vx, vy, wz)_P with k = min(s, the largest factor that keeps it within them);
@@ -56,18 +58,26 @@ class ConvergenceConfig:
 
     Attributes:
         gain_far: the gain (1/s) of the loop with the larger |c| outside the vicinity, per
-            unit of the error beyond it; >= max(|c1|, |c2|) to have an effect (below, the law
-            is the P law). Keep it <= 1 / (control period): above, the sampled loop
-            overshoots while it brakes (unstable above 2 / period); on a base with lag,
-            delay or acceleration limits also below about 2 max_accel / v_max and
-            0.5 / (delay + time constant): 2 to 3 for params/presets.REALISTIC_BASE
+            unit of the error beyond it; above max(|c1|, |c2|) and gain_near to have an effect
+            (below both, the law is the P law; below gain_near, P with gain_near everywhere).
+            Keep it <= 1 / (control period): above, the sampled loop overshoots while it
+            brakes (unstable above 2 / period); on a base with lag, delay or acceleration
+            limits also below about 2 max_accel / v_max and 0.5 / (delay + time constant):
+            1.5 to 2 for params/presets.REALISTIC_BASE
             (docs/convergence.md, 'Choosing the parameters'). The default suits the ideal
             base of the simulator and the experiments at 30 Hz.
         vicinity: radius in r (the law's estimate of ||H - I||_F, the goal test's quantity)
-            inside which the law is the P law. The default is goal_tolerance exp(|c| 1 s) for
-            the controller's defaults (0.005 e^0.5 = 0.0082): P's own rate takes about the last
-            second before the goal test fires, so the noise of H sees P's gain there and at
-            the goal. Keep it above goal_tolerance and above 3 times the RMS of r at the goal.
+            inside which the gain is gain_near's. 0.008 = goal_tolerance exp(|c| 1 s) for the
+            controller's defaults (0.005 e^0.5): with gain_near 0, P's own rate takes about the
+            last second before the goal test fires. Keep it above goal_tolerance and above 3
+            times the RMS of r at the goal.
+        gain_near: the gain (1/s) of the loop with the larger |c| inside the vicinity and at the
+            goal; 0 (or <= max(|c1|, |c2|)): the P law's own gains there, bit for bit. The
+            default 2 (4 x the P law's default gains) reaches goal_reached about a second sooner
+            than P's gains there, at about 8 x P's command noise at the goal (a third of the P
+            law's at gain 20; docs/convergence.md). Keep it <= 1 / control period, and on a base
+            with lag T (delay plus time constant) below about 0.5 / T (1.5 for
+            params/presets.REALISTIC_BASE).
         same_path_as_p: False (the default): s times the P twist, saturated as direct_command
             saturates it. True: the vehicle follows the P law's own path, only faster: where
             the P twist fits the limits it is scaled uniformly (all three axes together) by
@@ -80,6 +90,7 @@ class ConvergenceConfig:
     gain_far: float = 10.0
     vicinity: float = 0.008
     same_path_as_p: bool = False
+    gain_near: float = 2.0
 
     def __post_init__(self):
         problem = self.problem()
@@ -94,6 +105,9 @@ class ConvergenceConfig:
                 return f'{name} must be a number, got {v!r}'
             if not math.isfinite(v) or v <= 0:
                 return f'{name} must be finite and > 0, got {v}'
+        v = self.gain_near
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+            return f'gain_near must be a finite number >= 0 (0: the P law inside the vicinity), got {v!r}'
         if not isinstance(self.same_path_as_p, bool):
             return f'same_path_as_p must be True or False, got {self.same_path_as_p!r}'
         return None
@@ -106,10 +120,12 @@ def gain_factor(r: float, cfg: ControllerConfig, conv: ConvergenceConfig) -> flo
     s r grows continuously from r = vicinity with slope s_max, so the command of the loop with
     the larger |c| grows with slope gain_far.
     """
+    c = max(abs(cfg.c1), abs(cfg.c2))
+    s_near = max(1.0, conv.gain_near / c)
     if not r > conv.vicinity:
-        return 1.0
-    s_max = max(1.0, conv.gain_far / max(abs(cfg.c1), abs(cfg.c2)))
-    return 1.0 + (s_max - 1.0) * (1.0 - conv.vicinity / r)
+        return s_near
+    s_max = max(s_near, conv.gain_far / c)
+    return s_near + (s_max - s_near) * (1.0 - conv.vicinity / r)
 
 
 def error_radius(raw: tuple[float, float, float], cfg: ControllerConfig) -> float:

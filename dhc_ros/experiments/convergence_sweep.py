@@ -91,11 +91,15 @@ CONDITIONS = _conditions()
 
 @dataclass(frozen=True)
 class Vehicle:
-    """One vehicle of a run: a name, the convergence law and the gains c1 = c2 = gain."""
+    """One vehicle of a run: a name, the convergence law, the gains c1 = c2 = gain, other parameters.
+
+    params: further controller parameters (name, value) pairs, e.g. (('convergence_gain_near', 2.0),).
+    """
 
     name: str
     law: str
     gain: float = DEFAULT_GAIN
+    params: tuple = ()
 
 
 def settings_for(v: Vehicle, n_hat, d: float, alpha_mode: str, dt: float,
@@ -104,7 +108,7 @@ def settings_for(v: Vehicle, n_hat, d: float, alpha_mode: str, dt: float,
     p = dict(TABLE.defaults(), c1=v.gain, c2=v.gain, n=[float(x) for x in n_hat], d=float(d),
              alpha_mode=alpha_mode, convergence_law=v.law,
              # One H per step: the watchdog must not fire between steps.
-             timeout=max(0.5, 2.0 * dt), **convergence)
+             timeout=max(0.5, 2.0 * dt), **dict(v.params), **convergence)
     return ControllerSettings.from_parameters(p)
 
 

@@ -57,6 +57,8 @@ TABLE = ParamTable('controller_node', (
           0.01, 1000.0),
     Param('convergence_vicinity', _CONV.vicinity, 'scheduled: radius in ||H - I||_F (the units of '
           'goal_tolerance) inside which the law is the P law; keep it above goal_tolerance', 1e-6, 10.0),
+    Param('convergence_gain_near', _CONV.gain_near, 'scheduled: gain (1/s) of the faster loop inside the '
+          'vicinity; 0: the P law itself there (c1, c2)', 0.0, 1000.0),
     Param('convergence_same_path', _CONV.same_path_as_p, "scheduled: follow the P law's own path, only "
           'faster (slower than the default, converges exactly where P does)'),
     Param('goal_tolerance', 0.005, 'the goal is reached when ||H - I||_F stays below this ...', 1e-6, 10.0),
@@ -153,7 +155,8 @@ class ControllerSettings:
                    convergence_law=p['convergence_law'],
                    convergence=ConvergenceConfig(gain_far=p['convergence_gain_far'],
                                                  vicinity=p['convergence_vicinity'],
-                                                 same_path_as_p=p['convergence_same_path']))
+                                                 same_path_as_p=p['convergence_same_path'],
+                                                 gain_near=p['convergence_gain_near']))
 
     def start_warnings(self) -> list[str]:
         """What a first run on a real base should not keep (controller_node logs each at start)."""
@@ -177,16 +180,22 @@ class ControllerSettings:
             out.append(f'convergence_vicinity {conv.vicinity:g} <= goal_tolerance {self.goal_tolerance:g}: '
                        'the scheduled law keeps its high gain down to the goal test, so the noise of H '
                        'reaches cmd_vel amplified; keep it above (docs/convergence.md)')
-        if conv.gain_far <= max(abs(law.c1), abs(law.c2)):
-            out.append(f'convergence_gain_far {conv.gain_far:g} <= max(|c1|, |c2|): the scheduled law is '
-                       'the P law')
+        c = max(abs(law.c1), abs(law.c2))
+        if conv.gain_far <= c and conv.gain_near <= c:
+            out.append(f'convergence_gain_far {conv.gain_far:g} and convergence_gain_near {conv.gain_near:g} '
+                       '<= max(|c1|, |c2|): the scheduled law is the P law')
+        elif conv.gain_far < conv.gain_near:
+            out.append(f'convergence_gain_far {conv.gain_far:g} < convergence_gain_near {conv.gain_near:g}: '
+                       'gain_far has no effect, the scheduled law is the P law with gain_near everywhere')
         # Braking rule (docs/convergence.md): v^2 / (2 a) must fit in the linear zone v / gain_far.
         lim = law.limits
         speeds = (lim.vx_max, lim.vy_max, lim.wz_max)
         rules = [2.0 * a / v for a, v in zip(self.accel.decel, speeds, strict=True)
                  if a < EFFECTIVELY_UNLIMITED]
-        if rules and conv.gain_far > min(rules):
-            out.append(f'convergence_gain_far {conv.gain_far:g} > 2 max_decel / max speed = '
+        name, fastest = max(('convergence_gain_far', conv.gain_far),
+                            ('convergence_gain_near', conv.gain_near), key=lambda item: item[1])
+        if rules and fastest > min(rules):
+            out.append(f'{name} {fastest:g} > 2 max_decel / max speed = '
                        f'{min(rules):.3g}: the base cannot brake as late as the scheduled law asks and '
                        'overshoots; use 2 to 3 on a base with lag (docs/convergence.md)')
         return out

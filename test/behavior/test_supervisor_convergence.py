@@ -103,13 +103,20 @@ def test_start_warnings_name_a_vicinity_below_the_goal_test_and_a_gain_the_base_
     assert settings(convergence_vicinity=0.001).convergence_warnings() == []  # p: not read
     w = settings(convergence_law='scheduled', convergence_vicinity=0.004).convergence_warnings()
     assert len(w) == 1 and 'convergence_vicinity' in w[0] and 'goal_tolerance' in w[0]
-    w = settings(convergence_law='scheduled', convergence_gain_far=0.4).convergence_warnings()
+    w = settings(convergence_law='scheduled', convergence_gain_far=0.4,
+                 convergence_gain_near=0.0).convergence_warnings()
     assert len(w) == 1 and 'is the P law' in w[0]
+    w = settings(convergence_law='scheduled', convergence_gain_far=0.4).convergence_warnings()
+    assert len(w) == 1 and 'gain_far has no effect' in w[0] and 'gain_near everywhere' in w[0]
+    assert settings(convergence_law='scheduled', convergence_gain_far=2.0).convergence_warnings() == []
     limited = dict(max_accel=[1.0, 1.0, 2.0], max_decel=[1.0, 1.0, 2.0])
     w = settings(convergence_law='scheduled', **limited).start_warnings()
     assert any('convergence_gain_far 10 > 2 max_decel' in x for x in w)
     ok = settings(convergence_law='scheduled', convergence_gain_far=3.0, **limited)
     assert not any('convergence' in x for x in ok.start_warnings())
+    w = settings(convergence_law='scheduled', convergence_gain_far=3.0, convergence_gain_near=5.0,
+                 **limited).start_warnings()
+    assert any('convergence_gain_near 5 > 2 max_decel' in x for x in w)  # gain_near brakes too
 
 
 def test_closed_loop_scheduled_reaches_goal_reached_within_1_15_times_the_bound_and_p_does_not():

@@ -37,7 +37,21 @@ def test_convergence_law_and_gain_far_become_controller_overrides():
     assert 'convergence_law' not in demo._loop_options(parse()).controller  # the node's default: p
 
 
-@pytest.mark.parametrize('argv', [['--convergence-law', 'pid'], ['--gain-far', '0'], ['--gain-far', '-1']])
+def test_gain_near_becomes_an_override_and_a_base_with_dynamics_gets_the_demos():
+    assert demo._loop_options(parse('--convergence-law', 'scheduled', '--gain-near', '0')
+                              ).controller['convergence_gain_near'] == 0.0
+    default = demo._loop_options(parse('--convergence-law', 'scheduled')).controller
+    assert 'convergence_gain_near' not in default  # the node's own default
+    for flag in ('--realistic', '--realistic-base'):
+        c = demo._loop_options(parse(flag, '--convergence-law', 'scheduled')).controller
+        assert c['convergence_gain_near'] == demo.REALISTIC_GAIN_NEAR
+        assert demo._loop_options(parse(flag, '--convergence-law', 'scheduled', '--gain-near', '3')
+                                  ).controller['convergence_gain_near'] == 3.0
+        assert 'convergence_gain_near' not in demo._loop_options(parse(flag)).controller
+
+
+@pytest.mark.parametrize('argv', [['--convergence-law', 'pid'], ['--gain-far', '0'], ['--gain-far', '-1'],
+                                  ['--gain-near', '-1'], ['--gain-near', 'fast']])
 def test_bad_values_are_refused(argv, capsys):
     with pytest.raises(SystemExit):
         parse(*argv)
@@ -66,5 +80,35 @@ def test_arrival_figures_from_poses():
     assert a['time_to_l_e_s'] == pytest.approx(10.0)  # the first pose within l_e: 3 cm beyond, at t = 20 s
     assert a['lower_bound_s'] == pytest.approx(12.157, abs=1e-3)
     assert a['lower_bound_l_e_s'] < a['lower_bound_s']
+    # The base stands at the start until t = 10 s: the times from the motion's start are the same.
+    assert a['motion_start_s'] == pytest.approx(0.0) and a['motion_to_l_e_s'] == pytest.approx(10.0)
+    assert a['motion_to_goal_s'] is None  # no goal time given
     empty = demo.arrival_figures([], None, goal, start)
     assert empty['time_to_l_e_s'] is None and math.isfinite(empty['lower_bound_s'])
+    assert empty['motion_start_s'] is None
+
+
+def test_times_from_the_motions_start_leave_the_nodes_start_up_out():
+    start, goal = SC.start, SC.goal
+    # Standing at the start for 3 s of start-up (the poses stamped from t_start = 100 s), then a
+    # straight drive that enters l_e at t = 115 s; the goal test fires at 16 s after t_start.
+    still = [(100.0 + 0.5 * k, *start) for k in range(7)]
+    drive = [(103.0 + k, start[0] + (goal[0] - start[0]) * k / 12, start[1] + (goal[1] - start[1]) * k / 12,
+              start[2] * (1 - k / 12)) for k in range(1, 13)]
+    a = demo.arrival_figures(still + drive, 100.0, goal, start, time_goal=16.0)
+    assert a['time_to_l_e_s'] == pytest.approx(15.0)
+    assert a['motion_start_s'] == pytest.approx(3.0)  # the last pose still at the start
+    assert a['motion_to_l_e_s'] == pytest.approx(12.0) and a['motion_to_goal_s'] == pytest.approx(13.0)
+    assert a['motion_to_goal_over_bound'] == pytest.approx(13.0 / a['lower_bound_s'], abs=1e-4)
+
+
+def test_no_motion_start_when_the_record_begins_after_the_base_left_the_start():
+    start = SC.start
+    late = [(5.0, start[0] + 0.5, start[1] + 0.5, start[2]), (6.0, start[0] + 1.0, start[1] + 1.0, start[2])]
+    assert demo.motion_start(late, start) is None
+    assert demo.arrival_figures(late, 0.0, SC.goal, start, time_goal=20.0)['motion_to_goal_s'] is None
+    # Never moving: no start either; a pose within 1 mm and 1 mrad of the first counts as still.
+    assert demo.motion_start([(t, *start) for t in range(5)], start) is None
+    jitter = [(0.0, *start), (1.0, start[0] + 5e-4, start[1], start[2] + 5e-4),
+              (2.0, start[0] + 0.1, start[1], start[2])]
+    assert demo.motion_start(jitter, start) == 1.0

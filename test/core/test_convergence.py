@@ -35,6 +35,7 @@ GAMMA = math.atan2(N_TRUE[2], N_TRUE[0])
 DT = 1.0 / 30.0  # the simulated camera's rate: the controller's goal test counts frames at it
 GOAL_TOLERANCE, GOAL_CONSECUTIVE = 0.005, 5  # params/controller_params.py defaults
 CONV = ConvergenceConfig()
+P_INSIDE = ConvergenceConfig(gain_near=0.0)  # the P law itself inside the vicinity
 
 
 def law(conv=CONV):
@@ -109,6 +110,8 @@ def random_start(rng, n_hat, margin=0.3):
 @pytest.mark.parametrize('field, value', [
     ('gain_far', 0.0), ('gain_far', -1.0), ('gain_far', math.nan), ('gain_far', math.inf), ('gain_far', True),
     ('gain_far', '10'), ('vicinity', 0.0), ('vicinity', -0.01), ('vicinity', math.nan), ('vicinity', None),
+    ('gain_near', -0.5), ('gain_near', math.nan), ('gain_near', math.inf), ('gain_near', True),
+    ('gain_near', None),
 ])
 def test_config_validation_names_the_parameter(field, value):
     with pytest.raises(ValueError, match=field):
@@ -119,27 +122,97 @@ def test_defaults_are_valid_and_frozen():
     conv = ConvergenceConfig()
     assert conv.problem() is None
     assert conv.gain_far == 10.0 and conv.vicinity == 0.008 and conv.same_path_as_p is False
+    assert conv.gain_near == 2.0  # 4 x the P law's default gains inside the vicinity
     with pytest.raises(AttributeError):
         conv.gain_far = 1.0
 
 
 # --- the schedule ------------------------------------------------------------------------------
 
-def test_gain_factor_is_one_inside_continuous_bounded_and_monotone():
+def test_with_gain_near_0_the_gain_factor_is_one_inside_continuous_bounded_and_monotone():
     cfg = ControllerConfig()
-    s_max = CONV.gain_far / 0.5
-    assert gain_factor(0.0, cfg, CONV) == 1.0
-    assert gain_factor(CONV.vicinity, cfg, CONV) == 1.0
-    assert gain_factor(math.nan, cfg, CONV) == 1.0
-    assert gain_factor(CONV.vicinity * (1 + 1e-9), cfg, CONV) == pytest.approx(1.0, abs=1e-6)
-    rs = np.geomspace(CONV.vicinity, 1e6, 400)
-    s = np.array([gain_factor(r, cfg, CONV) for r in rs])
+    s_max = P_INSIDE.gain_far / 0.5
+    assert gain_factor(0.0, cfg, P_INSIDE) == 1.0
+    assert gain_factor(P_INSIDE.vicinity, cfg, P_INSIDE) == 1.0
+    assert gain_factor(math.nan, cfg, P_INSIDE) == 1.0
+    assert gain_factor(P_INSIDE.vicinity * (1 + 1e-9), cfg, P_INSIDE) == pytest.approx(1.0, abs=1e-6)
+    rs = np.geomspace(P_INSIDE.vicinity, 1e6, 400)
+    s = np.array([gain_factor(r, cfg, P_INSIDE) for r in rs])
     assert np.all(np.diff(s) >= 0) and np.all(s >= 1.0) and np.all(s <= s_max)
-    assert gain_factor(math.inf, cfg, CONV) == pytest.approx(s_max)
+    assert gain_factor(math.inf, cfg, P_INSIDE) == pytest.approx(s_max)
     # The command of the faster loop grows with slope gain_far beyond the vicinity.
-    r1, r2 = 2 * CONV.vicinity, 3 * CONV.vicinity
-    slope = (gain_factor(r2, cfg, CONV) * r2 - gain_factor(r1, cfg, CONV) * r1) / (r2 - r1) * 0.5
-    assert slope == pytest.approx(CONV.gain_far)
+    r1, r2 = 2 * P_INSIDE.vicinity, 3 * P_INSIDE.vicinity
+    slope = (gain_factor(r2, cfg, P_INSIDE) * r2 - gain_factor(r1, cfg, P_INSIDE) * r1) / (r2 - r1) * 0.5
+    assert slope == pytest.approx(P_INSIDE.gain_far)
+
+
+@pytest.mark.parametrize('gain_near', [0.0, 0.3, 0.5, 2.0, 5.0, 10.0, 30.0])
+def test_gain_near_sets_the_gain_inside_and_the_schedule_stays_continuous_and_monotone(gain_near):
+    cfg = ControllerConfig()  # |c1| = |c2| = 0.5
+    conv = ConvergenceConfig(gain_near=gain_near)
+    s_near = max(1.0, gain_near / 0.5)
+    s_max = max(s_near, conv.gain_far / 0.5)
+    for r in (0.0, 1e-4, conv.vicinity / 2, conv.vicinity, math.nan):
+        # The loop with the larger |c| has the gain max(|c|, gain_near) there.
+        assert gain_factor(r, cfg, conv) == s_near
+    assert gain_factor(conv.vicinity * (1 + 1e-9), cfg, conv) == pytest.approx(s_near, rel=1e-6)
+    rs = np.geomspace(conv.vicinity, 1e6, 400)
+    s = np.array([gain_factor(r, cfg, conv) for r in rs])
+    assert np.all(np.diff(s) >= 0) and np.all(s >= s_near) and np.all(s <= s_max)
+    # Never below the P law's own gain, never above the larger of the two gains.
+    assert s_near >= 1.0 and gain_factor(math.inf, cfg, conv) == pytest.approx(s_max)
+    if gain_near <= conv.gain_far:  # beyond the vicinity the command still grows with slope gain_far
+        r1, r2 = 2 * conv.vicinity, 3 * conv.vicinity
+        slope = (gain_factor(r2, cfg, conv) * r2 - gain_factor(r1, cfg, conv) * r1) / (r2 - r1) * 0.5
+        assert slope == pytest.approx(conv.gain_far)
+
+
+def test_gain_near_scales_the_p_command_at_the_goal_and_converges_sooner():
+    cfg = paper_cfg()
+    pose = (SC.goal[0] + 0.004, SC.goal[1] - 0.003, 0.001)
+    h = euclidean_homography(SC.goal, pose, SC.plane)
+    raw, _ = law_twist(h, cfg)
+    assert error_radius(raw, cfg) <= CONV.vicinity
+    near = convergence_command(h, cfg, ConvergenceConfig(gain_near=2.0))
+    assert near.as_array() == pytest.approx(4.0 * direct_command(h, cfg).as_array(), rel=1e-12)
+    # To 5 mm (inside the vicinity, where the two differ): the P rate there is what creeps.
+    t_default = run_analytic(SC.goal, SC.start, SC.plane, cfg, tolerance=0.005,
+                             law=lambda hh, c: convergence_command(hh, c, P_INSIDE)).time
+    t_near = run_analytic(SC.goal, SC.start, SC.plane, cfg, tolerance=0.005,
+                          law=lambda hh, c: convergence_command(hh, c, ConvergenceConfig(gain_near=2.0))).time
+    assert t_near < t_default - 1.0
+
+
+def _goal_jacobian(cmd, cfg, eps=1e-6):
+    """d(world velocity)/d(pose) of the closed loop at the goal, by central differences."""
+    goal = np.asarray(SC.goal, dtype=float)
+
+    def field(pose):
+        u = cmd(euclidean_homography(SC.goal, pose, SC.plane), cfg).as_array()
+        c, s = math.cos(pose[2]), math.sin(pose[2])
+        return np.array([c * u[0] - s * u[1], s * u[0] + c * u[1], u[2]])
+    return np.column_stack([(field(goal + eps * e) - field(goal - eps * e)) / (2 * eps) for e in np.eye(3)])
+
+
+@pytest.mark.parametrize('gain_near', [0.0, 2.0, 5.0])
+def test_at_the_goal_the_linearization_is_the_p_laws_times_gain_near_and_stable_for_normal_errors(gain_near):
+    """Item 2 of the stability argument: J = s_near J_P at the goal, so Theorem 1's signs and (17) hold."""
+    rng = np.random.default_rng(11)
+    conv = ConvergenceConfig(gain_near=gain_near)
+    s_near = max(1.0, gain_near / 0.5)
+    for _ in range(20):
+        f = rng.uniform(0.6, 1.4, 2)  # the paper's IV-A errors of n
+        n_hat = np.array([N_TRUE[0] * f[0], 0.0, N_TRUE[2] * f[1]])
+        cfg = ControllerConfig(n=tuple(n_hat / np.linalg.norm(n_hat)), d=D_TRUE)
+        j_p = _goal_jacobian(direct_command, cfg)
+        j = _goal_jacobian(lambda h, c: convergence_command(h, c, conv), cfg)
+        np.testing.assert_allclose(j, s_near * j_p, rtol=1e-5, atol=1e-7)
+        ev = np.linalg.eigvals(j)
+        assert np.all(ev.real < 0)  # asymptotically stable, rates s_near times the P law's
+        np.testing.assert_allclose(np.sort(ev.real), np.sort(s_near * np.linalg.eigvals(j_p).real), rtol=1e-5)
+        # The sampled loop (30 Hz, the command held over a frame) does not overshoot while every
+        # rate is below 1 / period: gain_near <= 30 1/s there.
+        assert np.all(np.abs(ev) * DT < 1.0)
 
 
 def test_a_far_gain_below_the_p_gains_leaves_the_p_law():
@@ -179,17 +252,18 @@ def test_error_radius_ignores_the_scale_of_n_and_d():
         assert error_radius(raw_s, scaled) == pytest.approx(error_radius(raw, cfg), rel=1e-12)
 
 
-def test_inside_the_vicinity_it_is_the_p_law_bit_for_bit():
+def test_with_gain_near_0_inside_the_vicinity_it_is_the_p_law_bit_for_bit():
     rng = np.random.default_rng(4)
     cfg = paper_cfg()
+    conv = ConvergenceConfig(gain_near=0.0)
     inside = 0
     for _ in range(300):
         pose = (SC.goal[0] + rng.normal(0, 0.01), SC.goal[1] + rng.normal(0, 0.01), rng.normal(0, 0.002))
         h = euclidean_homography(SC.goal, pose, SC.plane)
         raw, _ = law_twist(h, cfg)
-        if error_radius(raw, cfg) <= CONV.vicinity:
+        if error_radius(raw, cfg) <= conv.vicinity:
             inside += 1
-            assert convergence_command(h, cfg, CONV) == direct_command(h, cfg)
+            assert convergence_command(h, cfg, conv) == direct_command(h, cfg)
     assert inside > 100
 
 
@@ -206,12 +280,13 @@ limits = st.builds(Limits, st.floats(0.01, 5.0), st.floats(0.01, 5.0), st.floats
 @given(h=st.one_of(finite_h, near_identity_h), policy=st.sampled_from(['auto', 'fused', 'IV', 'I']),
        alpha_mode=st.sampled_from(['zero', 'estimated']), keep=st.booleans(), lim=limits,
        c1=st.floats(-20.0, -0.01), c2=st.floats(-20.0, -0.01), gain_far=st.floats(0.01, 100.0),
-       vicinity=st.floats(1e-6, 1.0))
+       vicinity=st.floats(1e-6, 1.0), gain_near=st.floats(0.0, 100.0))
 def test_signs_of_the_p_law_saturation_respected_and_never_slower_than_p(h, policy, alpha_mode, keep, lim,
-                                                                         c1, c2, gain_far, vicinity):
+                                                                         c1, c2, gain_far, vicinity,
+                                                                         gain_near):
     cfg = ControllerConfig(c1=c1, c2=c2, policy=policy, alpha_mode=alpha_mode, keep_direction=keep,
                            limits=lim)
-    conv = ConvergenceConfig(gain_far=gain_far, vicinity=vicinity)
+    conv = ConvergenceConfig(gain_far=gain_far, vicinity=vicinity, gain_near=gain_near)
     u = convergence_command(h, cfg, conv)
     assert np.all(np.isfinite(u.as_array()))
     assert np.all(np.abs(u.as_array()) <= lim.as_array() * (1 + 1e-12))

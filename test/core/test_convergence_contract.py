@@ -104,11 +104,13 @@ def test_same_path_scales_the_p_command_by_the_schedule_until_the_limits_and_say
     assert np.allclose(ratio, ratio[0]) and ratio[0] > 1.0  # parallel to P, faster
     assert got.saturated and max(abs(got.vx), abs(got.vy)) == pytest.approx(cfg.limits.vx_max) \
         or abs(got.wz) == pytest.approx(cfg.limits.wz_max)
-    # Inside the vicinity: exactly P's command, not saturated.
+    # Inside the vicinity: gain_near / |c| = 4 times P's command, not saturated; P's itself with gain_near 0.
     h_near = euclidean_homography(SC.goal, np.array(SC.goal) + [-0.001, 0.0, 0.0], SC.plane)
     near = convergence_command(h_near, cfg, conv)
-    assert near.as_array().tolist() == direct_command(h_near, cfg).as_array().tolist()
+    np.testing.assert_allclose(near.as_array(), 4.0 * direct_command(h_near, cfg).as_array(), rtol=1e-12)
     assert near.saturated is False
+    p_inside = convergence_command(h_near, cfg, ConvergenceConfig(same_path_as_p=True, gain_near=0.0))
+    assert p_inside.as_array().tolist() == direct_command(h_near, cfg).as_array().tolist()
 
 
 def test_the_entry_point_hands_the_schedule_and_alpha_to_the_scheduled_law():

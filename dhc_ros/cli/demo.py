@@ -475,4 +475,31 @@ def _run_law_only(args: argparse.Namespace) -> int:
     e = res.final_error
     print(f'goal {"reached" if res.reached else "NOT reached"} after {res.time:.2f} s: error x {e[0]:+.4f}, '
           f'y {e[1]:+.4f}, psi {e[2]:+.4f} (tolerance {L_E})')
+    _print_supervised(args, sc, start, n, d)
     return 0 if res.reached else 1
+
+
+def _print_supervised(args: argparse.Namespace, sc, start, n, d) -> None:
+    """--law-only's second loop: controller_node's supervisor (its goal test) on the same analytic H."""
+    import numpy as np
+
+    from dhc_ros.behavior.supervised_loop import run_supervised
+    from dhc_ros.behavior.supervisor import CommandSupervisor
+    from dhc_ros.core.convergence import minimum_time_bound
+    from dhc_ros.core.vehicle import Limits
+    from dhc_ros.params.controller_params import TABLE, ControllerSettings
+
+    p = dict(TABLE.defaults(), n=[float(v) for v in n], d=float(d))
+    overrides = {'c1': args.c1, 'c2': args.c2, 'convergence_law': getattr(args, 'convergence_law', None),
+                 'convergence_gain_far': getattr(args, 'gain_far', None),
+                 'convergence_gain_near': getattr(args, 'gain_near', None)}
+    p.update({k: v for k, v in overrides.items() if v is not None})
+    run = run_supervised(CommandSupervisor(ControllerSettings.from_parameters(p)), sc.goal, start, sc.plane,
+                         t_max=args.t_max)
+    bound = minimum_time_bound(start, sc.goal, Limits())
+    if run.t_goal is None:
+        print(f'goal_reached (controller_node\'s goal test): not within {args.t_max:g} s')
+        return
+    e = run.poses[-1] - np.asarray(sc.goal, dtype=float)
+    print(f'goal_reached (controller_node\'s goal test) after {run.t_goal:.2f} s ({run.t_goal / bound:.3f} x '
+          f'the lower bound {bound:.3f} s), {float(np.hypot(e[0], e[1])):.4f} m from the goal')

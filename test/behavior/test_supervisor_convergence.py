@@ -10,14 +10,15 @@ import math
 import numpy as np
 import pytest
 
+from dhc_ros.behavior.supervised_loop import run_supervised
 from dhc_ros.behavior.supervisor import CommandSupervisor
 from dhc_ros.core.camera_mount import CameraMount
 from dhc_ros.core.control import ZERO, mounted_command
 from dhc_ros.core.convergence import ConvergenceConfig, law_command, minimum_time_bound
-from dhc_ros.core.homography import euclidean_homography, plane_in_camera, wrap_angle
+from dhc_ros.core.homography import euclidean_homography, plane_in_camera
 from dhc_ros.core.paper import L_E
 from dhc_ros.core.scenario import paper_scenario
-from dhc_ros.core.vehicle import Limits, integrate_twist
+from dhc_ros.core.vehicle import Limits
 from dhc_ros.params.controller_params import TABLE, ControllerSettings
 from dhc_ros.params.table import ParameterError
 
@@ -35,26 +36,8 @@ def settings(**kw) -> ControllerSettings:
 
 def closed_loop(sup: CommandSupervisor, start=SC.start, t_max=40.0, after_goal=0.0):
     """Drive from start until goal_reached (+ after_goal s): (t_le, t_goal, poses, commands)."""
-    pose = np.asarray(start, dtype=float)
-    goal = np.asarray(SC.goal, dtype=float)
-    t_le = t_goal = None
-    poses, cmds = [pose], []
-    for k in range(int(round(t_max / DT))):
-        t = k * DT
-        e = pose - goal
-        e[2] = wrap_angle(float(e[2]))
-        if t_le is None and np.linalg.norm(e) < L_E:
-            t_le = t
-        if t_goal is not None and t >= t_goal + after_goal:
-            break
-        up = sup.on_homography(euclidean_homography(SC.goal, pose, SC.plane), round(t * S))
-        if up.goal_reached and t_goal is None:
-            t_goal = t
-        u = (0.0, 0.0, 0.0) if up.command is None else (up.command.vx, up.command.vy, up.command.wz)
-        cmds.append(u)
-        pose = integrate_twist(pose, u, DT)
-        poses.append(pose)
-    return t_le, t_goal, np.array(poses), np.array(cmds)
+    run = run_supervised(sup, SC.goal, start, SC.plane, dt=DT, t_max=t_max, after_goal=after_goal)
+    return run.t_le, run.t_goal, run.poses, run.commands
 
 
 def overshoot(poses, start=SC.start):

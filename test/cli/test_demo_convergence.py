@@ -58,15 +58,27 @@ def test_bad_values_are_refused(argv, capsys):
     assert argv[0] in capsys.readouterr().err
 
 
+def _times(out: str) -> tuple[float, float, float]:
+    """--law-only's time to l_e, to goal_reached and that over the bound, from what it prints."""
+    lines = out.strip().splitlines()
+    le = next(x for x in lines if x.startswith('goal reached after'))
+    goal = next(x for x in lines if x.startswith('goal_reached'))
+    return (float(le.split('after ')[1].split(' s')[0]), float(goal.split('after ')[1].split(' s')[0]),
+            float(goal.split('(')[2].split(' x')[0]))
+
+
 def test_law_only_with_the_scheduled_law_arrives_sooner(capsys):
     assert demo.run(parse('--law-only')) == 0
-    p_line = capsys.readouterr().out.strip().splitlines()[-1]
+    p_le, p_goal, p_ratio = _times(capsys.readouterr().out)
     assert demo.run(parse('--law-only', '--convergence-law', 'scheduled')) == 0
-    s_line = capsys.readouterr().out.strip().splitlines()[-1]
-
-    def t(line):
-        return float(line.split('after ')[1].split(' s')[0])
-    assert t(s_line) < 0.75 * t(p_line)
+    s_le, s_goal, s_ratio = _times(capsys.readouterr().out)
+    assert s_le < 0.75 * p_le and s_goal < 0.75 * p_goal
+    assert p_le < p_goal and s_le < s_goal  # the goal test fires inside l_e
+    assert p_ratio > 1.5 and 1.0 < s_ratio <= 1.15  # issue 25's 1.15 x the bound
+    # gain_near 0: the P law's rate inside the vicinity, slower to goal_reached, the same to l_e.
+    assert demo.run(parse('--law-only', '--convergence-law', 'scheduled', '--gain-near', '0')) == 0
+    z_le, z_goal, _ = _times(capsys.readouterr().out)
+    assert z_le == pytest.approx(s_le, abs=0.05) and z_goal > s_goal + 0.5
 
 
 def test_arrival_figures_from_poses():

@@ -36,12 +36,13 @@ def test_three_nodes_with_the_scheduled_law_converge_and_report_it():
 
 
 def test_installed_nodes_with_the_scheduled_law_on_a_base_with_dynamics(tmp_path):
-    """`dhc demo --realistic-base --convergence-law scheduled`: the demo's gain_far, no ringing."""
-    from dhc_ros.cli.demo import REALISTIC_GAIN_FAR, arrival_figures
+    """`dhc demo --realistic-base --convergence-law scheduled`: the demo's gains, no ringing."""
+    from dhc_ros.cli.demo import REALISTIC_GAIN_FAR, REALISTIC_GAIN_NEAR, arrival_figures
 
     opts = LoopOptions(t_max=T_MAX, sim=dict(REALISTIC_BASE),
                        controller={'convergence_law': 'scheduled',
-                                   'convergence_gain_far': REALISTIC_GAIN_FAR})
+                                   'convergence_gain_far': REALISTIC_GAIN_FAR,
+                                   'convergence_gain_near': REALISTIC_GAIN_NEAR})
     with ClosedLoop(opts, log_dir=tmp_path) as loop:
         assert loop.run_to_goal(), loop.summary(False)
         s = loop.summary(True)

@@ -116,9 +116,9 @@ class ConvergenceConfig:
 def gain_factor(r: float, cfg: ControllerConfig, conv: ConvergenceConfig) -> float:
     """The factor s(r) in [1, s_max] on the P twist (the module docstring's schedule).
 
-    s = 1 inside the vicinity (and for r = nan); outside, s = 1 + (s_max - 1)(1 - vicinity / r):
-    s r grows continuously from r = vicinity with slope s_max, so the command of the loop with
-    the larger |c| grows with slope gain_far.
+    s = s_near inside the vicinity (and for r = nan); outside, s = s_near + (s_max - s_near)
+    (1 - vicinity / r): s r grows continuously from r = vicinity with slope s_max, so the command
+    of the loop with the larger |c| grows with slope gain_far.
     """
     c = max(abs(cfg.c1), abs(cfg.c2))
     s_near = max(1.0, conv.gain_near / c)

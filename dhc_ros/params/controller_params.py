@@ -50,13 +50,15 @@ TABLE = ParamTable('controller_node', (
     Param('keep_direction', _LAW.keep_direction, 'saturate vx and vy together (the translation keeps '
           'its direction)'),
     Param('convergence_law', 'p', 'how the command closes in on the goal: p (the paper\'s P law, Eq. 10) or '
-          'scheduled (the same direct law with its gain raised outside convergence_vicinity; '
+          'scheduled (the same direct law with its gain raised: convergence_gain_near near the goal, up to '
+          'convergence_gain_far outside convergence_vicinity; '
           'docs/convergence.md)', choices=CONVERGENCE_LAWS),
     Param('convergence_gain_far', _CONV.gain_far, 'scheduled: gain (1/s) of the faster loop outside the '
           'vicinity; <= 1 / control period, 1.5 to 2 on a base with lag (the default rings there)',
           0.01, 1000.0),
     Param('convergence_vicinity', _CONV.vicinity, 'scheduled: radius in ||H - I||_F (the units of '
-          'goal_tolerance) inside which the law is the P law; keep it above goal_tolerance', 1e-6, 10.0),
+          'goal_tolerance) inside which the gain is convergence_gain_near; keep it above goal_tolerance',
+          1e-6, 10.0),
     Param('convergence_gain_near', _CONV.gain_near, 'scheduled: gain (1/s) of the faster loop inside the '
           'vicinity; 0: the P law itself there (c1, c2)', 0.0, 1000.0),
     Param('convergence_same_path', _CONV.same_path_as_p, "scheduled: follow the P law's own path, only "

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from dhc_ros.cli.args import first_paragraph
@@ -58,9 +59,18 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of `dhc`; returns the exit status."""
     args = build_parser().parse_args(argv)
     try:
-        return int(args._run(args) or 0)
+        status = int(args._run(args) or 0)
+        sys.stdout.flush()  # here, so that a reader gone away is the BrokenPipeError below
+        return status
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        # The reader of stdout went away (`dhc route check FOLDER | head`): nothing of dhc's failed.
+        # Python's advice (signal module, "Note on SIGPIPE"): point stdout at devnull, so that the
+        # flush at exit does not raise again, and exit as a process killed by SIGPIPE would.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 128 + 13
     except ModuleNotFoundError as exc:
         top = (exc.name or '').split('.')[0]
         if top not in TOOL_PACKAGES:

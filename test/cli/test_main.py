@@ -1,5 +1,6 @@
-"""`dhc`: a tool run without one of the tools' PyPI packages says which, and how to add them."""
+"""`dhc`: a missing tool package is named with how to add it; a closed pipe is no error."""
 
+import os
 import subprocess
 import sys
 
@@ -32,3 +33,17 @@ def test_every_tool_package_is_in_requirements_tools():
 
     text = (Path(__file__).resolve().parents[2] / 'requirements-tools.txt').read_text()
     assert all(f'\n{pkg}==' in text for pkg in TOOL_PACKAGES.values())
+
+
+def test_a_reader_that_went_away_is_no_error_and_no_traceback(tmp_path):
+    """`dhc ... | head`: stdout's reader closes early; dhc exits as a SIGPIPE'd process, quietly."""
+    read, write = os.pipe()
+    os.close(read)  # the reader is gone before dhc writes a line
+    try:
+        proc = subprocess.run([sys.executable, '-c', 'import sys; from dhc_ros.cli.main import main; '
+                               "sys.exit(main(['demo', '--law-only', '--t-max', '1']))"],
+                              stdout=write, stderr=subprocess.PIPE, text=True, cwd=tmp_path, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 128 + 13, proc.stderr
+    assert 'Traceback' not in proc.stderr and 'error' not in proc.stderr.lower(), proc.stderr

@@ -244,14 +244,14 @@ def _loop_options(args: argparse.Namespace, start=None):
             opts.controller[name] = getattr(args, name)
     if getattr(args, 'convergence_law', None) is not None:
         opts.controller['convergence_law'] = args.convergence_law
-    if getattr(args, 'gain_far', None) is not None:
-        opts.controller['convergence_gain_far'] = args.gain_far
-    elif opts.controller.get('convergence_law') == 'scheduled' and (realistic or args.realistic_base):
-        opts.controller['convergence_gain_far'] = REALISTIC_GAIN_FAR
-    if getattr(args, 'gain_near', None) is not None:
-        opts.controller['convergence_gain_near'] = args.gain_near
-    elif opts.controller.get('convergence_law') == 'scheduled' and (realistic or args.realistic_base):
-        opts.controller['convergence_gain_near'] = REALISTIC_GAIN_NEAR
+    # The scheduled law's gains: the flags, else the demo's on a base with dynamics, else the node's.
+    dynamics = opts.controller.get('convergence_law') == 'scheduled' and (realistic or args.realistic_base)
+    for flag, param, on_dynamics in (('gain_far', 'convergence_gain_far', REALISTIC_GAIN_FAR),
+                                     ('gain_near', 'convergence_gain_near', REALISTIC_GAIN_NEAR)):
+        if getattr(args, flag, None) is not None:
+            opts.controller[param] = getattr(args, flag)
+        elif dynamics:
+            opts.controller[param] = on_dynamics
     return opts
 
 
@@ -446,26 +446,34 @@ def _print_summary(s: dict, out) -> None:
     print(f'run folder: {os.fspath(out)} (summary.json, fig5.png' + (', bag/)' if 'bag' in s else ')'))
 
 
+def _law_only_settings(args: argparse.Namespace, n, d):
+    """controller_node's settings for --law-only: the table's defaults, the true n and d, the flags."""
+    from dhc_ros.params.controller_params import TABLE, ControllerSettings
+
+    p = dict(TABLE.defaults(), n=[float(v) for v in n], d=float(d))
+    overrides = {'c1': args.c1, 'c2': args.c2, 'convergence_law': getattr(args, 'convergence_law', None),
+                 'convergence_gain_far': getattr(args, 'gain_far', None),
+                 'convergence_gain_near': getattr(args, 'gain_near', None)}
+    p.update({k: v for k, v in overrides.items() if v is not None})
+    return ControllerSettings.from_parameters(p)
+
+
 def _run_law_only(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from dhc_ros.core.control import ControllerConfig
+    from dhc_ros.core.convergence import law_command
     from dhc_ros.core.law_sim import run_analytic
     from dhc_ros.core.paper import L_E
     from dhc_ros.core.scenario import paper_scenario
 
     sc = paper_scenario()
     n, d = sc.goal_normal()
-    cfg = ControllerConfig(c1=args.c1 or -0.5, c2=args.c2 or -0.5, n=tuple(n), d=d)
+    settings = _law_only_settings(args, n, d)
     start = args.start or sc.start
     dt = 1.0 / 30.0
-    from dhc_ros.core.convergence import ConvergenceConfig, law_command
-
-    name = getattr(args, 'convergence_law', None) or 'p'
-    given = {'gain_far': getattr(args, 'gain_far', None), 'gain_near': getattr(args, 'gain_near', None)}
-    conv = ConvergenceConfig(**{k: v for k, v in given.items() if v is not None})
-    res = run_analytic(sc.goal, start, sc.plane, cfg, dt=dt, t_max=args.t_max,
-                       law=lambda h, c: law_command(name, h, c, None, conv))
+    law, conv = settings.convergence_law, settings.convergence
+    res = run_analytic(sc.goal, start, sc.plane, settings.law, dt=dt, t_max=args.t_max,
+                       law=lambda h, c: law_command(law, h, c, None, conv))
     print(f'law only (analytic H): goal {sc.goal}, start {tuple(round(v, 3) for v in start)}, '
           f'n = {np.round(n, 4)}, d = {d:.4f}')
     print(f'{"t [s]":>6} {"x":>7} {"y":>7} {"psi":>7} {"vx":>7} {"vy":>7} {"wz":>7}')
@@ -475,11 +483,11 @@ def _run_law_only(args: argparse.Namespace) -> int:
     e = res.final_error
     print(f'goal {"reached" if res.reached else "NOT reached"} after {res.time:.2f} s: error x {e[0]:+.4f}, '
           f'y {e[1]:+.4f}, psi {e[2]:+.4f} (tolerance {L_E})')
-    _print_supervised(args, sc, start, n, d)
+    _print_supervised(settings, sc, start, args.t_max)
     return 0 if res.reached else 1
 
 
-def _print_supervised(args: argparse.Namespace, sc, start, n, d) -> None:
+def _print_supervised(settings, sc, start, t_max: float) -> None:
     """--law-only's second loop: controller_node's supervisor (its goal test) on the same analytic H."""
     import numpy as np
 
@@ -487,18 +495,11 @@ def _print_supervised(args: argparse.Namespace, sc, start, n, d) -> None:
     from dhc_ros.behavior.supervisor import CommandSupervisor
     from dhc_ros.core.convergence import minimum_time_bound
     from dhc_ros.core.vehicle import Limits
-    from dhc_ros.params.controller_params import TABLE, ControllerSettings
 
-    p = dict(TABLE.defaults(), n=[float(v) for v in n], d=float(d))
-    overrides = {'c1': args.c1, 'c2': args.c2, 'convergence_law': getattr(args, 'convergence_law', None),
-                 'convergence_gain_far': getattr(args, 'gain_far', None),
-                 'convergence_gain_near': getattr(args, 'gain_near', None)}
-    p.update({k: v for k, v in overrides.items() if v is not None})
-    run = run_supervised(CommandSupervisor(ControllerSettings.from_parameters(p)), sc.goal, start, sc.plane,
-                         t_max=args.t_max)
+    run = run_supervised(CommandSupervisor(settings), sc.goal, start, sc.plane, t_max=t_max)
     bound = minimum_time_bound(start, sc.goal, Limits())
     if run.t_goal is None:
-        print(f'goal_reached (controller_node\'s goal test): not within {args.t_max:g} s')
+        print(f'goal_reached (controller_node\'s goal test): not within {t_max:g} s')
         return
     e = run.poses[-1] - np.asarray(sc.goal, dtype=float)
     print(f'goal_reached (controller_node\'s goal test) after {run.t_goal:.2f} s ({run.t_goal / bound:.3f} x '

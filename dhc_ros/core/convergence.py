@@ -99,15 +99,13 @@ class ConvergenceConfig:
 
     def problem(self) -> str | None:
         """Why this configuration is invalid (naming the parameter), or None if it is valid."""
-        for name in ('gain_far', 'vicinity'):
+        # gain_near may be 0 (the P law inside the vicinity); the others must be positive.
+        for name, zero_ok in (('gain_far', False), ('vicinity', False), ('gain_near', True)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 return f'{name} must be a number, got {v!r}'
-            if not math.isfinite(v) or v <= 0:
-                return f'{name} must be finite and > 0, got {v}'
-        v = self.gain_near
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-            return f'gain_near must be a finite number >= 0 (0: the P law inside the vicinity), got {v!r}'
+            if not math.isfinite(v) or v < 0 or (v == 0 and not zero_ok):
+                return f'{name} must be finite and {">= 0" if zero_ok else "> 0"}, got {v}'
         if not isinstance(self.same_path_as_p, bool):
             return f'same_path_as_p must be True or False, got {self.same_path_as_p!r}'
         return None

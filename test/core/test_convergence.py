@@ -118,6 +118,16 @@ def test_config_validation_names_the_parameter(field, value):
         ConvergenceConfig(**{field: value})
 
 
+def test_a_refusal_states_the_bound_of_its_parameter():
+    # gain_near may be 0 (the P law inside the vicinity); gain_far and vicinity must be positive.
+    with pytest.raises(ValueError, match=r'^gain_near must be finite and >= 0, got -0\.5$'):
+        ConvergenceConfig(gain_near=-0.5)
+    assert ConvergenceConfig(gain_near=0.0).problem() is None
+    for field in ('gain_far', 'vicinity'):
+        with pytest.raises(ValueError, match=rf'^{field} must be finite and > 0, got 0\.0$'):
+            ConvergenceConfig(**{field: 0.0})
+
+
 def test_defaults_are_valid_and_frozen():
     conv = ConvergenceConfig()
     assert conv.problem() is None

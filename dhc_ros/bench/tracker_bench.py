@@ -41,7 +41,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--repeats', type=int, default=3, help='passes over the sequence (default 3)')
     parser.add_argument('--node-frames', type=int, default=150,
                         help='frames fed to the tracker_node child for its memory (0: skip; default 150)')
-    parser.add_argument('--camera-rate', type=float, default=30.0, help='rate of those frames (Hz)')
+    parser.add_argument('--camera-rate', type=float, default=30.0,
+                        help='rate of those frames, and of the paced tracking pass (Hz; default 30)')
     parser.add_argument('--hd-frames', type=int, default=150,
                         help='1280x720 JPEG frames from start to goal (0: skip; default 150)')
     parser.add_argument('--jpeg-quality', type=int, default=90, help='their JPEG quality (default 90)')
@@ -88,7 +89,27 @@ def _stats(values: list[float], name: str) -> dict:
             f'{name}_frames': len(v)}
 
 
-def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int) -> dict:
+def _paced_cpu_ms(tracker, frames, rate: float) -> list[float]:
+    """Thread CPU time (ms) of each tracking-path frame when the frames come at `rate`, as a camera's do.
+
+    Between two frames the thread sleeps, as tracker_node's worker does: what the previous frame
+    left in the caches is then mostly gone (on this 2-core VM the same frames cost about twice
+    their back-to-back time), and that is the cost a node pays at the camera rate.
+    """
+    tracker.reset()
+    period, next_t, cpu = 1.0 / rate, time.perf_counter(), []
+    for f in frames:
+        next_t += period
+        c0 = time.thread_time_ns()
+        res = tracker.process(f)
+        c1 = time.thread_time_ns()
+        if res.path == 'track':
+            cpu.append((c1 - c0) / 1e6)
+        time.sleep(max(0.0, next_t - time.perf_counter()))
+    return cpu
+
+
+def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int, rate: float) -> dict:
     import cv2
 
     from dhc_ros.core.feature_tracker import Tracker
@@ -123,6 +144,7 @@ def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int) -> dict:
             if res.path == 'detect':
                 wall['detect'].append((t1 - t0) / 1e6)
                 cpu['detect'].append((c1 - c0) / 1e6)
+    paced = _paced_cpu_ms(tracker, frames, rate)
     # The keypoint detector alone, as a yardstick of this machine's speed at the moment.
     orb = cv2.ORB_create(nfeatures=tracker.params.n_features)
     orb_ms = []
@@ -130,13 +152,16 @@ def _tracker_times(sc, goal_bgr, frames, detections: int, repeats: int) -> dict:
         t0 = time.perf_counter_ns()
         orb.detectAndCompute(f, None)
         orb_ms.append((time.perf_counter_ns() - t0) / 1e6)
-    if not wall['track'] or not wall['detect']:
+    if not wall['track'] or not wall['detect'] or not paced:
         raise RuntimeError('the tracker took no tracking or no detection path: nothing to time')
     out = _stats(wall['track'], 'tracking')
     out.update(_stats(wall['detect'], 'detection'))
     out['tracking_cpu_ms'] = round(statistics.median(cpu['track']), 3)
     out['detection_cpu_ms'] = round(statistics.median(cpu['detect']), 3)
     out['ratio'] = round(out['detection_ms'] / out['tracking_ms'], 2)
+    out['tracking_paced_cpu_ms'] = round(statistics.median(paced), 3)
+    out['tracking_paced_cpu_percent'] = round(statistics.fmean(paced) * rate / 10.0, 2)
+    out['paced_over_back_to_back'] = round(out['tracking_paced_cpu_ms'] / out['tracking_cpu_ms'], 2)
     out['track_path_fraction'] = round(paths.count('track') / len(paths), 3)
     out['anchored_fraction_of_track'] = round(anchored / max(1, paths.count('track')), 3)
     out['lost_frames'] = lost
@@ -401,7 +426,7 @@ def run(args: argparse.Namespace) -> dict:
                          '--camera-rate > 0, --hd-frames 0 or >= 2 and --jpeg-quality 1..100 are required')
     load_start = os.getloadavg()[0]
     sc, goal_bgr, bgr, gray = _frames(args.photo, args.camera, args.frames)
-    figures = _tracker_times(sc, goal_bgr, gray, args.detections, args.repeats)
+    figures = _tracker_times(sc, goal_bgr, gray, args.detections, args.repeats, args.camera_rate)
     if args.node_frames:
         step = max(1, len(bgr) // args.node_frames)
         figures.update(_node_memory(sc, goal_bgr, bgr[::step][:args.node_frames], args.camera_rate))

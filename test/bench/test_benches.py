@@ -53,6 +53,11 @@ def test_tracker(tmp_path):
     assert f['lost_frames'] == 0 and f['detection_frames'] == 4 and f['image_size'] == '640x480'
     assert 0 < f['tracking_ms'] < f['detection_ms']
     assert f['ratio'] == pytest.approx(f['detection_ms'] / f['tracking_ms'], rel=0.01)
+    # The same frames at the camera rate: a CPU time per frame, its share of a core at 30 Hz
+    # (the mean, so not exactly the median's), and its ratio to the back-to-back time.
+    assert f['tracking_paced_cpu_ms'] > 0 and f['tracking_paced_cpu_percent'] > 0
+    assert f['paced_over_back_to_back'] == pytest.approx(f['tracking_paced_cpu_ms'] / f['tracking_cpu_ms'],
+                                                         rel=0.02)
     # 720p JPEG, decoding included, beside the per-frame detect-and-match peer.
     assert f['hd_frames'] == 30 and f['lost_720p'] == 0 and f['detection_720p_jpeg_frames'] == 4
     # Decoding is part of each frame's time. (Tracking against detection is a figure, not a

@@ -29,8 +29,8 @@
     # convergence is asymptotic (the last 20 cm take about 5 s). scheduled: the same direct law
     # (entries of H, Theorem 1's signs, the saturation, alpha_s) with its gain raised to
     # convergence_gain_far outside convergence_vicinity and convergence_gain_near inside it: about
-    # 0.66 x P's time to goal_reached, with 8-13 x P's command noise at the goal (0.4-0.6 x that of
-    # P at gain 20). convergence_* are read by scheduled only.
+    # 0.66 x P's time to goal_reached, with 8-13 x P's command noise at the goal (about a third of
+    # that of P at gain 20). convergence_* are read by scheduled only.
     convergence_law: p
     convergence_gain_far: 10.0    # 1/s; <= 1 / control period; 1.5 to 2 on a base with lag (10 rings there)
     convergence_gain_near: 2.0    # 1/s inside the vicinity; 0: the P law's own gains there (P's noise, slower)

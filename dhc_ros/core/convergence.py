@@ -74,8 +74,8 @@ class ConvergenceConfig:
         gain_near: the gain (1/s) of the loop with the larger |c| inside the vicinity and at the
             goal; 0 (or <= max(|c1|, |c2|)): the P law's own gains there, bit for bit. The
             default 2 (4 x the P law's default gains) reaches goal_reached about a second sooner
-            than P's gains there, at 8-13 x P's command noise at the goal (0.4-0.6 x that of the
-            P law at gain 20; docs/convergence.md). Keep it <= 1 / control period, and on a base
+            than P's gains there, at 8-13 x P's command noise at the goal (about a third of that
+            of the P law at gain 20; docs/convergence.md). Keep it <= 1 / control period, and on a base
             with lag T (delay plus time constant) below about 0.5 / T (1.5 for
             params/presets.REALISTIC_BASE).
         same_path_as_p: False (the default): s times the P twist, saturated as direct_command

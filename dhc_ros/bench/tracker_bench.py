@@ -93,8 +93,9 @@ def _paced_cpu_ms(tracker, frames, rate: float) -> list[float]:
     """Thread CPU time (ms) of each tracking-path frame when the frames come at `rate`, as a camera's do.
 
     Between two frames the thread sleeps, as tracker_node's worker does: what the previous frame
-    left in the caches is then mostly gone (on this 2-core VM the same frames cost about twice
-    their back-to-back time), and that is the cost a node pays at the camera rate.
+    left in the caches is then mostly gone (the development VM's figures in docs/performance.md:
+    about twice the back-to-back time), and that is the cost a node pays at the camera rate. A
+    frame that overruns its period is followed at once, without catching up by skipping.
     """
     tracker.reset()
     period, next_t, cpu = 1.0 / rate, time.perf_counter(), []

@@ -17,6 +17,10 @@ config/controller.yaml; for the JPEG stream `image_transport: compressed`, `proc
 
 bgr8 frames are published with config/fastdds_large_images.xml (the documented profile for
 raw colour images over 512 KiB); the nodes get no profile (they publish small messages).
+
+With nodes='relay' the same stream goes to bench/relay_nodes.py's two relays instead (the
+messaging floor: the same messages in and out, no work): CPU and homographies are measured
+alike, the latency is NaN (the relays send no tracker/status).
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ RATE = 30.0
 CPU_TARGET = {'bgr8_640x480': 10.0, 'mono8_640x480': 10.0, 'jpeg_1280x720': 15.0}
 LATENCY_TARGET_MS = {'latency_ms_p50': 10.0, 'latency_ms_p99': 20.0}
 MIN_HOMOGRAPHY_FRACTION = 0.99
+NODES = ('dhc', 'relay')  # tracker_node and controller_node, or bench/relay_nodes.py's relays
 
 
 def _frames(case: dict, n: int):
@@ -177,11 +182,33 @@ def _stream(camera: _Camera, executor, msgs, info, warmup: int, pids: dict) -> t
     return wall, cpu
 
 
-def run_case(name: str, frames: int, warmup: int, tracker_params: dict | None = None) -> dict:
+def _start_nodes(procs, case: dict, tracker_params: dict | None, nodes: str) -> dict:
+    """Start the two node processes of the case; their PIDs by name."""
+    from dhc_ros.params.package_files import config_file
+
+    if nodes == 'relay':
+        relay = [sys.executable, '-m', 'dhc_ros.bench.relay_nodes']
+        transport = case['tracker'].get('image_transport', 'raw')
+        tracker = procs.start('tracker_relay', overrides={'image_transport': transport},
+                              command=[*relay, 'tracker'])
+        controller = procs.start('controller_relay', command=[*relay, 'controller'])
+    else:
+        tracker = procs.start('tracker_node', [config_file('tracker.yaml')],
+                              {**case['tracker'], **(tracker_params or {})})
+        controller = procs.start('controller_node', [config_file('controller.yaml')])
+    return {'tracker_node': tracker.pid, 'controller_node': controller.pid}
+
+
+def run_case(name: str, frames: int, warmup: int, tracker_params: dict | None = None,
+             nodes: str = 'dhc') -> dict:
     """One case, in this process (run_in_child runs it in a child with the case's DDS profile).
 
     tracker_params: overrides of the shipped tracker parameters (to measure one setting's effect).
+    nodes: 'dhc' (the package's nodes) or 'relay' (the messaging floor, bench/relay_nodes.py);
+    the CPU figures keep the names tracker_node and controller_node for the two roles.
     """
+    if nodes not in NODES:
+        raise ValueError(f'nodes must be one of {NODES}, got {nodes!r}')
     import numpy as np
     import rclpy
     from rclpy.context import Context
@@ -189,7 +216,6 @@ def run_case(name: str, frames: int, warmup: int, tracker_params: dict | None = 
     from sensor_msgs.msg import CameraInfo
 
     from dhc_ros.msgs.images import image_to_msg
-    from dhc_ros.params.package_files import config_file
     from dhc_ros.system.processes import NodeProcesses
     from dhc_ros.system.ros_domain import isolate_dds
 
@@ -206,10 +232,7 @@ def run_case(name: str, frames: int, warmup: int, tracker_params: dict | None = 
     rclpy.init(context=ctx)
     try:
         with NodeProcesses(env) as procs:
-            tracker = procs.start('tracker_node', [config_file('tracker.yaml')],
-                                  {**case['tracker'], **(tracker_params or {})})
-            controller = procs.start('controller_node', [config_file('controller.yaml')])
-            pids = {'tracker_node': tracker.pid, 'controller_node': controller.pid}
+            pids = _start_nodes(procs, case, tracker_params, nodes)
             node = rclpy.create_node('bench_camera', context=ctx)
             executor = SingleThreadedExecutor(context=ctx)
             executor.add_node(node)
@@ -226,6 +249,7 @@ def run_case(name: str, frames: int, warmup: int, tracker_params: dict | None = 
         rclpy.try_shutdown(context=ctx)
     lat = np.array(latencies_ms(camera.frames, sorted(camera.cmd_ns)) or [np.nan])
     return {
+        'nodes': nodes,
         'frames_sent': frames,
         'homographies_received': camera.h_count,
         'homography_fraction': round(camera.h_count / frames, 4),
@@ -245,10 +269,11 @@ def met(name: str, result: dict) -> bool:
 
 
 def run_in_child(name: str, frames: int, warmup: int, tracker_params: dict | None = None,
-                 executor: str | None = None) -> dict:
+                 executor: str | None = None, nodes: str = 'dhc') -> dict:
     """run_case in a child process, with config/fastdds_large_images.xml for bgr8.
 
     executor: the nodes' DHC_ROS_EXECUTOR ('events' or 'single'; None: as the environment says).
+    nodes: as run_case's.
     """
     import subprocess
     import tempfile
@@ -265,7 +290,8 @@ def run_in_child(name: str, frames: int, warmup: int, tracker_params: dict | Non
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, 'case.json')
         extra = ['--tracker-params', json.dumps(tracker_params)] if tracker_params else []
-        proc = subprocess.run([sys.executable, '-m', __name__, name, str(frames), str(warmup), out, *extra],
+        proc = subprocess.run([sys.executable, '-m', __name__, name, str(frames), str(warmup), out, *extra,
+                               '--nodes', nodes],
                               env=env,
                               capture_output=True, text=True, timeout=frames / RATE * 4 + 180)
         if proc.returncode != 0:
@@ -281,8 +307,9 @@ def main(argv=None) -> int:
     p.add_argument('warmup', type=int)
     p.add_argument('out')
     p.add_argument('--tracker-params', type=json.loads, default=None, help='JSON object of overrides')
+    p.add_argument('--nodes', choices=NODES, default='dhc')
     args = p.parse_args(argv)
-    result = run_case(args.case, args.frames, args.warmup, args.tracker_params)
+    result = run_case(args.case, args.frames, args.warmup, args.tracker_params, args.nodes)
     with open(args.out, 'w') as f:
         json.dump(result, f)
     return 0

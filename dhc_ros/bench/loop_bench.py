@@ -17,7 +17,9 @@ runs --case-runs times (fresh processes each time); the JSON has every run, the 
 figure, the targets (camera_client.CPU_TARGET, LATENCY_TARGET_MS, MIN_HOMOGRAPHY_FRACTION) and
 whether every run met them. --executor and --tracker-param measure one setting against the
 shipped ones; the latency needs tracker/status for every frame (status_every_frame: true, the
-default), otherwise it is NaN and the case does not count as met.
+default), otherwise it is NaN and the case does not count as met. With --floor each case also
+runs against bench/relay_nodes.py's two relays (`floor`: the same messages received and sent,
+no tracking, no law): what rclpy and DDS alone cost for that traffic on this machine.
 """
 
 from __future__ import annotations
@@ -42,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'gives every run and the range')
     parser.add_argument('--executor', choices=('events', 'single'), default=None,
                         help="the nodes' rclpy executor in the cases (DHC_ROS_EXECUTOR; default: events)")
+    parser.add_argument('--floor', action='store_true',
+                        help='also run each case --case-runs times against two relays that only receive '
+                             'and send the same messages (bench/relay_nodes.py): the messaging floor')
     parser.add_argument('--tracker-param', action='append', default=[], metavar='NAME:=VALUE',
                         help='a tracker parameter for the cases instead of the shipped one (YAML value), '
                              'e.g. status_every_frame:=false; repeatable')
@@ -80,7 +85,18 @@ def _case_runs(name: str, args, tracker_params: dict) -> dict:
         'targets': {'cpu_percent_total': camera_client.CPU_TARGET[name], **camera_client.LATENCY_TARGET_MS,
                     'homography_fraction': camera_client.MIN_HOMOGRAPHY_FRACTION},
         'met': all(camera_client.met(name, r) for r in runs),
+        **({'floor': _floor_runs(name, args)} if args.floor else {}),
     }
+
+
+def _floor_runs(name: str, args) -> dict:
+    """The case against the relays: the CPU of receiving and sending the same messages, no work."""
+    from dhc_ros.bench import camera_client
+
+    runs = [camera_client.run_in_child(name, args.case_frames, 60, None, args.executor, nodes='relay')
+            for _ in range(args.case_runs)]
+    keys = ('cpu_percent_total', 'homography_fraction')
+    return {'runs': runs, 'range': {k: [min(r[k] for r in runs), max(r[k] for r in runs)] for k in keys}}
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -160,5 +176,5 @@ def run(args: argparse.Namespace) -> dict:
         'cases': measured,
         'loadavg': [round(load_start, 2), round(os.getloadavg()[0], 2)],
         'case_settings': {'executor': args.executor or 'events', 'tracker_params': tracker_params,
-                          'frames': args.case_frames, 'runs': args.case_runs},
+                          'frames': args.case_frames, 'runs': args.case_runs, 'floor': args.floor},
     }

@@ -54,7 +54,7 @@ class NodeProcesses:
 
     def start(self, name: str, params: list[str | os.PathLike] = (), overrides: dict | None = None,
               exe: str | None = None, prefix: list[str] = (), env: dict | None = None,
-              namespace: str = '') -> subprocess.Popen:
+              namespace: str = '', command: list[str] | None = None) -> subprocess.Popen:
         """Start node executable `exe` (default: name) with params files and -p overrides.
 
         prefix: argv that runs the node elsewhere, e.g. `ip netns exec NS` (another host, see
@@ -62,10 +62,12 @@ class NodeProcesses:
         env: variables added to this group's environment for this node alone (its DDS profile).
         namespace: e.g. '/robot1', the node's `-r __ns:=` remapping: its relative topic and
         service names move under it, as `ros2 run ... --ros-args -r __ns:=/robot1` does.
+        command: argv that runs the node instead of an installed executable (e.g. `python -m
+        MODULE ROLE`, the benchmarks' relays); the ROS arguments follow it.
         """
         if name in self.procs and self.procs[name].poll() is None:
             raise RuntimeError(f'{name} is already running')
-        argv = [*prefix, str(executable(exe or name)), '--ros-args']
+        argv = [*prefix, *(command or [str(executable(exe or name))]), '--ros-args']
         for p in params:
             argv += ['--params-file', str(p)]
         for key, value in (overrides or {}).items():

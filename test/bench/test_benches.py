@@ -83,7 +83,7 @@ def test_sim(tmp_path):
 def test_loop(tmp_path):
     f = bench(tmp_path, 'loop', '--frames', '300', '--warmup', '1',
               '--cases', 'mono8_640x480', 'jpeg_1280x720', '--case-frames', '90', '--case-runs', '1',
-              '--tracker-param', 'status_every_frame:=true', timeout=400)
+              '--tracker-param', 'status_every_frame:=true', '--floor', timeout=500)
     assert f['frames'] == 300 and f['frames_with_command'] > 0.9 * f['frames']
     assert 0 < f['latency_ms_p50'] <= f['latency_ms_p99'] <= f['latency_ms_max']
     assert set(f['cpu_percent']) == {'sim_node', 'tracker_node', 'controller_node'}
@@ -98,8 +98,16 @@ def test_loop(tmp_path):
         assert case['range']['cpu_percent_total'] == [run['cpu_percent_total']] * 2
         assert case['targets']['cpu_percent_total'] == (15.0 if name.startswith('jpeg') else 10.0)
         assert isinstance(case['met'], bool)
+        # The floor: the same stream through relays that only receive and send; the same counts,
+        # no latency (no tracker/status), and less CPU than the nodes that do the work.
+        (relay,) = case['floor']['runs']
+        assert relay['nodes'] == 'relay' and run['nodes'] == 'dhc'
+        assert relay['frames_sent'] == 90 and relay['homography_fraction'] > 0.9
+        assert relay['latency_ms_p50'] != relay['latency_ms_p50']  # NaN
+        assert 0 < relay['cpu_percent_total'] < run['cpu_percent_total']
+        assert case['floor']['range']['cpu_percent_total'] == [relay['cpu_percent_total']] * 2
     assert f['case_settings'] == {'executor': 'events', 'tracker_params': {'status_every_frame': True},
-                                  'frames': 90, 'runs': 1}
+                                  'frames': 90, 'runs': 1, 'floor': True}
 
 
 @pytest.mark.parametrize('item, words', [

@@ -2,6 +2,7 @@
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -45,3 +46,16 @@ def test_node_processes_stop_every_process_on_exit(monkeypatch, tmp_path):
         assert group.alive('fake')
     assert proc.poll() is not None and not group.alive('fake')
     assert (tmp_path / 'logs' / 'fake.log').is_file()
+
+
+def test_a_command_runs_in_place_of_the_executable_with_the_ros_args_after_it(tmp_path):
+    out = tmp_path / 'argv.txt'
+    script = f'import sys, time; open({str(out)!r}, "w").write(" ".join(sys.argv[1:])); time.sleep(30)'
+    with NodeProcesses() as group:
+        proc = group.start('relay', overrides={'image_transport': 'raw'},
+                           command=[sys.executable, '-c', script, 'tracker'])
+        deadline = time.monotonic() + 10.0
+        while not (out.is_file() and out.read_text()) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+    assert out.read_text() == 'tracker --ros-args -p image_transport:=raw'
+    assert proc.poll() is not None

@@ -112,16 +112,18 @@ class CameraMount:
         """The level camera's body twist (vx, vy, wz) when the base moves with `twist`."""
         vx, vy, wz = (float(v) for v in twist)
         # Velocity of the optical centre in base_link: v + omega x r (planar: omega = wz e_z).
-        v_cam = np.array([vx - wz * self.y, vy + wz * self.x])
+        # Python floats throughout: a twist past the float limit gives inf (refused downstream),
+        # not a numpy overflow warning in the node's log.
+        ux, uy = vx - wz * self.y, vy + wz * self.x
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        return np.array([c * v_cam[0] + s * v_cam[1], -s * v_cam[0] + c * v_cam[1], wz])
+        return np.array([c * ux + s * uy, -s * ux + c * uy, wz])
 
     def camera_twist_to_base(self, twist: Sequence[float]) -> np.ndarray:
         """The base twist that moves the level camera with body twist `twist` (exact inverse)."""
         vx_c, vy_c, wz = (float(v) for v in twist)
         c, s = math.cos(self.yaw), math.sin(self.yaw)
-        v_cam = np.array([c * vx_c - s * vy_c, s * vx_c + c * vy_c])
-        return np.array([v_cam[0] + wz * self.y, v_cam[1] - wz * self.x, wz])
+        ux, uy = c * vx_c - s * vy_c, s * vx_c + c * vy_c  # Python floats, as above
+        return np.array([ux + wz * self.y, uy - wz * self.x, wz])
 
     def camera_pose(self, base_pose: Sequence[float]) -> np.ndarray:
         """The level camera's planar pose (x, y, psi) in the world for the base at (x, y, psi).

@@ -166,6 +166,7 @@ HUGE = np.array([[-1.6140002004612117e+308, 0.0, -1.329750897952505e+308], [0.0,
                  [1.5835074987957153e+308, 0.0, 1.0]])
 
 
+@pytest.mark.filterwarnings('error::RuntimeWarning')  # nor an overflow warning in the node's log
 @pytest.mark.parametrize('keep_direction', [False, True])
 @pytest.mark.parametrize('mount', [None, CameraMount(x=0.5, y=0.5, yaw=0.7)])
 def test_a_twist_past_the_float_limit_never_reaches_the_command(keep_direction, mount):

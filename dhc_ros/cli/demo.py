@@ -206,7 +206,8 @@ def _run_closed_loop(args: argparse.Namespace) -> int:
     summary['exit_codes'] = loop.exit_codes
     summary['interrupted'] = interrupted
     summary['arrival'] = arrival_figures(loop.monitor.rec.poses, loop.t_start, summary['goal'] or sc.goal,
-                                         start, time_goal=summary['time_s'] if reached else None)
+                                         start, time_goal=summary['time_s'] if reached else None,
+                                         reset_at=loop.t_reset)
     summary['options'] = {'start': list(start), **_options_summary(args, opts)}
     with open(out / 'summary.json', 'w') as f:
         json.dump(summary, f, indent=2)
@@ -372,15 +373,20 @@ def motion_start(poses, start) -> float | None:
     return None
 
 
-def arrival_figures(poses, t_start, goal, start, limits=None, time_goal=None) -> dict:
+def arrival_figures(poses, t_start, goal, start, limits=None, time_goal=None, reset_at=None) -> dict:
     """Time to l_e and to the goal, overshoot and the lower bound on the minimum time, from the record.
 
     poses: (t, x, y, psi) of the ground truth; t_start: the run's start on the same clock (the
     nodes are started then); time_goal: the run's time to the goal (summary's time_s), from
-    t_start, or None.
+    t_start, or None; reset_at: when the simulator's reset to the start pose was asked for, on
+    the same clock (ClosedLoop.t_reset), or None.
     The lower bound is on the time of the motion, so the times are also given from the motion's
     start (`motion_start_s`, motion_start): the nodes' start-up (processes, DDS discovery, the
-    tracker's first detection: 1.5-3.5 s here) is not the law's time.
+    tracker's first detection: 1.5-3.5 s here) is not the law's time. After a reset the nodes
+    drive on at once, and the first pose heard may already be a frame's travel (1.7 cm at
+    0.5 m/s) off the start: then the motion's start is taken as reset_at, which is no later than
+    the true one, so the times from it are upper bounds (`motion_start_from`: 'ground truth' or
+    'reset').
     Overshoot: how far x and y went beyond the goal, away from the start (m, the norm of both).
     lower_bound_s: core.convergence.minimum_time_bound for the default saturation limits.
     """
@@ -395,8 +401,8 @@ def arrival_figures(poses, t_start, goal, start, limits=None, time_goal=None) ->
     out = {'time_to_l_e_s': None, 'overshoot_m': None,
            'lower_bound_s': minimum_time_bound(start, goal, limits),
            'lower_bound_l_e_s': minimum_time_bound(start, goal, limits, L_E),
-           'motion_start_s': None, 'motion_to_l_e_s': None, 'motion_to_goal_s': None,
-           'motion_to_goal_over_bound': None}
+           'motion_start_s': None, 'motion_start_from': None, 'motion_to_l_e_s': None,
+           'motion_to_goal_s': None, 'motion_to_goal_over_bound': None}
     if not poses:
         return out
     a = np.array(poses, dtype=float)
@@ -407,8 +413,12 @@ def arrival_figures(poses, t_start, goal, start, limits=None, time_goal=None) ->
         out['time_to_l_e_s'] = round(float(a[inside[0], 0]) - t0, 3)
     away = np.sign(np.asarray(goal[:2], dtype=float) - np.asarray(start[:2], dtype=float))
     out['overshoot_m'] = float(np.hypot(*np.maximum(0.0, e[:, :2] * away).max(axis=0)))
-    moved = motion_start(poses, start)
-    if moved is not None:
+    moved, out['motion_start_from'] = motion_start(poses, start), 'ground truth'
+    if moved is None and reset_at is not None and reset_at <= poses[0][0]:
+        moved, out['motion_start_from'] = reset_at, 'reset'
+    if moved is None:
+        out['motion_start_from'] = None
+    else:
         m = out['motion_start_s'] = round(moved - t0, 3)
         if out['time_to_l_e_s'] is not None:
             out['motion_to_l_e_s'] = round(out['time_to_l_e_s'] - m, 3)
@@ -436,7 +446,8 @@ def _print_summary(s: dict, out) -> None:
             def t(key):
                 return '-' if a.get(key) is None else f'{a[key]:.2f} s'
             ratio = a.get('motion_to_goal_over_bound')
-            print(f"from the start of the motion (at {a['motion_start_s']:.2f} s): within l_e after "
+            since = '' if a.get('motion_start_from') != 'reset' else ', the reset'
+            print(f"from the start of the motion (at {a['motion_start_s']:.2f} s{since}): within l_e after "
                   f"{t('motion_to_l_e_s')}, goal after {t('motion_to_goal_s')}"
                   + ('' if ratio is None else f' ({ratio:.3f} x the bound)'))
     if s['dead_processes']:

@@ -245,6 +245,9 @@ class ClosedLoop:
         self.procs = NodeProcesses(self.env, log_dir)
         self.monitor = None
         self.t_start = None
+        # The monitor's time when the last reset was asked for: the base was at its start pose at
+        # some moment after it (None: no reset yet).
+        self.t_reset = None
         self.t_arrived = None  # set by note_arrival (a Fleet's loops)
         self.exit_codes: dict[str, int | None] = {}
         self._param_clients: dict = {}
@@ -369,11 +372,13 @@ class ClosedLoop:
         try:
             if not self.spin_until(client.service_is_ready, timeout):
                 raise TimeoutError(f'sim_node reset service not available{self._where()}')
+            asked = self.monitor.now()
             future = client.call_async(Trigger.Request())
             if not self.spin_until(future.done, timeout):
                 raise TimeoutError(f'sim_node reset did not answer{self._where()}')
             if not future.result().success:
                 raise RuntimeError(f'sim_node{self._where()} refused the reset: {future.result().message}')
+            self.t_reset = asked
         finally:
             self.monitor.destroy_client(client)
 

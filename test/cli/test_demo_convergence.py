@@ -114,6 +114,24 @@ def test_times_from_the_motions_start_leave_the_nodes_start_up_out():
     assert a['motion_to_goal_over_bound'] == pytest.approx(13.0 / a['lower_bound_s'], abs=1e-4)
 
 
+def test_after_a_reset_a_record_that_begins_off_the_start_times_the_motion_from_the_reset():
+    start, goal = SC.start, SC.goal
+    # The reset asked at 99.98 s, the record (and t_start) from 100 s; the base drives on at once,
+    # so the first pose heard is already a frame's travel (1.7 cm) off the start.
+    off = [(100.0 + k / 30, start[0] + 0.0167 * (k + 1), start[1], start[2]) for k in range(30)]
+    a = demo.arrival_figures(off, 100.0, goal, start, time_goal=13.0, reset_at=99.98)
+    assert a['motion_start_from'] == 'reset' and a['motion_start_s'] == pytest.approx(-0.02)
+    assert a['motion_to_goal_s'] == pytest.approx(13.02)  # an upper bound: no later start is known
+    assert demo.arrival_figures(off, 100.0, goal, start, time_goal=13.0)['motion_start_s'] is None
+    # A reset after the first pose says nothing of the motion that pose belongs to.
+    late = demo.arrival_figures(off, 100.0, goal, start, time_goal=13.0, reset_at=100.5)
+    assert late['motion_start_s'] is None and late['motion_start_from'] is None
+    # A record that begins at the start keeps the ground truth's (later, closer) start.
+    still = [(100.0, *start), (100.5, *start), *((t + 1.0, x, y, p) for t, x, y, p in off)]
+    b = demo.arrival_figures(still, 100.0, goal, start, time_goal=13.0, reset_at=99.98)
+    assert b['motion_start_from'] == 'ground truth' and b['motion_start_s'] == pytest.approx(0.5)
+
+
 def test_no_motion_start_when_the_record_begins_after_the_base_left_the_start():
     start = SC.start
     late = [(5.0, start[0] + 0.5, start[1] + 0.5, start[2]), (6.0, start[0] + 1.0, start[1] + 1.0, start[2])]

@@ -202,6 +202,12 @@ def test_demo_converges_through_installed_executables_and_writes_its_run_folder(
     assert (run / 'bag' / 'metadata.yaml').is_file()
     assert not math.isnan(summary['time_s'])
     assert 'GOAL REACHED' in proc.stdout
+    # After its reset the demo always knows when the motion started (from the ground truth, or
+    # the reset if the first pose heard was already off the start), and times the law from it.
+    a = summary['arrival']
+    assert a['motion_start_from'] in ('ground truth', 'reset') and a['motion_start_s'] < 1.0, a
+    assert a['motion_to_goal_s'] == pytest.approx(summary['time_s'] - a['motion_start_s'], abs=1e-3)
+    assert 'from the start of the motion' in proc.stdout
 
 
 @pytest.mark.parametrize('sig', ['SIGINT', 'SIGTERM'])

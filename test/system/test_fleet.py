@@ -131,6 +131,7 @@ def test_two_robots_reach_their_own_goals_with_no_crosstalk(tmp_path):
         # starts are 1.5 m apart; the record begins a few odom periods after the resets).
         assert rec.goal == pytest.approx(tuple(o.sim['goal_pose']), abs=1e-9)
         assert np.allclose(rec.poses[0][1:], o.sim['start_pose'], atol=0.25), rec.poses[0]
+        assert loop.t_reset is not None and loop.t_reset <= rec.poses[0][0]  # the reset came first
         assert entry['reached'] and entry['final_distance'] < L_E and entry['namespace'] == o.namespace
         assert entry['dead_processes'] == [] and all(c == 0 for c in loop.exit_codes.values())
     # The graph: each robot's nodes under its namespace, and every topic's publishers and

@@ -81,7 +81,7 @@ def _case_runs(name: str, args, tracker_params: dict) -> dict:
             for _ in range(args.case_runs)]
     return {
         'runs': runs,
-        'range': {k: [min(r[k] for r in runs), max(r[k] for r in runs)] for k in _RANGED},
+        'range': _ranges(runs, _RANGED),
         'targets': {'cpu_percent_total': camera_client.CPU_TARGET[name], **camera_client.LATENCY_TARGET_MS,
                     'homography_fraction': camera_client.MIN_HOMOGRAPHY_FRACTION},
         'met': all(camera_client.met(name, r) for r in runs),
@@ -95,8 +95,12 @@ def _floor_runs(name: str, args) -> dict:
 
     runs = [camera_client.run_in_child(name, args.case_frames, 60, None, args.executor, nodes='relay')
             for _ in range(args.case_runs)]
-    keys = ('cpu_percent_total', 'homography_fraction')
-    return {'runs': runs, 'range': {k: [min(r[k] for r in runs), max(r[k] for r in runs)] for k in keys}}
+    return {'runs': runs, 'range': _ranges(runs, ('cpu_percent_total', 'homography_fraction'))}
+
+
+def _ranges(runs: list[dict], keys) -> dict:
+    """[min, max] over the runs of each figure named in keys."""
+    return {k: [min(r[k] for r in runs), max(r[k] for r in runs)] for k in keys}
 
 
 def run(args: argparse.Namespace) -> dict:

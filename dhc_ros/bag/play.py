@@ -6,8 +6,9 @@ all publishers agreed, else rclpy's defaults), so that sensor-data images stay b
 the goal image stays transient-local: subscribers that start late still get it. Messages are
 published as the recorded bytes, not converted.
 
-Timing: message i goes out at t0 + (stamp_i - start) / rate on the monotonic clock; if the
-player falls behind it publishes at once, without skipping. With a start offset, the last
+Timing: message i goes out at t0 + (stamp_i - start) / rate on the monotonic clock, t0 being
+when the first message has been read from the bag; if the player falls behind it publishes at
+once, without skipping. With a start offset, the last
 message before the offset of every transient-local topic is published first, as a latched
 publisher would have delivered it to a subscriber joining at that point.
 """
@@ -141,8 +142,13 @@ class Player(Node):
                 self.publishers_by_topic[topic].publish(data)
                 self.counts[topic] += 1
                 n += 1
-        t0 = time.monotonic()
+        t0 = None
         for topic, _type, t, data in bag.messages(topics, start_ns=begin):
+            if t0 is None:
+                # The clock starts with the first message in hand: opening the bag and reading its
+                # first chunk (slow on a loaded machine) would otherwise eat into the first gaps,
+                # and the messages due meanwhile would go out at once.
+                t0 = time.monotonic()
             wait = t0 + (t - begin) * 1e-9 / rate - time.monotonic()
             if wait > 0 and stop.wait(wait):
                 break

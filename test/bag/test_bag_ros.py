@@ -215,8 +215,12 @@ def test_cli_play_timing_rate_and_latched_topic(harness, tmp_path):
     assert proc.returncode == 0, proc.stderr.read()
     assert got == [f'msg {i}' for i in range(20)]
     assert early == ['goal'] and late == ['goal']
-    # 19 gaps of 50 ms at rate 0.5: 1.9 s.
-    assert 1.7 < stamps[-1] - stamps[0] < 2.3, stamps[-1] - stamps[0]
+    # Gaps of 50 ms at rate 0.5: 100 ms. The first messages are left out of the span: the
+    # listener may match the player's writer only after its first sample, which then comes late
+    # with the next (reliable delivery keeps the order, not the time). 15 gaps: 1.5 s.
+    gaps = np.diff(stamps)
+    assert 0.08 < float(np.median(gaps)) < 0.12, gaps
+    assert 1.35 < stamps[-1] - stamps[4] < 1.8, stamps[-1] - stamps[4]
 
 
 def test_record_with_duration_gets_latched_messages_published_before(harness, tmp_path):

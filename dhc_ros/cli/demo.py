@@ -413,12 +413,11 @@ def arrival_figures(poses, t_start, goal, start, limits=None, time_goal=None, re
         out['time_to_l_e_s'] = round(float(a[inside[0], 0]) - t0, 3)
     away = np.sign(np.asarray(goal[:2], dtype=float) - np.asarray(start[:2], dtype=float))
     out['overshoot_m'] = float(np.hypot(*np.maximum(0.0, e[:, :2] * away).max(axis=0)))
-    moved, out['motion_start_from'] = motion_start(poses, start), 'ground truth'
+    moved, source = motion_start(poses, start), 'ground truth'
     if moved is None and reset_at is not None and reset_at <= poses[0][0]:
-        moved, out['motion_start_from'] = reset_at, 'reset'
-    if moved is None:
-        out['motion_start_from'] = None
-    else:
+        moved, source = reset_at, 'reset'
+    if moved is not None:
+        out['motion_start_from'] = source
         m = out['motion_start_s'] = round(moved - t0, 3)
         if out['time_to_l_e_s'] is not None:
             out['motion_to_l_e_s'] = round(out['time_to_l_e_s'] - m, 3)

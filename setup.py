@@ -26,6 +26,8 @@ setup(
         ('share/' + package_name + '/config/robot', glob('config/robot/*.yaml')),
         # sim_node's world files (world_file: l_route finds config/worlds/l_route.yaml).
         ('share/' + package_name + '/config/worlds', glob('config/worlds/*.yaml')),
+        # `dhc experiments convergence --vehicle NAME=FILE` inputs that docs/convergence.md measures.
+        ('share/' + package_name + '/config/experiments', glob('config/experiments/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.launch.py') + glob('launch/*.launch.xml')),
     ],
     install_requires=['setuptools'],

@@ -149,6 +149,7 @@ def test_ament_index_finds_the_executables(install_space):
     for name in ('controller.yaml', 'sim.yaml', 'tracker.yaml', 'fastdds_large_images.xml',
                  'fastdds_robot_link.xml'):
         assert (share / 'config' / name).is_file(), name
+    assert (share / 'config' / 'experiments' / 'p20_estimate.yaml').is_file()  # --vehicle's inputs
     for exe in EXECUTABLES:
         path = prefix / 'lib' / 'dhc_ros' / exe  # what `ros2 run dhc_ros EXE` executes
         if exe != 'controller_node' and not path.exists():

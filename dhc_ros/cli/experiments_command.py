@@ -84,6 +84,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--sweep-runs', type=positive_int, default=100,
                         help='convergence only: runs per condition of the P-gain sweep that picks P\'s '
                              'best gains (default 100; at most --runs)')
+    parser.add_argument('--vehicle', action='append', default=None, metavar='NAME=FILE',
+                        help='convergence only, repeatable: one more vehicle in the comparison, with '
+                             "controller_node's parameters from the ROS parameter file FILE (e.g. "
+                             'convergence_law, c1, c2, n_source, keep_direction) on the same runs and noise')
     parser.add_argument('--seed', type=_seed, default=0, help='base seed (default 0)')
     where = parser.add_mutually_exclusive_group()
     where.add_argument('--jobs', type=positive_int, default=None,
@@ -220,6 +224,19 @@ def run(args: argparse.Namespace) -> int:
 
     if args.out is None:
         args.out = 'runs' if args.name == 'route' else os.path.join('runs', 'experiments')
+    extras = ()
+    if getattr(args, 'vehicle', None):
+        if args.name != 'convergence':
+            print(f'dhc experiments {args.name}: --vehicle is for convergence only', file=sys.stderr)
+            return 2
+        from dhc_ros.experiments import convergence_sweep
+        try:
+            extras, warnings = convergence_sweep.extra_vehicles(args.vehicle)
+        except ValueError as exc:
+            print(f'dhc experiments convergence: {exc}', file=sys.stderr)
+            return 2
+        for w in warnings:
+            print(f'dhc experiments convergence: warning: {w}', file=sys.stderr)
     previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         if args.name == 'route':
@@ -231,7 +248,7 @@ def run(args: argparse.Namespace) -> int:
         if args.name == 'convergence':
             from dhc_ros.experiments import convergence_sweep
             with open_workers(args) as workers:
-                return convergence_sweep.run(args, _settings(args), workers)
+                return convergence_sweep.run(args, _settings(args), workers, extras)
         return _run(args)
     finally:
         signal.signal(signal.SIGTERM, previous)

@@ -14,7 +14,9 @@ Two phases, the same run indices and random numbers in both:
    condition the best gain is the fastest median time to goal_reached among the gains that reach
    it at least as often as the P law at the default gains does;
 2. the comparison, on all runs: 'p' (c = -0.5, the defaults), 'p_best' (that condition's best
-   gain) and 'scheduled' (the defaults of convergence_*).
+   gain) and 'scheduled' (the defaults of convergence_*), and any vehicles given with `--vehicle
+   NAME=FILE` (extra_vehicle: controller_node's parameters from a ROS parameter file), on the same
+   runs, noise and data path.
 
 The conditions are the paper's: IV-A (n factors [0.6, 1.4], no pixel noise), IV-B (factors
 [0.8, 1.2], nu_f in [-1, 1] px, alpha_s = 0 and alpha_s from H) and IV-C (factors [0.9, 1.1], the
@@ -29,6 +31,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import re
 import sys
 import time
 from dataclasses import dataclass, replace
@@ -47,9 +50,11 @@ from dhc_ros.experiments.definitions import draw_normal_counted, experiment
 from dhc_ros.experiments.feature_loop import FeatureCamera, FeatureLoopOptions
 from dhc_ros.experiments.figures import new_figure
 from dhc_ros.params.controller_params import TABLE, ControllerSettings
+from dhc_ros.params.files import load_parameter_files, overrides_for
+from dhc_ros.params.unknown import unknown_parameter_warnings
 
-__all__ = ['CONDITIONS', 'DEFAULT_DT', 'NAME', 'SWEEP_GAINS', 'Vehicle', 'best_gains', 'markdown',
-           'run', 'run_one', 'summarize']
+__all__ = ['CONDITIONS', 'DEFAULT_DT', 'EXPERIMENT_SET', 'LAWS', 'NAME', 'SWEEP_GAINS', 'Vehicle',
+           'best_gains', 'extra_vehicles', 'markdown', 'run', 'run_one', 'summarize']
 
 NAME = 'convergence'
 DEFAULT_DT = 1.0 / 30.0  # the simulated camera's rate: the goal test counts frames at it
@@ -58,6 +63,13 @@ SWEEP_GAINS = (-1.0, -2.0, -5.0, -10.0, -20.0)
 DEFAULT_GAIN = -0.5
 NEAR_GOAL_S = 1.0  # the jitter window: the last second before goal_reached
 _CHUNK = 5
+# The comparison's own vehicles, in the tables' order; `--vehicle` names must differ from them.
+LAWS = ('p', 'p_best', 'scheduled')
+# Parameters the experiment sets for every vehicle: the condition's n_hat, the exact d and its
+# alpha_mode, and a watchdog that does not fire between two steps. A --vehicle file that sets one
+# is refused rather than silently overridden: its author would believe the value was used.
+EXPERIMENT_SET = ('n', 'd', 'alpha_mode', 'timeout')
+_VEHICLE_NAME = re.compile(r'[A-Za-z0-9][A-Za-z0-9_.+-]*')
 
 
 @dataclass(frozen=True)
@@ -104,12 +116,67 @@ class Vehicle:
 
 def settings_for(v: Vehicle, n_hat, d: float, alpha_mode: str, dt: float,
                  **convergence) -> ControllerSettings:
-    """controller_node's settings of a vehicle: the table's defaults, its law, gains, n_hat and d."""
-    p = dict(TABLE.defaults(), c1=v.gain, c2=v.gain, n=[float(x) for x in n_hat], d=float(d),
-             alpha_mode=alpha_mode, convergence_law=v.law,
+    """controller_node's settings of a vehicle: the table's defaults, its gains, params, law, n_hat and d.
+
+    v.params come after the gains (a --vehicle file's c1, c2 win over v.gain) and before what
+    the experiment sets (EXPERIMENT_SET, which extra_vehicle refuses in a file).
+
+    Raises:
+        ParameterError (a ValueError): a value controller_node would refuse, naming it.
+    """
+    p = dict(TABLE.defaults(), c1=v.gain, c2=v.gain)
+    p.update(v.params)
+    p.update(n=[float(x) for x in n_hat], d=float(d), alpha_mode=alpha_mode, convergence_law=v.law,
              # One H per step: the watchdog must not fire between steps.
-             timeout=max(0.5, 2.0 * dt), **dict(v.params), **convergence)
+             timeout=max(0.5, 2.0 * dt), **convergence)
     return ControllerSettings.from_parameters(p)
+
+
+def extra_vehicles(specs) -> tuple[tuple[Vehicle, ...], list[str]]:
+    """The vehicles of `--vehicle NAME=FILE` options, and warnings for the files' unknown names.
+
+    FILE is a ROS parameter file (`/**:` or `controller_node:` then `ros__parameters:`), read as
+    controller_node reads it: its values override the table's defaults (convergence_law among
+    them, default p; c1 and c2 default to the P law's -0.5); names only other dhc_ros nodes declare
+    are ignored, as the node ignores them, and names no node declares are returned as warnings.
+    Each file is checked as a run would use it, so a bad value stops the command before any run.
+
+    Raises:
+        ValueError: naming the option and what is wrong: not NAME=FILE, a name that is taken or
+            not a plain word, a missing or malformed file, a parameter the experiment sets itself
+            (EXPERIMENT_SET), or a value controller_node would refuse.
+    """
+    vehicles: list[Vehicle] = []
+    warnings: list[str] = []
+    sc = experiment(CONDITIONS[0].experiment).conditions[CONDITIONS[0].index].scenario
+    n_true, d_true = sc.goal_normal()
+    for spec in specs or ():
+        name, sep, path = str(spec).partition('=')
+        if not sep or not name or not path:
+            raise ValueError(f'--vehicle {spec!r}: expected NAME=FILE')
+        if not _VEHICLE_NAME.fullmatch(name) or name in LAWS or name.startswith('p@'):
+            raise ValueError(f'--vehicle {spec!r}: the name must be letters, digits and _.+- and differ '
+                             f'from {", ".join(LAWS)} (and the sweep\'s p@GAIN)')
+        if any(v.name == name for v in vehicles):
+            raise ValueError(f'--vehicle {spec!r}: the name {name!r} is given twice')
+        try:
+            over = overrides_for('/' + TABLE.node, load_parameter_files([path]))
+        except ValueError as exc:  # ParameterFileError: names the file
+            raise ValueError(f'--vehicle {name}: {exc}') from None
+        fixed = [k for k in EXPERIMENT_SET if k in over]
+        if fixed:
+            raise ValueError(f'--vehicle {name}: {path} sets {", ".join(fixed)}, which the experiment sets '
+                             'for every vehicle (the run\'s n_hat, the exact d, the condition\'s alpha_mode, '
+                             'a watchdog longer than a step): remove them from the file')
+        warnings += [f'--vehicle {name}: {w}' for w in unknown_parameter_warnings(TABLE.node, over)]
+        params = {k: v for k, v in over.items() if k in TABLE.names}
+        v = Vehicle(name, params.pop('convergence_law', 'p'), DEFAULT_GAIN, tuple(sorted(params.items())))
+        try:
+            settings_for(v, n_true, d_true, 'zero', DEFAULT_DT)
+        except ValueError as exc:
+            raise ValueError(f'--vehicle {name}: {path}: {exc}') from None
+        vehicles.append(v)
+    return tuple(vehicles), warnings
 
 
 _cameras: dict[str, FeatureCamera] = {}  # per process
@@ -285,11 +352,15 @@ def _gain_name(g: float) -> str:
     return f'p@{g:g}'
 
 
-def summarize(rows: list[list[dict]], best: list[dict], bounds: dict) -> list[dict]:
-    """The comparison's rows: per condition the three laws, ratios to P and the bound, the targets."""
+def summarize(rows: list[list[dict]], best: list[dict], bounds: dict, extras=()) -> list[dict]:
+    """The comparison's rows: per condition the laws, ratios to P and the bound, the targets.
+
+    extras: the names of the --vehicle vehicles, summarized like the laws, with their ratios to P
+    and to P best (the targets are the scheduled law's).
+    """
     out = []
     for cond, cond_rows, b in zip(CONDITIONS, rows, best, strict=True):
-        laws = {name: law_summary(cond_rows, name) for name in ('p', 'p_best', 'scheduled')}
+        laws = {name: law_summary(cond_rows, name) for name in LAWS + tuple(extras)}
         p, pb, s = laws['p'], laws['p_best'], laws['scheduled']
 
         def ratio(a, c, key):
@@ -299,7 +370,10 @@ def summarize(rows: list[list[dict]], best: list[dict], bounds: dict) -> list[di
                  'laws': laws, 'bound_s': bounds['goal'], 'bound_le_s': bounds['l_e'],
                  'scheduled_over_p': ratio(s, p, 'time_goal_median'),
                  'scheduled_over_p_best': ratio(s, pb, 'time_goal_median'),
-                 'jitter_ratio': {k: ratio(s, p, k) for k in ('noise_v', 'noise_wz', 'std_v', 'std_wz')}}
+                 'jitter_ratio': {k: ratio(s, p, k) for k in ('noise_v', 'noise_wz', 'std_v', 'std_wz')},
+                 'extras': {name: {'over_p': ratio(laws[name], p, 'time_goal_median'),
+                                   'over_p_best': ratio(laws[name], pb, 'time_goal_median'),
+                                   'noise_v_over_p': ratio(laws[name], p, 'noise_v')} for name in extras}}
         jit = [entry['jitter_ratio'][k] for k in ('noise_v', 'noise_wz')]
         entry['targets'] = {
             'time_le_0.7_p': (entry['scheduled_over_p'] or math.inf) <= 0.7,
@@ -334,10 +408,10 @@ def markdown(summary: list[dict], runs: int, sweep_runs: int) -> str:
              '|' + '---|' * 12]
     for e in summary:
         p_t = e['laws']['p']['time_goal_median']
-        for name in ('p', 'p_best', 'scheduled'):
+        for name in LAWS + tuple(e['extras']):
             s = e['laws'][name]
             label = {'p': f'P, c = {DEFAULT_GAIN:g}', 'p_best': f'P best, c = {e["best_gain"]:g}',
-                     'scheduled': '**scheduled**'}[name]
+                     'scheduled': '**scheduled**'}.get(name, f'`--vehicle {name}`')
             t = s['time_goal_median']
             lines.append(
                 f'| {e["label"] if name == "p" else ""} | {label} | {s["reached"]}/{s["runs"]} | '
@@ -358,6 +432,16 @@ def markdown(summary: list[dict], runs: int, sweep_runs: int) -> str:
                      f'{"yes" if tg["success_ge_p"] and tg["success_ge_p_best"] else "no"} | '
                      f'{_f(j["noise_v"])}, {_f(j["noise_wz"])} {"yes" if tg["jitter_le_1.5_p"] else "no"} | '
                      f'{_f(j["std_v"])}, {_f(j["std_wz"])} |')
+    if summary[0]['extras']:
+        lines += ['', '| condition | `--vehicle` | median to goal_reached / P | / P best | goal_reached '
+                  '(P, P best) | near-goal noise v / P |', '|---|---|---|---|---|---|']
+        for e in summary:
+            for i, (name, x) in enumerate(e['extras'].items()):
+                lw = e['laws']
+                lines.append(f'| {e["label"] if i == 0 else ""} | {name} | {_f(x["over_p"], 3)} | '
+                             f'{_f(x["over_p_best"], 3)} | {lw[name]["reached"]}/{lw[name]["runs"]} '
+                             f'({lw["p"]["reached"]}, {lw["p_best"]["reached"]}) | '
+                             f'{_f(x["noise_v_over_p"])} |')
     return '\n'.join(lines) + '\n'
 
 
@@ -394,8 +478,11 @@ def _phase(workers, phase: int, runs: int, seed: int, vehicles_of, dt, loop, bar
     return rows
 
 
-def run(args: argparse.Namespace, loop: FeatureLoopOptions, workers) -> int:
-    """Run both phases with the command line of `dhc experiments` and write the outputs into --out."""
+def run(args: argparse.Namespace, loop: FeatureLoopOptions, workers, extras: tuple[Vehicle, ...] = ()) -> int:
+    """Run both phases with the command line of `dhc experiments` and write the outputs into --out.
+
+    extras: extra_vehicles' vehicles of the --vehicle options (checked before the workers start).
+    """
     import platform
 
     from tqdm import tqdm
@@ -417,10 +504,10 @@ def run(args: argparse.Namespace, loop: FeatureLoopOptions, workers) -> int:
 
         def main_vehicles(ci):
             return (Vehicle('p', 'p'), Vehicle('p_best', 'p', best[ci]['best_gain']),
-                    Vehicle('scheduled', 'scheduled'))
+                    Vehicle('scheduled', 'scheduled')) + tuple(extras)
         rows = _phase(workers, 1, runs, args.seed, main_vehicles, dt, loop, bar)
     wall = time.perf_counter() - t0
-    summary = summarize(rows, best, bounds)
+    summary = summarize(rows, best, bounds, [v.name for v in extras])
     text = markdown(summary, runs, sweep_runs)
     # Fig. 5's noise level, or the first condition when a test runs fewer.
     fig_ci = next((i for i, c in enumerate(CONDITIONS) if c.key.endswith('nu_f=[-0.75,0.75]')), 0)
@@ -435,13 +522,16 @@ def run(args: argparse.Namespace, loop: FeatureLoopOptions, workers) -> int:
         report.write_json(os.path.join(tmp, report.MARKER), {
             'command': ['dhc', 'experiments', NAME, '--runs', str(runs), '--sweep-runs', str(sweep_runs),
                         '--seed', str(args.seed), *workers.command()]
-                       + ([] if args.dt is None else ['--dt', str(args.dt)]),
+                       + ([] if args.dt is None else ['--dt', str(args.dt)])
+                       + [a for spec in (getattr(args, 'vehicle', None) or ()) for a in ('--vehicle', spec)],
             'name': NAME, 'runs': runs, 'sweep_runs': sweep_runs, 'seed': args.seed, **workers.describe(),
             'settings': {**loop.as_dict(), 'time_limit_s': TIME_LIMIT, 'sweep_gains': list(SWEEP_GAINS),
                          'default_gain': DEFAULT_GAIN, 'near_goal_window_s': NEAR_GOAL_S,
                          'vehicles': 'behavior.supervisor.CommandSupervisor with params/controller_params '
                                      'defaults, c1 = c2 = gain, n = n_hat, d exact, convergence_law',
-                         'lower_bound': 'core.convergence.minimum_time_bound'},
+                         'lower_bound': 'core.convergence.minimum_time_bound',
+                         'extra_vehicles': {v.name: {'convergence_law': v.law, 'parameters': dict(v.params)}
+                                            for v in extras}},
             'timing': {'wall_s': wall, 'cpus': runner.cpu_count(), 'platform': platform.platform()},
             'bounds_s': bounds, 'sweep': best, 'conditions': summary, 'runs_detail': rows,
         })

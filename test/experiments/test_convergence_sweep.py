@@ -3,6 +3,7 @@
 import argparse
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -13,6 +14,13 @@ from dhc_ros.experiments.definitions import draw_normal_counted, experiment
 from dhc_ros.experiments.runner import run_rng
 
 VEHICLES = (cs.Vehicle('p', 'p'), cs.Vehicle('p_best', 'p', -5.0), cs.Vehicle('scheduled', 'scheduled'))
+SHIPPED = Path(__file__).resolve().parents[2] / 'config' / 'experiments'
+
+
+def _params_file(tmp_path, body: str, name='v.yaml') -> str:
+    path = tmp_path / name
+    path.write_text('/**:\n  ros__parameters:\n' + ''.join(f'    {line}\n' for line in body.splitlines()))
+    return str(path)
 
 
 def _cond(key):
@@ -100,8 +108,9 @@ def test_the_command_writes_tables_figure_and_json(tmp_path, monkeypatch):
     monkeypatch.setattr(cs, 'SWEEP_GAINS', (-2.0,))
     parser = argparse.ArgumentParser()
     experiments_command.add_arguments(parser)
+    extra = _params_file(tmp_path, 'convergence_law: scheduled\nn_source: estimate')
     args = parser.parse_args(['convergence', '--runs', '2', '--sweep-runs', '1', '--jobs', '1', '--out',
-                              str(tmp_path / 'out'), '--no-progress'])
+                              str(tmp_path / 'out'), '--no-progress', '--vehicle', f'sched_est={extra}'])
     assert experiments_command.run(args) == 0
     out = tmp_path / 'out'
     assert {p.name for p in out.iterdir()} == {'convergence.md', 'convergence_error_vs_time.png',
@@ -113,3 +122,69 @@ def test_the_command_writes_tables_figure_and_json(tmp_path, monkeypatch):
     assert payload['sweep'][0]['best_gain'] in (-0.5, -2.0)
     (cond,) = payload['conditions']
     assert cond['laws']['scheduled']['runs'] == 2 and math.isfinite(cond['laws']['p']['time_goal_median'])
+    # The --vehicle: in the command, the settings, every run, the summary and the tables.
+    assert payload['command'][-2:] == ['--vehicle', f'sched_est={extra}']
+    assert payload['settings']['extra_vehicles'] == {
+        'sched_est': {'convergence_law': 'scheduled', 'parameters': {'n_source': 'estimate'}}}
+    assert all('sched_est' in r['vehicles'] for r in payload['runs_detail'][0])
+    assert cond['laws']['sched_est']['runs'] == 2 and cond['extras']['sched_est']['over_p'] < 1.0
+    text = (out / 'convergence.md').read_text()
+    assert '`--vehicle sched_est`' in text and '| sched_est |' in text
+
+
+def test_a_vehicle_file_gives_controller_node_parameters_over_the_defaults(tmp_path):
+    f = _params_file(tmp_path, 'convergence_law: scheduled\nc1: -2.0\nn_source: estimate\nc_3: 1.0\n'
+                               'n_features: 300')  # c_3: a typo; n_features: the tracker's
+    (v,), warnings = cs.extra_vehicles([f'mine={f}'])
+    assert (v.name, v.law, v.gain) == ('mine', 'scheduled', cs.DEFAULT_GAIN)
+    assert dict(v.params) == {'c1': -2.0, 'n_source': 'estimate'}
+    s = cs.settings_for(v, [-0.7, 0.0, 0.7], 4.0, 'zero', cs.DEFAULT_DT)
+    assert (s.law.c1, s.law.c2, s.n_source, s.convergence_law) == (-2.0, cs.DEFAULT_GAIN, 'estimate',
+                                                                     'scheduled')
+    assert len(warnings) == 1 and "'c_3'" in warnings[0] and warnings[0].startswith('--vehicle mine:')
+    # The files docs/convergence.md measures are valid, and name what they say.
+    shipped, warnings = cs.extra_vehicles([f'{p.stem}={p}' for p in sorted(SHIPPED.glob('*.yaml'))])
+    assert {v.name: (v.law, dict(v.params)) for v in shipped} == {
+        'p20_estimate': ('p', {'c1': -20.0, 'c2': -20.0, 'n_source': 'estimate'}),
+        'p20_keep_direction': ('p', {'c1': -20.0, 'c2': -20.0, 'keep_direction': True}),
+        'scheduled_estimate': ('scheduled', {'n_source': 'estimate'})} and warnings == []
+
+
+@pytest.mark.parametrize('spec, body, message', [
+    ('plain', None, "expected NAME=FILE"),
+    ('p_best={f}', 'c1: -2.0', 'differ from p, p_best, scheduled'),
+    ('p@-2={f}', 'c1: -2.0', 'differ from'),
+    ('a b={f}', 'c1: -2.0', 'letters, digits'),
+    ('a={f}.missing', 'c1: -2.0', 'does not exist'),
+    ('a={f}', 'n: [1.0, 0.0, 0.0]', 'sets n, which the experiment sets'),
+    ('a={f}', 'timeout: 0.01\nalpha_mode: estimated', 'sets alpha_mode, timeout'),
+    ('a={f}', 'c1: 5.0', 'c1 must be in'),
+    ('a={f}', 'convergence_law: fastest', 'convergence_law'),
+])
+def test_a_bad_vehicle_is_refused_naming_the_problem(tmp_path, spec, body, message):
+    f = _params_file(tmp_path, body) if body else ''
+    with pytest.raises(ValueError, match=message) as err:
+        cs.extra_vehicles([spec.format(f=f)])
+    assert str(err.value).startswith('--vehicle')
+    with pytest.raises(ValueError, match='given twice'):
+        good = _params_file(tmp_path, 'c1: -2.0', 'good.yaml')
+        cs.extra_vehicles([f'a={good}', f'a={good}'])
+
+
+def test_an_extra_vehicle_drives_the_same_data_path_as_the_laws(tmp_path):
+    # A file that asks for P at c = -5 gives P best's run (c = -5 here) exactly.
+    (v,), _ = cs.extra_vehicles([f'same={_params_file(tmp_path, "c1: -5.0" + chr(10) + "c2: -5.0")}'])
+    out = cs.run_one(_cond('IV-C,nu_f=[-0.5,0.5]'), 1, 0, (VEHICLES[1], v))['vehicles']
+    assert out['same'] == out['p_best'] and out['same']['end'] == 'reached'
+
+
+def test_the_command_refuses_a_bad_vehicle_before_it_starts(tmp_path, capsys):
+    parser = argparse.ArgumentParser()
+    experiments_command.add_arguments(parser)
+    bad = _params_file(tmp_path, 'd: 2.0')
+    for argv, message in ((['convergence', '--vehicle', f'a={bad}'], 'sets d'),
+                          (['alpha', '--vehicle', f'a={bad}'], '--vehicle is for convergence only')):
+        args = parser.parse_args(argv + ['--out', str(tmp_path / 'out'), '--no-progress'])
+        assert experiments_command.run(args) == 2
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()

@@ -15,8 +15,8 @@ Two phases, the same run indices and random numbers in both:
    it at least as often as the P law at the default gains does;
 2. the comparison, on all runs: 'p' (c = -0.5, the defaults), 'p_best' (that condition's best
    gain) and 'scheduled' (the defaults of convergence_*), and any vehicles given with `--vehicle
-   NAME=FILE` (extra_vehicle: controller_node's parameters from a ROS parameter file), on the same
-   runs, noise and data path.
+   NAME=FILE` (extra_vehicles: controller_node's parameters from a ROS parameter file), on the
+   same runs, noise and data path.
 
 The conditions are the paper's: IV-A (n factors [0.6, 1.4], no pixel noise), IV-B (factors
 [0.8, 1.2], nu_f in [-1, 1] px, alpha_s = 0 and alpha_s from H) and IV-C (factors [0.9, 1.1], the
@@ -66,9 +66,11 @@ _CHUNK = 5
 # The comparison's own vehicles, in the tables' order; `--vehicle` names must differ from them.
 LAWS = ('p', 'p_best', 'scheduled')
 # Parameters the experiment sets for every vehicle: the condition's n_hat, the exact d and its
-# alpha_mode, and a watchdog that does not fire between two steps. A --vehicle file that sets one
-# is refused rather than silently overridden: its author would believe the value was used.
-EXPERIMENT_SET = ('n', 'd', 'alpha_mode', 'timeout')
+# alpha_mode, a watchdog that does not fire between two steps, and the camera on the base (the
+# simulated camera is the base: a mount would map the twists for a camera it does not have). A
+# --vehicle file that sets one is refused rather than silently overridden: its author would
+# believe the value was used.
+EXPERIMENT_SET = ('n', 'd', 'alpha_mode', 'timeout', 'camera_mount')
 _VEHICLE_NAME = re.compile(r'[A-Za-z0-9][A-Za-z0-9_.+-]*')
 
 
@@ -119,7 +121,7 @@ def settings_for(v: Vehicle, n_hat, d: float, alpha_mode: str, dt: float,
     """controller_node's settings of a vehicle: the table's defaults, its gains, params, law, n_hat and d.
 
     v.params come after the gains (a --vehicle file's c1, c2 win over v.gain) and before what
-    the experiment sets (EXPERIMENT_SET, which extra_vehicle refuses in a file).
+    the experiment sets (EXPERIMENT_SET, which extra_vehicles refuses in a file).
 
     Raises:
         ParameterError (a ValueError): a value controller_node would refuse, naming it.
@@ -167,7 +169,8 @@ def extra_vehicles(specs) -> tuple[tuple[Vehicle, ...], list[str]]:
         if fixed:
             raise ValueError(f'--vehicle {name}: {path} sets {", ".join(fixed)}, which the experiment sets '
                              'for every vehicle (the run\'s n_hat, the exact d, the condition\'s alpha_mode, '
-                             'a watchdog longer than a step): remove them from the file')
+                             'a watchdog longer than a step, the camera on the base): remove them from '
+                             'the file')
         warnings += [f'--vehicle {name}: {w}' for w in unknown_parameter_warnings(TABLE.node, over)]
         params = {k: v for k, v in over.items() if k in TABLE.names}
         v = Vehicle(name, params.pop('convergence_law', 'p'), DEFAULT_GAIN, tuple(sorted(params.items())))

@@ -158,6 +158,7 @@ def test_a_vehicle_file_gives_controller_node_parameters_over_the_defaults(tmp_p
     ('a={f}.missing', 'c1: -2.0', 'does not exist'),
     ('a={f}', 'n: [1.0, 0.0, 0.0]', 'sets n, which the experiment sets'),
     ('a={f}', 'timeout: 0.01\nalpha_mode: estimated', 'sets alpha_mode, timeout'),
+    ('a={f}', 'camera_mount: [0.0, 0.0, 0.0, 0.0, 0.1, 0.0]', 'sets camera_mount'),
     ('a={f}', 'c1: 5.0', 'c1 must be in'),
     ('a={f}', 'convergence_law: fastest', 'convergence_law'),
 ])
